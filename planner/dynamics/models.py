@@ -1,0 +1,503 @@
+"""Models: a chain (or an explicit ODE) with its parameters, actuation and compiled functions.
+
+A *model family* (``acrobot``, ``cartpole``, ...) knows its parameter names, defaults and
+bounds, and how to build a :class:`~planner.dynamics.chain.Chain` from parameter values.  The
+chain is built once per structure with **symbolic** parameters, so every compiled CasADi
+function takes the parameter vector ``p`` as its last argument: the NLP can keep model
+parameters as NLP parameters and a new parameter set needs no new compilation.
+
+Mechanical models obey ``M(q) qdd + c(q, qd) + g(q) + D qd = B u`` where ``u`` are the actuator
+efforts (N m or N), ``B`` is the actuation selection matrix and ``D`` the viscous damping.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Callable, Literal, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from planner.dynamics.chain import Chain, Joint, Link
+from planner.errors import ModelError, UnknownModelError
+
+Bound = Literal["any", "positive", "nonnegative"]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One scalar parameter of a model family.
+
+    Attributes:
+        name: parameter name as used in problem files.
+        default: default value.
+        doc: meaning and unit.
+        bound: ``positive`` (> 0), ``nonnegative`` (>= 0) or ``any`` (finite).
+    """
+
+    name: str
+    default: float
+    doc: str
+    bound: Bound = "any"
+
+
+@dataclass(frozen=True)
+class ListParam:
+    """A per-link list parameter (``planar_chain``); its length fixes the number of links."""
+
+    name: str
+    default: tuple[float, ...]
+    doc: str
+    bound: Bound = "any"
+    optional: bool = False  # when left out: zeros of the chain's length
+
+
+@dataclass(frozen=True)
+class Family:
+    """A registered model family.
+
+    Attributes:
+        name: registry name.
+        description: one line for listings.
+        params: parameter specifications, in parameter-vector order.
+        kind: ``mechanical`` (a chain) or ``ode`` (explicit ``xdot = f(x, u, p)``).
+        build: mechanical: ``build(p, structure) -> (Chain, actuated joint indices)`` where ``p``
+            maps names to SX; ode: ``f(x, u, p) -> xdot``.
+        nx, nu: state and input size of an ``ode`` family.
+        state_names, input_names: labels of an ``ode`` family.
+    """
+
+    name: str
+    description: str
+    params: tuple[Param | ListParam, ...]
+    kind: Literal["mechanical", "ode"]
+    build: Callable
+    nx: int = 0
+    nu: int = 0
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    options: tuple[str, ...] = ()  # structural, non-numeric parameters (e.g. ``actuated``)
+
+
+_REGISTRY: dict[str, Family] = {}
+
+
+def _check_value(fieldname: str, value, bound: Bound) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ModelError(fieldname, f"expected a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ModelError(fieldname, f"must be finite, got {v}")
+    if bound == "positive" and not v > 0:
+        raise ModelError(fieldname, f"must be > 0, got {v}")
+    if bound == "nonnegative" and not v >= 0:
+        raise ModelError(fieldname, f"must be >= 0, got {v}")
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A model with validated parameter values and its compiled symbolic functions.
+
+    Every ``f_*`` attribute is a :class:`casadi.Function` whose last argument is the parameter
+    vector ``p`` (shape (np, 1)); the numeric methods bind ``p`` to :attr:`param_values`.
+
+    Attributes:
+        name: family name.
+        kind: ``mechanical`` or ``ode``.
+        nq: number of generalized coordinates (ode models: the state size).
+        nu: number of actuator inputs.
+        nx: state size (``2 nq`` for mechanical models).
+        param_names: names of the entries of the parameter vector.
+        param_values: the parameter vector, shape (np,).
+        structure: hashable key of everything that changes the symbolic structure.
+        B: actuation selection matrix, shape (nq, nu) (mechanical models).
+        joint_types: ``revolute``/``prismatic`` per coordinate (mechanical models).
+        state_names, input_names: labels for outputs.
+    """
+
+    name: str
+    kind: str
+    nq: int
+    nu: int
+    nx: int
+    param_names: tuple[str, ...]
+    param_values: np.ndarray
+    structure: tuple
+    B: np.ndarray
+    joint_types: tuple[str, ...]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    functions: dict = field(repr=False)
+    chain: Chain | None = field(default=None, repr=False)
+
+    # --- compiled functions (symbolic in p) -------------------------------------------------
+    @property
+    def f_ode(self) -> ca.Function:
+        """``xdot = f_ode(x, u, p)``; mechanical: ``x = [q, qd]``."""
+        return self.functions["ode"]
+
+    @property
+    def f_inverse_dynamics(self) -> ca.Function:
+        """``Q = f(q, qd, qdd, p)``: generalized force needed, damping included (= ``B u``)."""
+        return self._mech("inverse_dynamics")
+
+    @property
+    def f_forward_dynamics(self) -> ca.Function:
+        """``qdd = f(q, qd, u, p)``, by a linear solve with the mass matrix."""
+        return self._mech("forward_dynamics")
+
+    def _mech(self, key: str) -> ca.Function:
+        if key not in self.functions:
+            raise ModelError("model.name", f"model {self.name!r} is an explicit ODE; it has no {key}")
+        return self.functions[key]
+
+    # --- numeric helpers ---------------------------------------------------------------------
+    def _call(self, key: str, *args) -> np.ndarray:
+        out = self._mech(key)(*args, self.param_values)
+        return np.array(out, dtype=float).squeeze(axis=-1) if out.shape[1] == 1 else np.array(out)
+
+    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
+        """Generalized forces ``M qdd + c + g + D qd``, shape (nq,)."""
+        return self._call("inverse_dynamics", q, qd, qdd)
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space mass matrix ``M(q)``, shape (nq, nq)."""
+        return np.array(self._mech("mass_matrix")(q, self.param_values), dtype=float)
+
+    def bias(self, q, qd) -> np.ndarray:
+        """``c(q, qd) + g(q) + D qd`` (the inverse dynamics at zero acceleration), shape (nq,)."""
+        return self._call("bias", q, qd)
+
+    def gravity(self, q) -> np.ndarray:
+        """Gravity term ``g(q)``, shape (nq,)."""
+        return self._call("gravity", q)
+
+    def coriolis(self, q, qd) -> np.ndarray:
+        """Coriolis and centrifugal term ``c(q, qd)`` (no gravity, no damping), shape (nq,)."""
+        return self._call("coriolis", q, qd)
+
+    def forward_dynamics(self, q, qd, u) -> np.ndarray:
+        """Accelerations ``qdd`` for actuator inputs ``u``, shape (nq,)."""
+        return self._call("forward_dynamics", q, qd, u)
+
+    def ode(self, x, u) -> np.ndarray:
+        """State derivative, shape (nx,)."""
+        return np.array(self.functions["ode"](x, u, self.param_values), dtype=float).ravel()
+
+    def energy(self, q, qd) -> tuple[float, float]:
+        """``(kinetic, potential)`` energy, J."""
+        kin, pot = self._mech("energy")(q, qd, self.param_values)
+        return float(kin), float(pot)
+
+    def kinematics(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Base-frame positions of joint origins and centres of mass, each shape (3, nq)."""
+        o, c = self._mech("kinematics")(q, self.param_values)
+        return np.array(o, dtype=float), np.array(c, dtype=float)
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Parameter values by name."""
+        return dict(zip(self.param_names, self.param_values.tolist()))
+
+    def actuated_force(self, u) -> np.ndarray:
+        """``B u``, shape (nq,)."""
+        return self.B @ np.asarray(u, dtype=float)
+
+
+def _flatten(family: Family, params: Mapping) -> tuple[list[str], list[float], tuple]:
+    """Validate user parameters; return flat names, values and the structural key."""
+    if not isinstance(params, Mapping):
+        raise ModelError("model.params", f"expected a table of parameters, got {type(params).__name__}")
+    known = {p.name for p in family.params} | set(family.options)
+    for key in params:
+        if key not in known:
+            raise ModelError(f"model.params.{key}",
+                             f"unknown parameter for model {family.name!r} (known: {', '.join(sorted(known))})")
+    names: list[str] = []
+    values: list[float] = []
+    lengths: dict[str, int] = {}
+    for spec in family.params:
+        fname = f"model.params.{spec.name}"
+        if isinstance(spec, Param):
+            names.append(spec.name)
+            values.append(_check_value(fname, params.get(spec.name, spec.default), spec.bound))
+            continue
+        if spec.name not in params and spec.optional:
+            continue
+        raw = params.get(spec.name, spec.default)
+        if isinstance(raw, (str, bytes)) or not isinstance(raw, Sequence):
+            raise ModelError(fname, f"expected a list of numbers, got {type(raw).__name__}")
+        if len(raw) == 0:
+            raise ModelError(fname, "expected at least one value")
+        lengths[spec.name] = len(raw)
+        for k, v in enumerate(raw):
+            names.append(f"{spec.name}[{k}]")
+            values.append(_check_value(f"{fname}[{k}]", v, spec.bound))
+    if lengths:
+        first, n = next(iter(lengths.items()))
+        for key, m in lengths.items():
+            if m != n:
+                raise ModelError(f"model.params.{key}",
+                                 f"expected {n} values (as many as {first}), got {m}")
+        # optional lists left out default to zeros of the chain's length
+        for spec in family.params:
+            if isinstance(spec, ListParam) and spec.optional and spec.name not in lengths:
+                names.extend(f"{spec.name}[{k}]" for k in range(n))
+                values.extend([0.0] * n)
+        structure = (family.name, n)
+    else:
+        structure = (family.name,)
+    return names, values, structure
+
+
+def _symbolic_params(names: Sequence[str]) -> tuple[ca.SX, dict]:
+    p = ca.SX.sym("p", len(names))
+    table: dict = {}
+    for k, name in enumerate(names):
+        if "[" in name:
+            base = name.split("[")[0]
+            table.setdefault(base, []).append(p[k])
+        else:
+            table[name] = p[k]
+    return p, table
+
+
+@lru_cache(maxsize=64)
+def _compile(family_name: str, names: tuple[str, ...], structure: tuple, extra: tuple) -> tuple:
+    """Compile a family's functions once per structure (parameter values stay symbolic)."""
+    family = _REGISTRY[family_name]
+    p, table = _symbolic_params(names)
+    fn: dict[str, ca.Function] = {}
+    if family.kind == "ode":
+        x = ca.SX.sym("x", family.nx)
+        u = ca.SX.sym("u", family.nu)
+        xdot = ca.vertcat(family.build(x, u, table))
+        if xdot.shape != (family.nx, 1):
+            raise ModelError("model.name", f"ODE of {family_name!r} returned shape {xdot.shape}, expected ({family.nx}, 1)")
+        fn["ode"] = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+        return fn, None, np.zeros((family.nx, family.nu)), ()
+    chain, actuated = family.build(table, extra)
+    n = chain.n
+    q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
+    nu = len(actuated)
+    u = ca.SX.sym("u", nu)
+    B = np.zeros((n, nu))
+    for col, joint in enumerate(actuated):
+        B[joint, col] = 1.0
+    damp = chain.damping() * qd
+    tau = chain.rnea(q, qd, qdd) + damp
+    zero = ca.SX.zeros(n, 1)
+    bias = ca.substitute(tau, qdd, zero)
+    grav = chain.rnea(q, zero, zero)
+    cor = chain.rnea(q, qd, zero, gravity=False)
+    mass = ca.jacobian(tau, qdd)  # exact: the inverse dynamics are linear in qdd
+    qdd_fd = ca.solve(mass, ca.DM(B) @ u - bias)
+    kin = 0.5 * ca.dot(qd, mass @ qd)
+    pot = chain.potential_energy(q)
+    origins, coms = chain.kinematics(q)
+    fn["inverse_dynamics"] = ca.Function("inverse_dynamics", [q, qd, qdd, p], [tau], ["q", "qd", "qdd", "p"], ["Q"])
+    fn["mass_matrix"] = ca.Function("mass_matrix", [q, p], [mass], ["q", "p"], ["M"])
+    fn["bias"] = ca.Function("bias", [q, qd, p], [bias], ["q", "qd", "p"], ["h"])
+    fn["gravity"] = ca.Function("gravity", [q, p], [grav], ["q", "p"], ["g"])
+    fn["coriolis"] = ca.Function("coriolis", [q, qd, p], [cor], ["q", "qd", "p"], ["c"])
+    fn["forward_dynamics"] = ca.Function("forward_dynamics", [q, qd, u, p], [qdd_fd], ["q", "qd", "u", "p"], ["qdd"])
+    x = ca.vertcat(q, qd)
+    fn["ode"] = ca.Function("ode", [x, u, p], [ca.vertcat(qd, ca.substitute(qdd_fd, ca.vertcat(q, qd), x))],
+                            ["x", "u", "p"], ["xdot"])
+    fn["energy"] = ca.Function("energy", [q, qd, p], [kin, pot], ["q", "qd", "p"], ["kinetic", "potential"])
+    fn["kinematics"] = ca.Function("kinematics", [q, p], [origins, coms], ["q", "p"], ["origins", "coms"])
+    return fn, chain, B, tuple(j.type for j in chain.joints)
+
+
+def build_model(name: str, params: Mapping | None = None) -> Model:
+    """Build a registered model with validated parameters.
+
+    Args:
+        name: registry name (see :func:`list_models`).
+        params: parameter overrides by name; the rest take their defaults.
+
+    Returns:
+        The :class:`Model`.
+
+    Raises:
+        UnknownModelError: ``name`` is not registered (field ``model.name``).
+        ModelError: a parameter is unknown, of the wrong type or out of bounds
+            (field ``model.params.<name>``).
+    """
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {', '.join(sorted(_REGISTRY))})")
+    family = _REGISTRY[name]
+    names, values, structure = _flatten(family, params or {})
+    extra = _structure_extra(family, params or {}, len(names))
+    fn, chain, B, joint_types = _compile(name, tuple(names), structure, extra)
+    if family.kind == "ode":
+        return Model(name=name, kind="ode", nq=family.nx, nu=family.nu, nx=family.nx,
+                     param_names=tuple(names), param_values=np.array(values, dtype=float),
+                     structure=structure + (tuple(names),), B=B, joint_types=(),
+                     state_names=family.state_names or tuple(f"x{k}" for k in range(family.nx)),
+                     input_names=family.input_names or tuple(f"u{k}" for k in range(family.nu)),
+                     functions=fn)
+    n, nu = B.shape
+    return Model(name=name, kind="mechanical", nq=n, nu=nu, nx=2 * n,
+                 param_names=tuple(names), param_values=np.array(values, dtype=float),
+                 structure=structure + extra, B=B, joint_types=joint_types,
+                 state_names=tuple(f"q{k + 1}" for k in range(n)),
+                 input_names=tuple(f"u{k + 1}" for k in range(nu)), functions=fn, chain=chain)
+
+
+def _structure_extra(family: Family, params: Mapping, _np: int) -> tuple:
+    """Structural (non-numeric) options: the actuated joints of a ``planar_chain``."""
+    if "actuated" not in family.options:
+        return ()
+    n = len(params.get("masses", family.params[0].default))
+    act = params.get("actuated")
+    if act is None:
+        return (tuple(range(n)),)
+    fname = "model.params.actuated"
+    if isinstance(act, (str, bytes)) or not isinstance(act, Sequence) or len(act) == 0:
+        raise ModelError(fname, "expected a non-empty list of joint indices (0-based)")
+    for k in act:
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
+            raise ModelError(fname, f"joint index {k!r} is not an integer in [0, {n - 1}]")
+    if len(set(act)) != len(act):
+        raise ModelError(fname, "joint indices must be distinct")
+    return (tuple(sorted(int(k) for k in act)),)
+
+
+def list_models() -> dict[str, Family]:
+    """The registered model families by name."""
+    return dict(_REGISTRY)
+
+
+def register(family: Family) -> Family:
+    """Add a family to the registry (names are unique)."""
+    if family.name in _REGISTRY:
+        raise ModelError("model.name", f"a model named {family.name!r} is already registered")
+    _REGISTRY[family.name] = family
+    return family
+
+
+def register_ode_model(name: str, f: Callable, nx: int, nu: int, params: Mapping[str, float] | None = None,
+                       description: str = "custom explicit ODE model",
+                       state_names: Sequence[str] = (), input_names: Sequence[str] = ()) -> Family:
+    """Register a custom model given as an explicit ODE ``xdot = f(x, u, p)``.
+
+    Args:
+        name: registry name, used as ``model.name`` in problems.
+        f: ``f(x, u, p) -> xdot`` on CasADi SX: ``x`` shape (nx, 1), ``u`` shape (nu, 1), ``p`` a
+            dict of scalar SX by parameter name.
+        nx, nu: state and input sizes.
+        params: parameter names and default values.
+        description: one line for listings.
+        state_names, input_names: optional labels.
+
+    Returns:
+        The registered :class:`Family`.  In solutions of an ODE model, ``q`` holds the state
+        ``x``, ``qd`` its time derivative and ``tau`` the input ``u``.
+    """
+    specs = tuple(Param(k, float(v), "custom parameter") for k, v in (params or {}).items())
+    return register(Family(name=name, description=description, params=specs, kind="ode", build=f,
+                           nx=int(nx), nu=int(nu), state_names=tuple(state_names), input_names=tuple(input_names)))
+
+
+# --- built-in families -------------------------------------------------------------------------
+
+def _rz_inertia(i33) -> tuple:
+    return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, i33))
+
+
+def _gravity(g) -> tuple:
+    return (0.0, -g, 0.0)
+
+
+def _two_link_chain(p: dict) -> Chain:
+    return Chain(
+        joints=(Joint("revolute", damping=p["b1"]), Joint("revolute", origin=(p["a1"], 0.0, 0.0), damping=p["b2"])),
+        links=(Link(p["m1"], (p["r01"], 0.0, 0.0), _rz_inertia(p["I1_33"])),
+               Link(p["m2"], (p["r12"], 0.0, 0.0), _rz_inertia(p["I2_33"]))),
+        gravity=_gravity(p["g"]))
+
+
+def _two_link_params(d: dict) -> tuple[Param, ...]:
+    return (
+        Param("m1", d["m1"], "link-1 mass, kg", "positive"),
+        Param("m2", d["m2"], "link-2 mass, kg", "positive"),
+        Param("a1", d["a1"], "link-1 length (joint 1 to joint 2), m", "positive"),
+        Param("a2", d["a2"], "link-2 length (drawing and tip position only), m", "positive"),
+        Param("r01", d["r01"], "joint 1 to link-1 centre of mass, m"),
+        Param("r12", d["r12"], "joint 2 to link-2 centre of mass, m"),
+        Param("I1_33", d["I1_33"], "link-1 inertia about its centre of mass (z), kg m^2", "nonnegative"),
+        Param("I2_33", d["I2_33"], "link-2 inertia about its centre of mass (z), kg m^2", "nonnegative"),
+        Param("b1", 0.0, "joint-1 viscous damping, N m s/rad", "nonnegative"),
+        Param("b2", 0.0, "joint-2 viscous damping, N m s/rad", "nonnegative"),
+        Param("g", 9.81, "gravity along -Y0, m/s^2"),
+    )
+
+
+_ROD = {"m1": 1.0, "m2": 1.0, "a1": 1.0, "a2": 1.0, "r01": 0.5, "r12": 0.5, "I1_33": 1 / 12, "I2_33": 1 / 12}
+_SPONG = {"m1": 1.0, "m2": 1.0, "a1": 1.0, "a2": 2.0, "r01": 0.5, "r12": 1.0, "I1_33": 0.083, "I2_33": 0.33}
+
+register(Family(
+    "pendulum", "single link about a horizontal axis (q = -pi/2 hangs down, +pi/2 is upright)",
+    (Param("m", 1.0, "mass, kg", "positive"),
+     Param("l", 1.0, "pivot to centre of mass, m", "positive"),
+     Param("I_33", 0.0, "inertia about the centre of mass (0: point mass), kg m^2", "nonnegative"),
+     Param("b", 0.0, "viscous damping, N m s/rad", "nonnegative"),
+     Param("g", 9.81, "gravity along -Y0, m/s^2")),
+    "mechanical",
+    lambda p, _: (Chain((Joint("revolute", damping=p["b"]),), (Link(p["m"], (p["l"], 0.0, 0.0), _rz_inertia(p["I_33"])),),
+                        _gravity(p["g"])), (0,))))
+
+register(Family("arm2", "the seed's planar two-link arm, both joints actuated (uniform 1 m rods by default)",
+                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0, 1))))
+register(Family("acrobot", "two-link arm, torque at joint 2 only (Spong's parameters by default)",
+                _two_link_params(_SPONG), "mechanical", lambda p, _: (_two_link_chain(p), (1,))))
+register(Family("pendubot", "two-link arm, torque at joint 1 only (uniform 1 m rods by default)",
+                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0,))))
+
+register(Family(
+    "cartpole", "cart on a rail along X0 (force input) with a free pole (Kelly 2017 defaults)",
+    (Param("m_cart", 1.0, "cart mass, kg", "positive"),
+     Param("m_pole", 0.3, "pole mass, kg", "positive"),
+     Param("l", 0.5, "pivot to pole centre of mass, m", "positive"),
+     Param("I_pole", 0.0, "pole inertia about its centre of mass (0: point mass), kg m^2", "nonnegative"),
+     Param("b_cart", 0.0, "cart viscous damping, N s/m", "nonnegative"),
+     Param("b_pole", 0.0, "pole viscous damping, N m s/rad", "nonnegative"),
+     Param("g", 9.81, "gravity along -Y0, m/s^2")),
+    "mechanical",
+    lambda p, _: (Chain(
+        (Joint("prismatic", axis=(1.0, 0.0, 0.0), damping=p["b_cart"]), Joint("revolute", damping=p["b_pole"])),
+        (Link(p["m_cart"]), Link(p["m_pole"], (p["l"], 0.0, 0.0), _rz_inertia(p["I_pole"]))),
+        _gravity(p["g"])), (0,))))
+
+register(Family(
+    "point_mass", "a mass sliding along X0 without friction or gravity: the double integrator",
+    (Param("m", 1.0, "mass, kg", "positive"),),
+    "mechanical",
+    lambda p, _: (Chain((Joint("prismatic", axis=(1.0, 0.0, 0.0)),), (Link(p["m"]),), (0.0, 0.0, 0.0)), (0,))))
+
+
+def _planar_chain(p: dict, extra: tuple) -> tuple[Chain, tuple[int, ...]]:
+    n = len(p["masses"])
+    damping = p.get("damping", [0.0] * n)
+    joints, links = [], []
+    for i in range(n):
+        origin = (0.0, 0.0, 0.0) if i == 0 else (p["lengths"][i - 1], 0.0, 0.0)
+        joints.append(Joint("revolute", origin=origin, damping=damping[i]))
+        links.append(Link(p["masses"][i], (p["coms"][i], 0.0, 0.0), _rz_inertia(p["inertias"][i])))
+    actuated = extra[0]
+    return Chain(tuple(joints), tuple(links), _gravity(p["g"])), actuated
+
+
+register(Family(
+    "planar_chain", "n revolute links in the vertical plane, given as per-link lists (all actuated by default)",
+    (ListParam("masses", (1.0, 1.0, 1.0), "link masses, kg", "positive"),
+     ListParam("lengths", (1.0, 1.0, 1.0), "link lengths (joint to next joint), m", "positive"),
+     ListParam("coms", (0.5, 0.5, 0.5), "joint to centre of mass along the link, m"),
+     ListParam("inertias", (1 / 12, 1 / 12, 1 / 12), "inertias about the centres of mass (z), kg m^2", "nonnegative"),
+     ListParam("damping", (0.0, 0.0, 0.0), "viscous damping per joint, N m s/rad", "nonnegative", optional=True),
+     Param("g", 9.81, "gravity along -Y0, m/s^2")),
+    "mechanical", _planar_chain, options=("actuated",)))

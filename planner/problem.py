@@ -1,0 +1,414 @@
+"""The problem schema: one pydantic model for TOML files, JSON queries and Python callers.
+
+``Problem`` checks types and ranges on its own; :func:`bind` then checks it against its model
+(vector lengths, actuator counts, bound consistency) and returns NumPy arrays ready for the
+planner.  Every error is a :class:`~planner.errors.ProblemError` (or ``ModelError``) whose
+``field`` is a dotted path such as ``limits.tau_max`` and whose text says why.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal, Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from planner.dynamics import Model, build_model
+from planner.errors import CollocateError, ProblemError
+
+SCHEMA_VERSION = 1
+FREE = "free"
+
+Number = Annotated[float, Field(allow_inf_nan=False)]
+Entry = Number | Literal["free"] | None  # one boundary-vector entry; "free"/null leaves it free
+Method = Literal["collocation", "toppra", "ruckig", "collocation+toppra"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+
+class ModelSpec(_Strict):
+    """Which registered model, and parameter overrides (see ``collocate models``)."""
+
+    name: str = Field(description="registered model name, e.g. acrobot")
+    params: dict[str, Number | list[Number] | list[int]] = Field(default_factory=dict)
+
+
+class Boundary(_Strict):
+    """A boundary state; a vector left out is free, and so is an entry given as \"free\" or null."""
+
+    q: list[Entry] | None = Field(default=None, description="joint positions, rad or m")
+    qd: list[Entry] | None = Field(default=None, description="joint velocities, rad/s or m/s")
+
+
+class Horizon(_Strict):
+    """Fixed final time ``T``, or free in ``[T_min, T_max]`` starting from ``T_guess``."""
+
+    T: Number | None = Field(default=None, gt=0, description="fixed final time, s")
+    T_min: Number | None = Field(default=None, gt=0, description="lower bound of a free final time, s")
+    T_max: Number | None = Field(default=None, gt=0, description="upper bound of a free final time, s")
+    T_guess: Number | None = Field(default=None, gt=0, description="initial guess of a free final time, s")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Horizon":
+        if self.T is not None:
+            if any(v is not None for v in (self.T_min, self.T_max, self.T_guess)):
+                raise ValueError("give either T (fixed) or T_min/T_max/T_guess (free), not both")
+            return self
+        if self.T_min is None or self.T_max is None:
+            raise ValueError("give T (fixed final time) or both T_min and T_max (free final time)")
+        if self.T_min > self.T_max:
+            raise ValueError(f"T_min ({self.T_min}) exceeds T_max ({self.T_max})")
+        if self.T_guess is not None and not self.T_min <= self.T_guess <= self.T_max:
+            raise ValueError(f"T_guess ({self.T_guess}) is outside [T_min, T_max]")
+        return self
+
+    @property
+    def free(self) -> bool:
+        """True when the final time is a decision variable."""
+        return self.T is None
+
+    def guess(self) -> float:
+        """The final time to start from."""
+        if self.T is not None:
+            return self.T
+        return self.T_guess if self.T_guess is not None else 0.5 * (self.T_min + self.T_max)
+
+
+class Limits(_Strict):
+    """Bounds, per actuator (``tau_*``) or per joint (the rest); null/\"free\" entries are unbounded."""
+
+    tau_max: list[Number] | None = Field(default=None, description="upper actuator limit per actuator, N m or N")
+    tau_min: list[Number] | None = Field(default=None, description="lower actuator limit (default -tau_max)")
+    q_min: list[Entry] | None = Field(default=None, description="lower joint limit per joint")
+    q_max: list[Entry] | None = Field(default=None, description="upper joint limit per joint")
+    qd_max: list[Entry] | None = Field(default=None, description="|qd| limit per joint")
+    qdd_max: list[Entry] | None = Field(default=None, description="|qdd| limit per joint (retiming, collocation)")
+    jerk_max: list[Entry] | None = Field(default=None, description="|jerk| limit per joint (ruckig)")
+
+
+class Cost(_Strict):
+    """Named, weighted cost terms; the objective is their weighted sum."""
+
+    effort: Number = Field(default=0.0, ge=0, description="weight of the integral of |tau|^2")
+    time: Number = Field(default=0.0, ge=0, description="weight of the final time")
+    velocity: Number = Field(default=0.0, ge=0, description="weight of the integral of |qd|^2")
+    acceleration: Number = Field(default=0.0, ge=0, description="weight of the integral of |qdd|^2")
+    torque_rate: Number = Field(default=0.0, ge=0, description="weight of the integral of |dtau/dt|^2")
+
+
+class Transcription(_Strict):
+    """How the continuous problem becomes an NLP."""
+
+    method: Literal["trapezoidal", "hermite_simpson", "radau"] = "hermite_simpson"
+    N: int = Field(default=50, ge=2, le=5000, description="number of intervals")
+    degree: int = Field(default=3, ge=1, le=9, description="collocation points per interval (radau)")
+    dynamics: Literal["implicit", "explicit"] = Field(
+        default="implicit",
+        description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "
+                    "explicit: qdd = FD(q, qd, tau)")
+
+
+class Solver(_Strict):
+    """NLP solver settings."""
+
+    name: Literal["ipopt", "fatrop"] = "ipopt"
+    tol: Number = Field(default=1e-8, gt=0, lt=1)
+    max_iter: int = Field(default=3000, ge=1, le=100000)
+    max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")
+    print_level: int = Field(default=0, ge=0, le=12)
+
+
+class InitialGuess(_Strict):
+    """Starting point: linear interpolation of the boundary states (default), or a trajectory."""
+
+    t: list[Number] | None = Field(default=None, description="sample times of a guess trajectory, s")
+    q: list[list[Number]] | None = None
+    qd: list[list[Number]] | None = None
+    tau: list[list[Number]] | None = None
+    T: Number | None = Field(default=None, gt=0, description="final time of the guess, s")
+
+
+class PathSpec(_Strict):
+    """A geometric joint-space path for retiming (toppra): waypoints, first = initial.q."""
+
+    waypoints: list[list[Number]] | None = None
+    grid_points: int = Field(default=200, ge=10, le=100000, description="toppra discretization")
+
+
+class Output(_Strict):
+    """How the answer is sampled."""
+
+    dt: Number = Field(default=0.01, gt=0, description="sample period of the returned trajectory, s")
+    max_samples: int = Field(default=200000, ge=2)
+
+
+class Problem(_Strict):
+    """An optimal-control or retiming problem, as in ``problems/*.toml``."""
+
+    name: str = "problem"
+    description: str = ""
+    method: Method = "collocation"
+    model: ModelSpec
+    initial: Boundary = Field(default_factory=Boundary)
+    final: Boundary = Field(default_factory=Boundary)
+    horizon: Horizon | None = None
+    limits: Limits = Field(default_factory=Limits)
+    cost: Cost = Field(default_factory=Cost)
+    transcription: Transcription = Field(default_factory=Transcription)
+    solver: Solver = Field(default_factory=Solver)
+    initial_guess: InitialGuess | None = None
+    path: PathSpec | None = None
+    output: Output = Field(default_factory=Output)
+    sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v or len(v) > 200:
+            raise ValueError("must be 1 to 200 characters")
+        return v
+
+    @model_validator(mode="after")
+    def _needs_horizon(self) -> "Problem":
+        if self.method in ("collocation",) and self.horizon is None:
+            raise ValueError("horizon: collocation needs a horizon (T, or T_min and T_max)")
+        return self
+
+
+_TYPE_TAGS = {"float", "int", "str", "bool", "none", "dict", "list"}
+
+
+def _is_type_tag(part) -> bool:
+    """pydantic inserts union-member names (``float``, ``list[float]``...) into error locations."""
+    return isinstance(part, str) and (part in _TYPE_TAGS or ("[" in part and part.endswith("]")))
+
+
+def _loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif not _is_type_tag(part):
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _from_validation(err: ValidationError) -> ProblemError:
+    """The most informative pydantic error as one ProblemError naming its field."""
+    errors = err.errors(include_url=False)
+    # union members produce one error each; prefer the one that is not a type mismatch
+    best = errors[0]
+    for e in errors:
+        if e["type"] not in ("float_type", "literal_error", "none_required", "int_type", "list_type", "float_parsing"):
+            best = e
+            break
+    field = _loc(best["loc"]) or None
+    msg = best["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+        if ":" in msg and msg.split(":")[0].replace("_", "").isalnum() and msg.split(":")[0] in Problem.model_fields:
+            field, msg = msg.split(":", 1)[0], msg.split(":", 1)[1].strip()
+    if best["type"] == "extra_forbidden":
+        msg = "unknown field"
+    if best["type"] == "missing":
+        msg = "required field is missing"
+    if "input" in best and best["type"] in ("finite_number",):
+        msg = f"must be finite, got {best['input']}"
+    return ProblemError(field, msg)
+
+
+def parse_problem(data: Mapping | str | bytes | Problem) -> Problem:
+    """Validate a problem given as a mapping, a JSON text or a :class:`Problem`.
+
+    Raises:
+        ProblemError: naming the first offending field.
+    """
+    if isinstance(data, Problem):
+        return data
+    if isinstance(data, (str, bytes, bytearray)):
+        try:
+            data = json.loads(data)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ProblemError(None, f"malformed JSON: {exc}") from None
+    if not isinstance(data, Mapping):
+        raise ProblemError(None, f"a problem is a JSON object / TOML table, got {type(data).__name__}")
+    try:
+        return Problem.model_validate(dict(data))
+    except ValidationError as exc:
+        raise _from_validation(exc) from None
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read a problem file (``.toml`` or ``.json``).
+
+    Raises:
+        ProblemError: unreadable file, bad syntax (field ``None``, reason with the line), or an
+            invalid field.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ProblemError(None, f"cannot read {path}: {exc.strerror or exc}") from None
+    if path.suffix.lower() == ".json":
+        return parse_problem(text)
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ProblemError(None, f"{path.name}: invalid TOML: {exc}") from None
+    return parse_problem(data)
+
+
+def problem_json_schema() -> dict:
+    """JSON Schema of a problem (the request schema of the service)."""
+    schema = Problem.model_json_schema()
+    schema["$id"] = f"collocate/problem/v{SCHEMA_VERSION}"
+    return schema
+
+
+# --- binding a problem to its model -----------------------------------------------------------
+
+@dataclass(frozen=True)
+class Bound:
+    """A problem checked against its model, as arrays (NaN marks a free entry or no bound).
+
+    Attributes:
+        problem: the validated problem.
+        model: the built model.
+        x0, xf: boundary states ``[q, qd]``, shape (nx,), NaN = free.
+        tau_min, tau_max: actuator bounds, shape (nu,), +-inf = unbounded.
+        q_min, q_max, qd_max, qdd_max, jerk_max: shape (nq,), +-inf = unbounded.
+    """
+
+    problem: Problem
+    model: Model
+    x0: np.ndarray
+    xf: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    q_min: np.ndarray
+    q_max: np.ndarray
+    qd_max: np.ndarray
+    qdd_max: np.ndarray
+    jerk_max: np.ndarray
+
+
+def _vector(field: str, values, n: int, what: str, model: Model, free=np.nan) -> np.ndarray:
+    if values is None:
+        return np.full(n, free)
+    if len(values) != n:
+        raise ProblemError(field, f"expected {n} value{'s' if n != 1 else ''} for model {model.name} ({n} {what}), "
+                                  f"got {len(values)}")
+    return np.array([free if (v is None or v == FREE) else float(v) for v in values], dtype=float)
+
+
+def bind(problem: Problem | Mapping) -> Bound:
+    """Build the model of a problem and check every vector against it.
+
+    Raises:
+        ProblemError / ModelError: naming the field, e.g.
+            ``limits.tau_max: expected 1 value for model acrobot (1 actuator), got 2``.
+    """
+    problem = parse_problem(problem)
+    model = build_model(problem.model.name, problem.model.params)
+    nq, nu = model.nq, model.nu
+    joints = "joints" if model.kind == "mechanical" else "states"
+    acts = "actuator" + ("s" if nu != 1 else "")
+    nqd = nq if model.kind == "mechanical" else 0
+    x0 = np.concatenate([_vector("initial.q", problem.initial.q, nq, joints, model),
+                         _vector("initial.qd", problem.initial.qd, nq, joints, model) if nqd else np.zeros(0)])
+    xf = np.concatenate([_vector("final.q", problem.final.q, nq, joints, model),
+                         _vector("final.qd", problem.final.qd, nq, joints, model) if nqd else np.zeros(0)])
+    if model.kind == "ode" and (problem.initial.qd is not None or problem.final.qd is not None):
+        field = "initial.qd" if problem.initial.qd is not None else "final.qd"
+        raise ProblemError(field, f"model {model.name} is a first-order ODE: give its state as q only")
+    lim = problem.limits
+    tau_max = _vector("limits.tau_max", lim.tau_max, nu, acts, model, np.inf)
+    tau_min = _vector("limits.tau_min", lim.tau_min, nu, acts, model, -np.inf) if lim.tau_min is not None else -tau_max
+    for k in range(nu):
+        if tau_min[k] > tau_max[k]:
+            raise ProblemError(f"limits.tau_min[{k}]", f"{tau_min[k]} exceeds tau_max[{k}] = {tau_max[k]}")
+    q_min = _vector("limits.q_min", lim.q_min, nq, joints, model, -np.inf)
+    q_max = _vector("limits.q_max", lim.q_max, nq, joints, model, np.inf)
+    for k in range(nq):
+        if q_min[k] > q_max[k]:
+            raise ProblemError(f"limits.q_min[{k}]", f"{q_min[k]} exceeds q_max[{k}] = {q_max[k]}")
+    rates = {}
+    for key in ("qd_max", "qdd_max", "jerk_max"):
+        vec = _vector(f"limits.{key}", getattr(lim, key), nq, joints, model, np.inf)
+        for k, v in enumerate(vec):
+            if not v > 0:
+                raise ProblemError(f"limits.{key}[{k}]", f"must be > 0, got {v}")
+        rates[key] = vec
+    for side, vec in (("initial", x0), ("final", xf)):
+        for k in range(nq):
+            v = vec[k]
+            if not math.isnan(v) and not q_min[k] <= v <= q_max[k]:
+                raise ProblemError(f"{side}.q[{k}]", f"{v} is outside the joint limits [{q_min[k]}, {q_max[k]}]")
+        if nqd:
+            for k in range(nq):
+                v = vec[nq + k]
+                if not math.isnan(v) and abs(v) > rates["qd_max"][k]:
+                    raise ProblemError(f"{side}.qd[{k}]", f"|{v}| exceeds limits.qd_max[{k}] = {rates['qd_max'][k]}")
+    guess = problem.initial_guess
+    if guess is not None and guess.t is not None:
+        m = len(guess.t)
+        if m < 2 or any(b <= a for a, b in zip(guess.t, guess.t[1:])):
+            raise ProblemError("initial_guess.t", "expected at least 2 strictly increasing times")
+        for key, width in (("q", nq), ("qd", nqd), ("tau", nu)):
+            rows = getattr(guess, key)
+            if rows is None:
+                continue
+            if len(rows) != m:
+                raise ProblemError(f"initial_guess.{key}", f"expected {m} rows (one per time in initial_guess.t), got {len(rows)}")
+            for r, row in enumerate(rows):
+                if len(row) != width:
+                    raise ProblemError(f"initial_guess.{key}[{r}]", f"expected {width} values, got {len(row)}")
+    if problem.path is not None and problem.path.waypoints is not None:
+        for r, row in enumerate(problem.path.waypoints):
+            if len(row) != nq:
+                raise ProblemError(f"path.waypoints[{r}]", f"expected {nq} values for model {model.name}, got {len(row)}")
+    return Bound(problem=problem, model=model, x0=x0, xf=xf, tau_min=tau_min, tau_max=tau_max,
+                 q_min=q_min, q_max=q_max, **rates)
+
+
+def validate(problem: Problem | Mapping) -> Bound:
+    """Alias of :func:`bind` for callers that only want the checks."""
+    return bind(problem)
+
+
+def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
+    """A copy of ``problem`` with dotted fields replaced, e.g. ``{"limits.tau_max": [4.0]}``.
+
+    Raises:
+        ProblemError: the path does not exist or the new value is invalid.
+    """
+    data = problem.model_dump(mode="json", exclude_none=True)
+    data.pop("sweep", None)
+    for path, value in overrides.items():
+        parts = path.split(".")
+        node = data
+        for part in parts[:-1]:
+            if not isinstance(node, dict):
+                raise ProblemError(f"sweep.{path}", "not a field of the problem")
+            node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ProblemError(f"sweep.{path}", "not a field of the problem")
+        node[parts[-1]] = value
+    try:
+        return Problem.model_validate(data)
+    except ValidationError as exc:
+        inner = _from_validation(exc)
+        raise ProblemError(f"sweep.{path}" if inner.field is None else inner.field, inner.reason) from None
+
+
+__all__ = ["Problem", "ModelSpec", "Boundary", "Horizon", "Limits", "Cost", "Transcription", "Solver",
+           "InitialGuess", "PathSpec", "Output", "Bound", "bind", "validate", "parse_problem", "load_problem",
+           "problem_json_schema", "with_overrides", "CollocateError", "SCHEMA_VERSION"]

@@ -1,0 +1,179 @@
+"""What every solve returns: a JSON-serializable :class:`Solution`, never ``None``.
+
+Arrays are NumPy arrays in Python and nested lists in JSON.  A trajectory's arrays are
+sample-major: ``q[k]`` is the joint vector at time ``t[k]``.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, WithJsonSchema
+
+
+def _to_array(v: Any) -> np.ndarray:
+    arr = np.asarray(v, dtype=float)
+    return arr
+
+
+Array = Annotated[
+    np.ndarray,
+    BeforeValidator(_to_array),
+    PlainSerializer(lambda a: np.asarray(a, dtype=float).tolist(), return_type=list),
+    WithJsonSchema({"type": "array", "items": {}}),
+]
+
+
+class Status(str, Enum):
+    """How a solve ended.  Only ``optimal`` and ``acceptable`` carry a usable trajectory."""
+
+    OPTIMAL = "optimal"            # converged to the requested tolerance
+    ACCEPTABLE = "acceptable"      # converged to IPOPT's looser 'acceptable' tolerance
+    INFEASIBLE = "infeasible"      # the solver reports the constraints cannot be met
+    MAX_ITERATIONS = "max_iterations"
+    TIMEOUT = "timeout"            # solver.max_wall_time (or a service deadline) ran out
+    ERROR = "error"                # anything else: see message
+
+    @property
+    def ok(self) -> bool:
+        """True for a converged solve."""
+        return self in (Status.OPTIMAL, Status.ACCEPTABLE)
+
+
+class _Arrays(BaseModel):
+    model_config = ConfigDict(arbitrary_types_allowed=True)
+
+
+class Trajectory(_Arrays):
+    """A time-parameterized trajectory, sampled.
+
+    Attributes:
+        t: times, s, shape (m,).
+        q, qd, qdd: joint positions, velocities, accelerations, shape (m, nq).
+        tau: actuator efforts, shape (m, nu).
+        interpolation: the rule that produced the samples from the knots.
+    """
+
+    t: Array
+    q: Array
+    qd: Array
+    qdd: Array
+    tau: Array
+    interpolation: str = ""
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.t).shape[0])
+
+
+class Knots(_Arrays):
+    """The raw decision values of the transcription.
+
+    Attributes:
+        t: knot times (interval boundaries and, for Hermite–Simpson/Radau, interior points), s.
+        q, qd, qdd, tau: values at those times, shape (m, n).
+        interval_starts: indices into ``t`` of the mesh points (interval boundaries).
+        scheme: transcription name (``trapezoidal``, ``hermite_simpson``, ``radau3``, ``toppra``...).
+    """
+
+    t: Array
+    q: Array
+    qd: Array
+    qdd: Array
+    tau: Array
+    interval_starts: list[int] = Field(default_factory=list)
+    scheme: str = ""
+
+
+class Verification(BaseModel):
+    """Independent checks of what is returned.
+
+    Attributes:
+        passed: the limits hold on the dense grid (within tolerance) and the dynamics defect is small.
+        final_state_error: |x_sim(T) - x(T)|_inf after forward-simulating the returned torque profile
+            from the initial state with a tight-tolerance integrator.  Large for unstable
+            swing-ups (open-loop divergence), which is reported, not hidden.
+        max_state_deviation: max over the trajectory of |x_sim(t) - x(t)|_inf.
+        max_defect: max |M qdd + c + g + D qd - B tau|_inf on the dense grid (generalized force units).
+        max_limit_violation: the largest amount by which any limit is exceeded (0 when all hold).
+        limit_violations: the largest violation per limit name (``tau_max``, ``q_min``...).
+        dense_points: how many points the dense grid had.
+        notes: anything a user should know (e.g. why a check could not run).
+    """
+
+    passed: bool = False
+    final_state_error: float | None = None
+    max_state_deviation: float | None = None
+    max_defect: float | None = None
+    max_limit_violation: float | None = None
+    limit_violations: dict[str, float] = Field(default_factory=dict)
+    dense_points: int = 0
+    notes: list[str] = Field(default_factory=list)
+
+
+class Stats(BaseModel):
+    """Solver statistics and timings (wall seconds)."""
+
+    solver: str = ""
+    iterations: int | None = None
+    build_time: float = 0.0
+    solve_time: float = 0.0
+    verify_time: float = 0.0
+    total_time: float = 0.0
+    cache_hit: bool = False
+    return_status: str = ""
+    n_variables: int | None = None
+    n_constraints: int | None = None
+
+
+class Solution(_Arrays):
+    """The answer to a problem.
+
+    Attributes:
+        problem: the problem's name.
+        method: ``collocation``, ``toppra``, ``ruckig`` or ``collocation+toppra``.
+        model: model name.
+        status: see :class:`Status`.
+        message: readable explanation of the status.
+        objective: the optimal cost, or ``None`` when none was computed.
+        final_time: trajectory duration, s.
+        trajectory: sampled at ``output.dt`` (always ends at ``final_time``).
+        knots: raw decision values.
+        verification: independent checks.
+        stats: timings and solver statistics.
+        extra: method-specific details (e.g. toppra's and collocation's durations in a cross-check).
+    """
+
+    schema_version: int = 1
+    problem: str = ""
+    method: str = "collocation"
+    model: str = ""
+    status: Status
+    message: str = ""
+    objective: float | None = None
+    final_time: float | None = None
+    trajectory: Trajectory | None = None
+    knots: Knots | None = None
+    verification: Verification = Field(default_factory=Verification)
+    stats: Stats = Field(default_factory=Stats)
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True when the solve converged."""
+        return self.status.ok
+
+    def to_json(self, **kwargs) -> str:
+        """The JSON text of this solution."""
+        return self.model_dump_json(**kwargs)
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> "Solution":
+        """Parse a solution written by :meth:`to_json`."""
+        return cls.model_validate_json(text)
+
+    @classmethod
+    def failure(cls, status: Status, message: str, **kwargs) -> "Solution":
+        """A solution that carries only a failed status and its diagnostics."""
+        return cls(status=status, message=message, **kwargs)
