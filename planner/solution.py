@@ -143,6 +143,7 @@ class Solution(_Arrays):
         verification: independent checks.
         stats: timings and solver statistics.
         extra: method-specific details (e.g. toppra's and collocation's durations in a cross-check).
+        spec: the problem as JSON data, so a saved solution can be re-checked and plotted alone.
     """
 
     schema_version: int = 1
@@ -158,6 +159,7 @@ class Solution(_Arrays):
     verification: Verification = Field(default_factory=Verification)
     stats: Stats = Field(default_factory=Stats)
     extra: dict[str, Any] = Field(default_factory=dict)
+    spec: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
