@@ -1,0 +1,307 @@
+"""Plots and animations of a :class:`~planner.solution.Solution` (matplotlib, Agg, imported lazily).
+
+* :func:`plot_solution`: joint positions, velocities and actuator efforts against time, the
+  limits of the problem (``solution.spec["limits"]``) as dashed lines, the knots as dots.
+* :func:`animate_solution`: the mechanism moving (a GIF through matplotlib's ``PillowWriter``),
+  from the model's forward kinematics.
+
+Neither touches pyplot or the global backend: figures are built on an Agg canvas directly, so
+calling them from a notebook or a GUI program changes nothing there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from planner.errors import CollocateError
+from planner.solution import Solution
+
+DEFAULT_PLOT_SIZE = (1200, 900)     # pixels
+DEFAULT_ANIMATION_SIZE = (640, 480)  # pixels
+_DPI = 100
+
+
+class PlotError(CollocateError):
+    """A solution cannot be drawn (no trajectory, a model without kinematics, ...)."""
+
+
+# --- limits -----------------------------------------------------------------------------------
+
+def _entries(values: Any, n: int) -> list[float | None]:
+    """Per-joint bounds from a spec list; ``None``/"free"/missing/infinite become ``None``."""
+    out: list[float | None] = [None] * n
+    if not isinstance(values, (list, tuple)):
+        return out
+    for k, v in enumerate(values[:n]):
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[k] = float(v)
+    return out
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Bounds to draw, one entry per joint / actuator (``None``: unbounded on that side)."""
+
+    q: list[tuple[float | None, float | None]]
+    qd: list[tuple[float | None, float | None]]
+    tau: list[tuple[float | None, float | None]]
+
+
+def limits_from_spec(spec: dict | None, nq: int, nu: int) -> Limits:
+    """The limits of the problem embedded in a solution, as (lower, upper) per column.
+
+    ``tau_min`` defaults to ``-tau_max`` and ``qd_max`` bounds ``|qd|``, as in the problem schema.
+    """
+    lim = (spec or {}).get("limits") or {}
+    q_lo, q_hi = _entries(lim.get("q_min"), nq), _entries(lim.get("q_max"), nq)
+    qd_hi = _entries(lim.get("qd_max"), nq)
+    tau_hi = _entries(lim.get("tau_max"), nu)
+    tau_lo = _entries(lim.get("tau_min"), nu) if lim.get("tau_min") is not None else [
+        None if v is None else -v for v in tau_hi]
+    return Limits(q=list(zip(q_lo, q_hi)),
+                  qd=[(None if v is None else -v, v) for v in qd_hi],
+                  tau=list(zip(tau_lo, tau_hi)))
+
+
+# --- static plot ------------------------------------------------------------------------------
+
+def _as_matrix(a, m: int) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    return a.reshape(m, -1) if a.ndim == 1 else a
+
+
+def _new_figure(size: Sequence[int]):
+    """A figure of exactly ``size`` pixels on its own Agg canvas (no pyplot, no global state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    width, height = int(size[0]), int(size[1])
+    if width < 50 or height < 50:
+        raise PlotError("size", f"expected at least 50x50 pixels, got {width}x{height}")
+    fig = Figure(figsize=(width / _DPI, height / _DPI), dpi=_DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _joint_names(solution: Solution, nq: int, nu: int) -> tuple[list[str], list[str]]:
+    return [f"q{k + 1}" for k in range(nq)], [f"u{k + 1}" for k in range(nu)]
+
+
+def plot_solution(solution: Solution, out: str | Path, *, size: Sequence[int] = DEFAULT_PLOT_SIZE,
+                  title: str | None = None) -> Path:
+    """Draw q, qd and tau against time, with the limits and the knots, to a PNG file.
+
+    Args:
+        solution: a solution with a trajectory.
+        out: the image file (PNG; another suffix matplotlib knows selects that format).
+        size: (width, height) in pixels; the image has exactly this size.
+        title: figure title (default: problem name, status, objective and T).
+
+    Returns:
+        The path written.
+
+    Raises:
+        PlotError: the solution has no trajectory, or the file cannot be written.
+    """
+    traj = solution.trajectory
+    if traj is None or len(traj) == 0:
+        raise PlotError("trajectory", f"the solution has no trajectory to plot (status {solution.status.value}: "
+                                      f"{solution.message or 'no message'})")
+    t = np.asarray(traj.t, dtype=float).reshape(-1)
+    m = t.shape[0]
+    q, qd, tau = (_as_matrix(getattr(traj, k), m) for k in ("q", "qd", "tau"))
+    nq, nu = q.shape[1], tau.shape[1]
+    limits = limits_from_spec(solution.spec, nq, nu)
+    qnames, unames = _joint_names(solution, nq, nu)
+    knots = solution.knots
+    kt = np.asarray(knots.t, dtype=float).reshape(-1) if knots is not None else np.zeros(0)
+
+    fig = _new_figure(size)
+    axes = fig.subplots(3, 1, sharex=True)
+    rows = (
+        ("position  [rad | m]", q, "q", limits.q, qnames),
+        ("velocity  [rad/s | m/s]", qd, "qd", limits.qd, [f"qd{k + 1}" for k in range(nq)]),
+        ("effort  [N m | N]", tau, "tau", limits.tau, unames),
+    )
+    colours = [f"C{k % 10}" for k in range(max(nq, nu, 1))]
+    for ax, (label, data, key, bounds, names) in zip(axes, rows):
+        for k in range(data.shape[1]):
+            colour = colours[k % len(colours)]
+            ax.plot(t, data[:, k], color=colour, lw=1.6, label=names[k])
+            if knots is not None and kt.size:
+                kv = _as_matrix(getattr(knots, key), kt.shape[0])
+                if kv.shape[0] == kt.shape[0] and kv.shape[1] > k:
+                    ax.plot(kt, kv[:, k], "o", color=colour, ms=2.5, alpha=0.8)
+            lo, hi = bounds[k] if k < len(bounds) else (None, None)
+            for bound in (lo, hi):
+                if bound is not None:
+                    ax.axhline(bound, color=colour, ls="--", lw=1.0, alpha=0.7)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        if data.shape[1]:
+            ax.legend(loc="upper right", fontsize="small", ncol=min(data.shape[1], 6))
+    axes[-1].set_xlabel("time  [s]")
+    if knots is not None and kt.size:
+        axes[0].plot([], [], "o", color="0.4", ms=2.5, label="knots")
+        axes[0].plot([], [], "--", color="0.4", lw=1.0, label="limits")
+        axes[0].legend(loc="upper right", fontsize="small", ncol=min(nq + 2, 6))
+    fig.suptitle(title if title is not None else _title(solution))
+    fig.tight_layout()
+    return _save(fig, out)
+
+
+def _title(solution: Solution) -> str:
+    parts = [solution.problem or "solution", solution.status.value]
+    if solution.objective is not None:
+        parts.append(f"J = {solution.objective:.6g}")
+    if solution.final_time is not None:
+        parts.append(f"T = {solution.final_time:.4g} s")
+    return "   ".join(parts)
+
+
+def _save(fig, out: str | Path) -> Path:
+    out = Path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, dpi=_DPI)
+    except OSError as exc:
+        raise PlotError(str(out), f"cannot write: {exc.strerror or exc}") from None
+    return out
+
+
+# --- animation --------------------------------------------------------------------------------
+
+def _last_link_length(name: str, params: dict[str, float]) -> float:
+    """Length of the last link beyond its joint, for drawing the tip (0: no link to draw)."""
+    if name in ("arm2", "acrobot", "pendubot"):
+        return params.get("a2", 1.0)
+    if name in ("pendulum", "cartpole"):
+        return params.get("l", 1.0)
+    if name == "planar_chain":
+        lengths = [v for k, v in params.items() if k.startswith("lengths[")]
+        return lengths[-1] if lengths else 1.0
+    return 0.0
+
+
+def _model_of(solution: Solution):
+    from planner.dynamics import build_model
+
+    spec_model = (solution.spec or {}).get("model") or {}
+    name = spec_model.get("name") or solution.model
+    if not name:
+        raise PlotError("spec.model", "the solution names no model, so it cannot be animated")
+    model = build_model(name, spec_model.get("params") or {})
+    if model.kind != "mechanical":
+        raise PlotError("model.name", f"model {name!r} is an explicit ODE without kinematics; it cannot be animated")
+    return model
+
+
+def mechanism_points(model, q: np.ndarray) -> np.ndarray:
+    """Points to draw for one configuration: each joint origin, then the tip, shape (nq + 1, 2).
+
+    The tip is the end of the last link: its joint origin plus the last link length along the
+    link's X axis, whose base-frame angle is the sum of the revolute coordinates (every
+    registered mechanism is planar about Z).  Prismatic joints add no rotation.
+    """
+    origins, _ = model.kinematics(np.asarray(q, dtype=float))
+    pts = origins[:2, :].T
+    angle = sum(float(q[k]) for k, jt in enumerate(model.joint_types) if jt == "revolute")
+    length = _last_link_length(model.name, model.params) if model.joint_types[-1] == "revolute" else 0.0
+    tip = pts[-1] + length * np.array([math.cos(angle), math.sin(angle)])
+    return np.vstack([pts, tip])
+
+
+def _frame_times(t: np.ndarray, fps: float, max_frames: int) -> np.ndarray:
+    duration = float(t[-1] - t[0])
+    n = int(math.floor(duration * fps)) + 1
+    n = max(2, min(n, max_frames))
+    return np.linspace(t[0], t[-1], n)
+
+
+def animate_solution(solution: Solution, out: str | Path, *, fps: float = 20.0, max_frames: int = 200,
+                     size: Sequence[int] = DEFAULT_ANIMATION_SIZE) -> Path:
+    """Draw the mechanism moving along the trajectory into an animated GIF.
+
+    Args:
+        solution: a solution with a trajectory and its problem ``spec`` (for the model).
+        out: the GIF file.
+        fps: frames per second of trajectory time (the GIF plays in real time).
+        max_frames: at most this many frames (long trajectories play faster than real time).
+        size: (width, height) in pixels.
+
+    Returns:
+        The path written.
+
+    Raises:
+        PlotError: no trajectory, no model, a model without kinematics, or an unwritable file.
+    """
+    from matplotlib.animation import PillowWriter
+    from matplotlib.patches import Rectangle
+
+    traj = solution.trajectory
+    if traj is None or len(traj) < 2:
+        raise PlotError("trajectory", f"the solution has no trajectory to animate (status {solution.status.value})")
+    if not fps > 0 or max_frames < 2:
+        raise PlotError("fps", "expected fps > 0 and at least 2 frames")
+    model = _model_of(solution)
+    t = np.asarray(traj.t, dtype=float).reshape(-1)
+    q = _as_matrix(traj.q, t.shape[0])
+    if q.shape[1] != model.nq:
+        raise PlotError("trajectory.q", f"has {q.shape[1]} columns but model {model.name} has {model.nq} joints")
+    times = _frame_times(t, fps, max_frames)
+    q_frames = np.column_stack([np.interp(times, t, q[:, k]) for k in range(model.nq)])
+    frames = np.array([mechanism_points(model, qk) for qk in q_frames])  # (F, nq + 1, 2)
+
+    prismatic = [k for k, jt in enumerate(model.joint_types) if jt == "prismatic"]
+    span = float(np.ptp(frames[:, :, 0]) + np.ptp(frames[:, :, 1]))
+    cart_w = max(0.1, 0.08 * max(span, 1.0))
+    cart_h = 0.5 * cart_w
+    lo, hi = frames.reshape(-1, 2).min(axis=0), frames.reshape(-1, 2).max(axis=0)
+    if prismatic:
+        lo, hi = lo - [cart_w, cart_h], hi + [cart_w, cart_h]
+    pad = 0.1 * max(float(np.max(hi - lo)), 0.5)
+    lo, hi = lo - pad, hi + pad
+
+    fig = _new_figure(size)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_aspect("equal")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("x  [m]")
+    ax.set_ylabel("y  [m]")
+    ax.plot([0.0], [0.0], "s", color="0.3", ms=6)  # the base
+    for k in prismatic:
+        ax.axhline(frames[0, k, 1], color="0.5", lw=1.0)  # the rail
+    tip_path, = ax.plot([], [], "-", color="C1", lw=0.8, alpha=0.5)
+    links, = ax.plot([], [], "-o", color="C0", lw=3.0, ms=6, mfc="white", mec="C0")
+    carts = [Rectangle((0.0, 0.0), cart_w, cart_h, fc="C2", ec="k", alpha=0.8) for _ in prismatic]
+    for patch in carts:
+        ax.add_patch(patch)
+    label = ax.set_title("")
+    name = solution.problem or model.name
+
+    out = Path(out)
+    writer = PillowWriter(fps=max(1.0, min(fps, (len(times) - 1) / max(float(t[-1] - t[0]), 1e-9))))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with writer.saving(fig, str(out), dpi=_DPI):
+            for f, pts in enumerate(frames):
+                links.set_data(pts[:, 0], pts[:, 1])
+                tip_path.set_data(frames[: f + 1, -1, 0], frames[: f + 1, -1, 1])
+                for patch, k in zip(carts, prismatic):
+                    patch.set_xy((pts[k, 0] - cart_w / 2, pts[k, 1] - cart_h / 2))
+                label.set_text(f"{name}   t = {times[f]:.2f} s")
+                writer.grab_frame()
+    except OSError as exc:
+        raise PlotError(str(out), f"cannot write: {exc.strerror or exc}") from None
+    return out
+
+
+__all__ = ["PlotError", "Limits", "limits_from_spec", "plot_solution", "animate_solution", "mechanism_points",
+           "DEFAULT_PLOT_SIZE", "DEFAULT_ANIMATION_SIZE"]

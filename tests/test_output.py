@@ -1,0 +1,97 @@
+"""Solution writers: JSON round trip, CSV layout and precision, NPZ arrays and metadata."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from planner.output import (OutputError, csv_header, format_of, parse_formats, read_solution, with_format,
+                            write_formats, write_solution)
+from planner.solution import Status
+from tests.cli_support import make_solution
+
+
+def test_json_round_trip_keeps_every_array_and_the_spec(tmp_path):
+    sol = make_solution("acrobot")
+    path = write_solution(sol, tmp_path / "a.json")
+    back = read_solution(path)
+    assert back.status is Status.OPTIMAL
+    assert back.spec == sol.spec
+    for key in ("t", "q", "qd", "qdd", "tau"):
+        np.testing.assert_array_equal(getattr(back.trajectory, key), getattr(sol.trajectory, key))
+    np.testing.assert_array_equal(back.knots.q, sol.knots.q)
+    assert back.stats.iterations == 17 and back.verification.dense_points == 400
+
+
+def test_csv_has_one_row_per_sample_and_reads_back_exactly(tmp_path):
+    sol = make_solution("arm2")  # nq = 2, nu = 2
+    path = write_solution(sol, tmp_path / "a.csv")
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "q1", "q2", "qd1", "qd2", "qdd1", "qdd2", "tau1", "tau2"]
+    assert rows[0] == csv_header(sol)
+    data = np.array(rows[1:], dtype=float)
+    assert data.shape == (len(sol.trajectory), 9)
+    np.testing.assert_array_equal(data[:, 0], sol.trajectory.t)          # full float64 precision
+    np.testing.assert_array_equal(data[:, 1:3], sol.trajectory.q)
+    np.testing.assert_array_equal(data[:, 3:5], sol.trajectory.qd)
+    np.testing.assert_array_equal(data[:, 5:7], sol.trajectory.qdd)
+    np.testing.assert_array_equal(data[:, 7:9], sol.trajectory.tau)
+
+
+def test_csv_header_of_an_underactuated_model_has_fewer_effort_columns():
+    assert csv_header(make_solution("acrobot")) == ["t", "q1", "q2", "qd1", "qd2", "qdd1", "qdd2", "tau1"]
+
+
+def test_npz_holds_arrays_knots_and_metadata_without_pickle(tmp_path):
+    sol = make_solution("cartpole")
+    path = write_solution(sol, tmp_path / "c.npz")
+    assert path == tmp_path / "c.npz"  # numpy must not add its own suffix
+    with np.load(path, allow_pickle=False) as d:
+        np.testing.assert_array_equal(d["t"], sol.trajectory.t)
+        np.testing.assert_array_equal(d["q"], sol.trajectory.q)
+        np.testing.assert_array_equal(d["tau"], sol.trajectory.tau)
+        np.testing.assert_array_equal(d["knots_t"], sol.knots.t)
+        np.testing.assert_array_equal(d["knots_interval_starts"], sol.knots.interval_starts)
+        assert d["q"].shape == (len(sol.trajectory), 2) and d["tau"].shape == (len(sol.trajectory), 1)
+        assert str(d["status"]) == "optimal" and str(d["model"]) == "cartpole"
+        assert float(d["objective"]) == 12.5 and float(d["final_time"]) == 2.0
+        assert int(d["iterations"]) == 17 and bool(d["verification_passed"])
+        assert json.loads(str(d["spec"])) == sol.spec
+
+
+def test_a_failed_solution_still_writes_all_formats(tmp_path):
+    sol = make_solution("pendulum", status=Status.INFEASIBLE)
+    paths = write_formats(sol, tmp_path / "f", ["json", "csv", "npz"])
+    assert [p.name for p in paths] == ["f.json", "f.csv", "f.npz"]
+    assert read_solution(paths[0]).status is Status.INFEASIBLE
+    assert paths[1].read_text() == "t\n"
+    with np.load(paths[2]) as d:
+        assert d["t"].shape == (0,) and str(d["status"]) == "infeasible" and np.isnan(d["objective"])
+
+
+def test_read_solution_names_the_file_and_the_problem(tmp_path):
+    with pytest.raises(OutputError, match="cannot read"):
+        read_solution(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(OutputError, match="not valid JSON") as err:
+        read_solution(bad)
+    assert err.value.field == str(bad)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"status": "wonderful"}))
+    with pytest.raises(OutputError, match="status"):
+        read_solution(other)
+    with pytest.raises(OutputError, match="Solution JSON"):
+        read_solution(write_solution(make_solution(), tmp_path / "x.csv"))
+
+
+def test_format_choices():
+    assert parse_formats(None) == ["json"]
+    assert parse_formats(["json,csv", "npz", "csv"]) == ["json", "csv", "npz"]
+    assert parse_formats("NPZ") == ["npz"]
+    with pytest.raises(ValueError, match="unknown format 'xml'"):
+        parse_formats("json,xml")
+    assert format_of("a/b.npz") == "npz" and format_of("a/b.txt") == "json"
+    assert with_format("s.json", "csv").name == "s.csv" and with_format("s", "npz").name == "s.npz"

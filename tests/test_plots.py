@@ -1,0 +1,101 @@
+"""Plots and animations: exact pixel size, not blank, several frames, and the drawn geometry."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image, ImageChops
+
+from planner.dynamics import build_model, register_ode_model
+from planner.plots import PlotError, animate_solution, limits_from_spec, mechanism_points, plot_solution
+from planner.solution import Status
+from tests.cli_support import REPO, make_solution
+
+
+def _not_blank(img: Image.Image) -> None:
+    rgb = np.asarray(img.convert("RGB"), dtype=float)
+    assert rgb.std() > 10, "the image is (almost) one colour"
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 20, "too few colours for lines, text and limits"
+
+
+@pytest.mark.parametrize("model", ["acrobot", "cartpole", "planar_chain"])
+def test_plot_has_the_requested_size_and_is_not_blank(tmp_path, model):
+    path = plot_solution(make_solution(model), tmp_path / "p.png", size=(800, 600))
+    with Image.open(path) as img:
+        assert img.format == "PNG" and img.size == (800, 600)
+        _not_blank(img)
+
+
+def test_plot_draws_the_limits_from_the_spec(tmp_path):
+    sol = make_solution("pendulum", tau_max=5.0)
+    with_limits = plot_solution(sol, tmp_path / "a.png")
+    sol.spec["limits"] = {}
+    without = plot_solution(sol, tmp_path / "b.png")
+    with Image.open(with_limits) as a, Image.open(without) as b:
+        assert a.size == b.size == (1200, 900)
+        assert ImageChops.difference(a.convert("RGB"), b.convert("RGB")).getbbox() is not None
+
+
+def test_limits_from_spec_reads_free_entries_and_defaults():
+    lim = limits_from_spec({"limits": {"tau_max": [4.0, 6.0], "q_min": [None, -1.0], "q_max": ["free", 1.0],
+                                       "qd_max": [3.0, None]}}, nq=2, nu=2)
+    assert lim.tau == [(-4.0, 4.0), (-6.0, 6.0)]
+    assert lim.q == [(None, None), (-1.0, 1.0)]
+    assert lim.qd == [(-3.0, 3.0), (None, None)]
+    assert limits_from_spec(None, 1, 1).tau == [(None, None)]
+    assert limits_from_spec({"limits": {"tau_max": [2.0], "tau_min": [-1.0]}}, 1, 1).tau == [(-1.0, 2.0)]
+
+
+def test_plot_of_a_failed_solution_says_why(tmp_path):
+    with pytest.raises(PlotError, match="no trajectory.*infeasible"):
+        plot_solution(make_solution("pendulum", status=Status.INFEASIBLE), tmp_path / "x.png")
+
+
+@pytest.mark.parametrize("model", ["cartpole", "acrobot"])
+def test_animation_is_a_gif_of_several_distinct_frames(tmp_path, model):
+    path = animate_solution(make_solution(model), tmp_path / "m.gif", fps=10, max_frames=12, size=(320, 240))
+    with Image.open(path) as gif:
+        assert gif.format == "GIF" and gif.size == (320, 240)
+        assert gif.n_frames > 1
+        gif.seek(0)
+        first = gif.convert("RGB")
+        _not_blank(first)
+        gif.seek(gif.n_frames - 1)
+        last = gif.convert("RGB")
+        assert ImageChops.difference(first, last).getbbox() is not None, "the mechanism does not move"
+
+
+def test_mechanism_points_of_the_arm_end_at_the_tip():
+    model = build_model("arm2", {"a1": 1.0, "a2": 0.7})
+    q = np.array([0.3, -1.1])
+    pts = mechanism_points(model, q)
+    elbow = np.array([math.cos(0.3), math.sin(0.3)])
+    tip = elbow + 0.7 * np.array([math.cos(0.3 - 1.1), math.sin(0.3 - 1.1)])
+    np.testing.assert_allclose(pts, [[0.0, 0.0], elbow, tip], atol=1e-12)
+
+
+def test_mechanism_points_of_the_cartpole_put_the_cart_on_the_rail():
+    model = build_model("cartpole", {"l": 0.5})
+    pts = mechanism_points(model, np.array([0.8, math.pi / 2]))  # pole upright
+    np.testing.assert_allclose(pts, [[0.8, 0.0], [0.8, 0.0], [0.8, 0.5]], atol=1e-12)
+
+
+def test_mechanism_points_of_a_pendulum_hanging_down():
+    pts = mechanism_points(build_model("pendulum", {"l": 2.0}), np.array([-math.pi / 2]))
+    np.testing.assert_allclose(pts, [[0.0, 0.0], [0.0, -2.0]], atol=1e-12)
+
+
+def test_an_ode_model_cannot_be_animated(tmp_path):
+    register_ode_model("plots_test_integrator", lambda x, u, p: u, nx=1, nu=1)
+    sol = make_solution("point_mass")
+    sol.spec["model"] = {"name": "plots_test_integrator", "params": {}}
+    with pytest.raises(PlotError, match="explicit ODE"):
+        animate_solution(sol, tmp_path / "x.gif")
+
+
+def test_importing_plots_does_not_import_matplotlib():
+    code = "import sys, planner.plots, planner.cli, planner.output, planner.batch; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert out.stdout.strip() == "False"
