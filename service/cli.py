@@ -1,0 +1,234 @@
+"""The ``serve`` and ``query`` subcommands (hooked into ``collocate`` by :func:`register`).
+
+Exit codes of ``query``: 0 an answer with a converged status, 1 an answer with a failed status
+(infeasible, max_iterations, timeout, error), 2 an invalid request or problem file, 3 no
+instance answered (unavailable, timeout) or the service failed.  ``serve`` returns 0 after a
+clean shutdown and 2 when it cannot start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Sequence
+
+from service.config import DEFAULT_ENDPOINT, MODES, ConfigError, ServiceConfig, default_workers
+from service.protocol import DEFAULT_PREFIX, ENCODINGS, RequestLimits
+
+_LIMIT_DEFAULTS = RequestLimits()
+
+
+def _add_zenoh_args(p: argparse.ArgumentParser, role: str) -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--mode", choices=MODES, default=None,
+                   help="Zenoh mode (default: peer)")
+    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to listen on, repeatable (default: {DEFAULT_ENDPOINT})" if role == "server"
+                   else "endpoint to listen on, repeatable (default: none)")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                   help="endpoint to connect to, repeatable" + (f" (default: {DEFAULT_ENDPOINT})" if role == "client"
+                                                                else " (default: none)"))
+    g.add_argument("--config", dest="zenoh_config", metavar="FILE.json5", default=None,
+                   help="Zenoh configuration file (routers, TLS, access control); it replaces the embedded "
+                        "defaults, and --mode/--listen/--connect given explicitly override it")
+    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default: {DEFAULT_PREFIX})")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``serve`` and ``query`` subcommands to a ``collocate`` argument parser."""
+    serve = subparsers.add_parser("serve", help="run the planning service over Zenoh",
+                                  description="Serve planning requests over Zenoh (see docs/service.md).")
+    _add_zenoh_args(serve, "server")
+    s = serve.add_argument_group("service")
+    s.add_argument("--instance", default=None, help="instance id (default: <host>-<pid>)")
+    s.add_argument("--workers", type=int, default=None, help=f"solver processes (default: one per core, "
+                                                                f"{default_workers()} here)")
+    s.add_argument("--max-queue", type=int, default=16, help="requests that may wait for a worker (default: 16)")
+    s.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="module imported at start-up (server and workers) to register custom models; repeatable")
+    s.add_argument("--problems", type=Path, default=None, metavar="DIR",
+                   help="problem files served as templates (default: the repository's problems/)")
+    s.add_argument("--drain-timeout", type=float, default=10.0,
+                   help="seconds running solves may finish on shutdown (default: 10)")
+    s.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    lim = serve.add_argument_group("limits")
+    lim.add_argument("--max-payload", type=int, default=_LIMIT_DEFAULTS.max_payload_bytes, metavar="BYTES")
+    lim.add_argument("--max-N", dest="max_N", type=int, default=_LIMIT_DEFAULTS.max_N)
+    lim.add_argument("--max-knots", type=int, default=_LIMIT_DEFAULTS.max_knots)
+    lim.add_argument("--max-horizon", type=float, default=_LIMIT_DEFAULTS.max_horizon, metavar="SECONDS")
+    lim.add_argument("--max-samples", type=int, default=_LIMIT_DEFAULTS.max_samples)
+    lim.add_argument("--max-solve-time", type=float, default=_LIMIT_DEFAULTS.max_solve_time, metavar="SECONDS")
+    serve.set_defaults(func=run_serve)
+
+    query = subparsers.add_parser("query", help="send a problem (or an information query) to the service",
+                                  description="Solve a problem file on a running `collocate serve`.")
+    query.add_argument("problem", nargs="?", type=Path, help="problem file (.toml or .json)")
+    query.add_argument("--out", type=Path, default=None, help="write the solution (JSON) or the information here")
+    query.add_argument("--timeout", type=float, default=120.0, help="seconds, retries included (default: 120)")
+    query.add_argument("--encoding", choices=ENCODINGS, default="json", help="reply encoding (default: json)")
+    query.add_argument("--instance", default=None, help="send to this instance only")
+    query.add_argument("--info", choices=("models", "problems", "schema", "health"), default=None,
+                       help="print an information key instead of solving")
+    _add_zenoh_args(query, "client")
+    query.set_defaults(func=run_query)
+
+
+# --- serve ---------------------------------------------------------------------------------------
+
+def _setup_logging(level: str) -> None:
+    root = logging.getLogger()
+    if not root.handlers:
+        logging.basicConfig(level=level, stream=sys.stderr,
+                            format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    else:
+        root.setLevel(level)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    """``collocate serve``: start, print a ``ready`` line, serve until SIGINT/SIGTERM, shut down."""
+    import zenoh  # noqa: PLC0415
+
+    from service.config import default_instance_id, zenoh_config  # noqa: PLC0415
+    from service.server import PlannerServer  # noqa: PLC0415
+
+    _setup_logging(args.log_level)
+    zenoh.try_init_log_from_env()
+    try:
+        limits = RequestLimits(max_payload_bytes=args.max_payload, max_N=args.max_N, max_knots=args.max_knots,
+                               max_horizon=args.max_horizon, max_samples=args.max_samples,
+                               max_solve_time=args.max_solve_time)
+        config = ServiceConfig(prefix=args.prefix, instance=args.instance or default_instance_id(),
+                               workers=args.workers if args.workers is not None else default_workers(),
+                               max_queue=args.max_queue, limits=limits, drain_timeout=args.drain_timeout,
+                               problems_dir=args.problems, plugins=tuple(args.plugin))
+        zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
+                             config_file=args.zenoh_config)
+        server = PlannerServer(config, zconf)
+    except ConfigError as exc:
+        print(f"collocate serve: error: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame) -> None:
+        if stop.is_set():
+            server.hurry()  # a second signal: stop waiting for running solves
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            server.start()
+        except RuntimeError as exc:
+            print(f"collocate serve: error: {exc}", file=sys.stderr)
+            server.close(drain=False)
+            return 2
+        print(f"collocate serve: ready instance={config.instance} prefix={config.prefix} "
+              f"listen={','.join(server.listen) or '-'} workers={config.workers}", flush=True)
+        server.serve_forever(stop)
+        server.close()
+        print(f"collocate serve: stopped instance={config.instance}", flush=True)
+        return 0
+    finally:
+        server.close(drain=False)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+# --- query ---------------------------------------------------------------------------------------
+
+def summarize(result) -> str:
+    """A few readable lines about a :class:`~service.client.PlanResult`."""
+    sol = result.solution
+    lines = [f"{sol.problem or '(problem)'}: {sol.status.value} on instance {result.instance} "
+             f"({result.attempts} attempt{'s' if result.attempts != 1 else ''}, "
+             f"round trip {result.round_trip_s:.3f} s, solve {result.meta.solve_s:.3f} s)"]
+    if sol.message:
+        lines.append(f"  {sol.message}")
+    facts = []
+    if sol.objective is not None:
+        facts.append(f"objective {sol.objective:.6g}")
+    if sol.final_time is not None:
+        facts.append(f"final time {sol.final_time:.4g} s")
+    if sol.stats.iterations is not None:
+        facts.append(f"{sol.stats.iterations} iterations")
+    if sol.trajectory is not None:
+        facts.append(f"{len(sol.trajectory)} samples")
+    if facts:
+        lines.append("  " + ", ".join(facts))
+    v = sol.verification
+    checks = [f"{name} {value:.2e}" for name, value in (("final-state error", v.final_state_error),
+                                                        ("max defect", v.max_defect),
+                                                        ("max limit violation", v.max_limit_violation))
+              if value is not None]
+    lines.append(f"  verification {'passed' if v.passed else 'FAILED'}" + (": " + ", ".join(checks) if checks else ""))
+    return "\n".join(lines)
+
+
+def run_query(args: argparse.Namespace) -> int:
+    """``collocate query``: solve a problem file remotely (or print an information key)."""
+    from planner.errors import CollocateError  # noqa: PLC0415
+    from planner.problem import load_problem  # noqa: PLC0415
+    from service.client import PlannerClient  # noqa: PLC0415
+    from service.protocol import ErrorCode, ServiceError  # noqa: PLC0415
+
+    if (args.problem is None) == (args.info is None):
+        print("collocate query: error: give a problem file or --info (not both)", file=sys.stderr)
+        return 2
+    problem = None
+    if args.problem is not None:
+        try:
+            problem = load_problem(args.problem)
+        except CollocateError as exc:
+            print(f"collocate query: error: {args.problem}: {exc}", file=sys.stderr)
+            return 2
+    try:
+        client = PlannerClient(args.connect, mode=args.mode, listen=args.listen, config_file=args.zenoh_config,
+                               prefix=args.prefix)
+    except ConfigError as exc:
+        print(f"collocate query: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - zenoh cannot open (bad endpoint...)
+        print(f"collocate query: error: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        return 3
+    try:
+        if args.info is not None:
+            data = getattr(client, args.info)(timeout=min(args.timeout, 10.0))
+            text = json.dumps(data, indent=2)
+            if args.out is not None:
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(text + "\n")
+                print(f"wrote {args.out}")
+            else:
+                print(text)
+            return 0
+        result = client.plan_detailed(problem, args.timeout, encoding=args.encoding, instance=args.instance)
+    except ServiceError as exc:
+        print(f"collocate query: error: {exc.code}: {exc}", file=sys.stderr)
+        transient = exc.code in (ErrorCode.UNAVAILABLE.value, ErrorCode.TIMEOUT.value, ErrorCode.BUSY.value,
+                                 ErrorCode.INTERNAL.value)
+        return 3 if transient else 2
+    finally:
+        client.close()
+    print(summarize(result))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(result.solution.to_json())
+        print(f"wrote {args.out}")
+    return 0 if result.solution.ok else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m service serve|query ...`` (the same subcommands as ``collocate``)."""
+    parser = argparse.ArgumentParser(prog="python -m service", description="collocate planning service")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+__all__ = ["register", "run_serve", "run_query", "summarize", "main"]

@@ -1,0 +1,392 @@
+"""Client of the planning service: discovery through liveliness, load spreading, retries.
+
+Usage::
+
+    from service.client import PlannerClient
+
+    with PlannerClient("tcp/127.0.0.1:7447") as client:
+        solution = client.plan(problem, timeout=60)      # a planner.solution.Solution
+        print(solution.status, solution.final_time)
+
+The client watches the instances' liveliness tokens (``<prefix>/alive/<instance>``) and sends
+each request to one named instance (``<prefix>/<instance>/plan``), the one with the fewest of
+this client's requests outstanding, round-robin among equals.  It retries elsewhere when an
+instance answers ``BUSY`` (with a short randomized back-off once every instance is busy), when
+it answers a retryable error (a worker died, a deadline passed in its queue), and when it
+answers nothing at all (it was killed: the reply set is empty).  Errors that retrying cannot
+fix (``BAD_REQUEST``, ``UNKNOWN_MODEL``, ``TOO_LARGE``...) are raised at once as
+:class:`~service.protocol.ServiceError`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import random
+import threading
+import time
+import uuid
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import zenoh
+
+from planner.problem import Problem
+from planner.solution import Solution, Status
+from service.config import zenoh_config, validate_prefix
+from service.protocol import (DEFAULT_PREFIX, ErrorCode, Keys, ReplyMeta, ServiceError, decode_solution,
+                              make_request)
+
+log = logging.getLogger(__name__)
+log.addHandler(logging.NullHandler())
+
+SUSPECT_SECONDS = 5.0  # an instance that answered nothing is avoided this long (or until it reappears)
+
+
+@dataclass
+class PlanResult:
+    """A solution with the facts of its delivery.
+
+    Attributes:
+        solution: the answer.
+        instance: the instance that solved it.
+        request_id: the request's id.
+        attempts: queries sent (1 when the first instance answered).
+        round_trip_s: wall seconds from the call to the decoded answer.
+        meta: the reply attachment (queue and solve times, worker pid).
+    """
+
+    solution: Solution
+    instance: str
+    request_id: str
+    attempts: int
+    round_trip_s: float
+    meta: ReplyMeta
+
+
+class PlannerClient:
+    """A connection to one or more planning-service instances.
+
+    Thread-safe: several threads may call :meth:`plan` at once (see :meth:`plan_many`).
+
+    Args:
+        connect: endpoint(s) of the instance(s) or router(s), default ``tcp/127.0.0.1:7447``.
+        mode: Zenoh mode (``peer`` by default, ``client`` to go through a router).
+        listen: endpoints this client listens on (default: none).
+        config_file: a Zenoh JSON5 configuration (TLS, access control); see ``docs/service.md``.
+        prefix: the service's key prefix.
+        discovery_timeout: seconds to wait for a first instance to appear.
+        max_attempts: queries per request that may fail (no answer, retryable error) before the
+            request fails; ``BUSY`` answers do not count (they are retried until the timeout).
+    """
+
+    def __init__(self, connect: str | Sequence[str] | None = None, *, mode: str | None = None,
+                 listen: Sequence[str] | None = None, config_file: str | Path | None = None,
+                 prefix: str = DEFAULT_PREFIX, discovery_timeout: float = 3.0, max_attempts: int = 3) -> None:
+        self.keys = Keys(validate_prefix(prefix))
+        endpoints = [connect] if isinstance(connect, str) else (list(connect) if connect is not None else None)
+        conf = zenoh_config(role="client", mode=mode, listen=listen, connect=endpoints, config_file=config_file)
+        self.discovery_timeout = discovery_timeout
+        self.max_attempts = max(1, int(max_attempts))
+        self._cond = threading.Condition()
+        self._alive: set[str] = set()
+        self._suspect: dict[str, float] = {}
+        self._outstanding: Counter[str] = Counter()
+        self._turn = 0
+        self._session: zenoh.Session | None = zenoh.open(conf)
+        try:
+            self._watch = self._session.liveliness().declare_subscriber(self.keys.alive_glob, self._on_alive,
+                                                                        history=True)
+        except Exception:
+            self._session.close()
+            raise
+
+    # -- lifecycle
+    def close(self) -> None:
+        """Close the Zenoh session (idempotent)."""
+        session, self._session = self._session, None
+        if session is None:
+            return
+        try:
+            self._watch.undeclare()
+        except Exception:  # noqa: BLE001
+            pass
+        session.close()
+
+    def __enter__(self) -> "PlannerClient":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    def _require_session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("the client is closed")
+        return self._session
+
+    # -- discovery (the callback only updates a set)
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = self.keys.instance_of_alive(str(sample.key_expr))
+        if name is None:
+            return
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(name)
+                self._suspect.pop(name, None)
+            else:
+                self._alive.discard(name)
+            self._cond.notify_all()
+
+    def instances(self) -> list[str]:
+        """The instances currently alive, sorted."""
+        with self._cond:
+            return sorted(self._alive)
+
+    def wait_for_instances(self, count: int = 1, timeout: float | None = None) -> list[str]:
+        """Wait until at least ``count`` instances are alive (or the timeout passes).
+
+        Returns:
+            The instances alive at return, sorted (possibly fewer than ``count``).
+        """
+        timeout = self.discovery_timeout if timeout is None else timeout
+        with self._cond:
+            self._cond.wait_for(lambda: len(self._alive) >= count, timeout)
+            return sorted(self._alive)
+
+    def _choose(self, exclude: set[str]) -> str | None:
+        now = time.monotonic()
+        with self._cond:
+            candidates = [i for i in self._alive if i not in exclude]
+            if not candidates:
+                return None
+            fresh = [i for i in candidates if self._suspect.get(i, 0.0) <= now] or candidates
+            least = min(self._outstanding[i] for i in fresh)
+            best = sorted(i for i in fresh if self._outstanding[i] == least)
+            self._turn += 1
+            choice = best[self._turn % len(best)]
+            self._outstanding[choice] += 1
+            return choice
+
+    def _release(self, instance: str | None) -> None:
+        if instance is None:
+            return
+        with self._cond:
+            self._outstanding[instance] -= 1
+            if self._outstanding[instance] <= 0:
+                del self._outstanding[instance]
+
+    def _mark_suspect(self, instance: str) -> None:
+        with self._cond:
+            self._suspect[instance] = time.monotonic() + SUSPECT_SECONDS
+
+    # -- one query
+    def _query(self, key: str, payload: bytes | None, timeout: float):
+        """Send one query; return ``(kind, value, elapsed)`` with kind ``ok`` (payload bytes,
+        attachment bytes), ``err`` (a ServiceError) or ``empty``."""
+        session = self._require_session()
+        started = time.monotonic()
+        kwargs: dict[str, Any] = {"timeout": max(0.01, timeout)}
+        if payload is not None:
+            kwargs.update(payload=payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+        result = None
+        extra = 0
+        for reply in session.get(key, **kwargs):
+            if result is not None:
+                extra += 1
+                continue
+            if reply.ok is not None:
+                sample = reply.ok
+                attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
+                result = ("ok", (sample.payload.to_bytes(), attachment))
+            else:
+                result = ("err", ServiceError.from_bytes(reply.err.payload.to_bytes()))
+        if extra:
+            log.warning("%s: %d extra replies ignored", key, extra)
+        elapsed = time.monotonic() - started
+        if result is None:
+            return "empty", None, elapsed
+        return result[0], result[1], elapsed
+
+    # -- planning
+    def plan(self, problem: Problem | Mapping, timeout: float = 60.0, *, encoding: str = "json",
+             instance: str | None = None, request_id: str | None = None) -> Solution:
+        """Solve a problem on the service.
+
+        Args:
+            problem: a :class:`~planner.problem.Problem` or its JSON data (a dict as in a TOML file).
+            timeout: total seconds to wait, retries included; also sent as the request's deadline.
+            encoding: reply encoding, ``json`` or ``binary`` (faster for long trajectories).
+            instance: send only to this instance (no spreading, no failover).
+            request_id: id echoed in the reply (default: a random one).
+
+        Returns:
+            The :class:`~planner.solution.Solution`; an infeasible problem is a solution with
+            that status, not an error.
+
+        Raises:
+            ServiceError: the request is invalid (``BAD_REQUEST``, ``UNKNOWN_MODEL``,
+                ``TOO_LARGE``, naming the field), no instance answered in time (``TIMEOUT``,
+                ``UNAVAILABLE``), or the service failed (``INTERNAL``).
+        """
+        return self.plan_detailed(problem, timeout, encoding=encoding, instance=instance,
+                                  request_id=request_id).solution
+
+    def plan_detailed(self, problem: Problem | Mapping, timeout: float = 60.0, *, encoding: str = "json",
+                      instance: str | None = None, request_id: str | None = None) -> PlanResult:
+        """Like :meth:`plan`, also saying which instance answered, after how many attempts."""
+        if not timeout > 0:
+            raise ValueError(f"timeout must be > 0, got {timeout}")
+        started = time.monotonic()
+        deadline = started + timeout
+        rid = request_id or uuid.uuid4().hex[:16]
+        failed: set[str] = set()
+        busy: set[str] = set()
+        attempts = failures = busy_rounds = 0
+        last: ServiceError | None = None
+        tried_any_key = False
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise ServiceError(ErrorCode.TIMEOUT, None, f"no answer within {timeout:g} s after {attempts} "
+                                   f"attempt(s)" + (f"; last: {last}" if last else ""), request_id=rid)
+            if instance is not None:
+                target, key = instance, self.keys.plan_on(instance)
+                with self._cond:
+                    self._outstanding[instance] += 1
+                if instance in busy:
+                    busy.clear()
+            else:
+                target = self._choose(failed | busy)
+                key = self.keys.plan_on(target) if target is not None else None
+            if target is None:
+                if busy:  # every live instance is busy: back off, then try them all again
+                    busy_rounds += 1
+                    pause = min(0.5, 0.02 * 2 ** min(busy_rounds, 5)) * (0.5 + random.random())
+                    time.sleep(min(pause, max(0.0, remaining)))
+                    busy.clear()
+                    continue
+                alive = self.wait_for_instances(1, min(self.discovery_timeout, remaining))
+                if set(alive) - failed:
+                    continue
+                if tried_any_key or failures >= self.max_attempts:
+                    raise ServiceError(ErrorCode.UNAVAILABLE, None, "no planning-service instance answered"
+                                       + (f" (tried: {', '.join(sorted(failed))})" if failed else
+                                          f" (none alive under {self.keys.prefix}/alive/*)")
+                                       + (f"; last: {last}" if last else ""), request_id=rid)
+                tried_any_key = True  # no liveliness seen: ask whichever instance serves <prefix>/plan
+                key = self.keys.plan
+            margin = min(1.0, 0.1 * remaining)
+            payload = make_request(problem, request_id=rid, deadline=max(0.05, remaining - margin), encoding=encoding)
+            attempts += 1
+            try:
+                kind, value, elapsed = self._query(key, payload, remaining)
+            finally:
+                self._release(target)
+            if kind == "ok":
+                body, attachment = value
+                meta = ReplyMeta.from_bytes(attachment)
+                try:
+                    solution = decode_solution(body)
+                except Exception as exc:  # noqa: BLE001
+                    raise ServiceError(ErrorCode.INTERNAL, None, f"malformed reply from {meta.instance or target}: "
+                                       f"{exc}", request_id=rid, instance=meta.instance or target) from None
+                return PlanResult(solution=solution, instance=meta.instance or target or "", request_id=rid,
+                                  attempts=attempts, round_trip_s=time.monotonic() - started, meta=meta)
+            if kind == "err":
+                err = value
+                err.instance = err.instance or target
+                last = err
+                if err.code == ErrorCode.BUSY.value:
+                    if target is not None:
+                        busy.add(target)
+                    if instance is not None:
+                        busy_rounds += 1
+                        time.sleep(min(0.5, 0.02 * 2 ** min(busy_rounds, 5)) * (0.5 + random.random()))
+                    continue
+                if not err.retryable:
+                    raise err
+                failures += 1
+            else:  # empty reply set: the instance is gone (or the query timed out)
+                if elapsed >= remaining * 0.98:
+                    raise ServiceError(ErrorCode.TIMEOUT, None, f"no answer within {timeout:g} s"
+                                       + (f" (last instance: {target})" if target else ""), request_id=rid,
+                                       instance=target)
+                last = ServiceError(ErrorCode.UNAVAILABLE, None, f"instance {target or '(any)'} answered nothing",
+                                    instance=target)
+                if target is not None:
+                    self._mark_suspect(target)
+                failures += 1
+            if target is not None:
+                failed.add(target)
+            if instance is not None or failures >= self.max_attempts:
+                raise last
+
+    def plan_many(self, problems: Iterable[Problem | Mapping], *, timeout: float = 60.0,
+                  concurrency: int | None = None, encoding: str = "json") -> list[Solution]:
+        """Solve several problems concurrently, spreading them over the instances.
+
+        Never raises for a single problem: a request that fails becomes a
+        ``Solution`` with status ``error`` (or ``timeout``) whose ``extra["error"]`` holds the
+        error body, like :func:`planner.solve.solve_safely`.
+
+        Args:
+            problems: the problems.
+            timeout: seconds per problem, retries included.
+            concurrency: requests in flight at once (default: twice the instances alive, at least 2).
+            encoding: reply encoding.
+
+        Returns:
+            One solution per problem, in order.
+        """
+        items = list(problems)
+        if concurrency is None:
+            concurrency = max(2, 2 * len(self.wait_for_instances(1)))
+
+        def one(problem: Problem | Mapping) -> Solution:
+            try:
+                return self.plan(problem, timeout, encoding=encoding)
+            except ServiceError as exc:
+                status = Status.TIMEOUT if exc.code == ErrorCode.TIMEOUT.value else Status.ERROR
+                return Solution.failure(status, str(exc), extra={"error": exc.to_dict()})
+
+        with ThreadPoolExecutor(max_workers=max(1, concurrency), thread_name_prefix="collocate-client") as pool:
+            return list(pool.map(one, items))
+
+    # -- information keys
+    def _info(self, key: str, timeout: float) -> Any:
+        kind, value, _ = self._query(key, None, timeout)
+        if kind == "ok":
+            return json.loads(value[0])
+        if kind == "err":
+            raise value
+        raise ServiceError(ErrorCode.UNAVAILABLE, None, f"no instance answered {key} within {timeout:g} s")
+
+    def models(self, timeout: float = 5.0) -> dict:
+        """Registered models: ``{name: {description, kind, params: [{name, default, doc, bound}]}}``."""
+        return self._info(self.keys.models, timeout)
+
+    def problems(self, timeout: float = 5.0) -> dict:
+        """The shipped problem files as templates: ``{name: problem data}``."""
+        return self._info(self.keys.problems, timeout)
+
+    def schema(self, timeout: float = 5.0) -> dict:
+        """The JSON Schema of a problem."""
+        return self._info(self.keys.schema, timeout)
+
+    def health(self, instance: str | None = None, timeout: float = 5.0) -> list[dict]:
+        """Health of one instance, or of every instance that answers within the timeout."""
+        if instance is not None:
+            return [self._info(self.keys.health_of(instance), timeout)]
+        session = self._require_session()
+        out = []
+        for reply in session.get(self.keys.health_of("*"), timeout=timeout, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE):
+            if reply.ok is not None:
+                out.append(json.loads(reply.ok.payload.to_bytes()))
+        return sorted(out, key=lambda h: h.get("instance", ""))
+
+
+__all__ = ["PlannerClient", "PlanResult", "ServiceError"]

@@ -1,0 +1,554 @@
+"""The wire contract of the planning service: keys, request envelope, replies, errors, encodings.
+
+Everything here is pure Python (no Zenoh session), so the server, the client and the tests share
+one definition of what travels over the network.
+
+Request (the payload of a query on ``<prefix>/plan`` or ``<prefix>/<instance>/plan``), a JSON
+object in one of two forms:
+
+* envelope: ``{"problem": {...}, "request_id": "a1", "deadline": 30, "encoding": "json"}``;
+* flat: the problem object itself (as in ``problems/*.toml``), optionally with the reserved
+  keys ``request_id``, ``deadline`` and ``encoding`` beside the problem's own fields.
+
+A payload with a top-level ``problem`` key is an envelope; anything else is flat.  The options:
+
+* ``request_id``: a string (or integer) of at most 128 characters, echoed in the reply
+  attachment and in error bodies; the server makes one up when it is missing.
+* ``deadline``: seconds, counted from when the server receives the query, that the caller is
+  willing to wait.  A request still queued at its deadline is answered ``TIMEOUT``; a running
+  solve gets at most the remaining time as ``solver.max_wall_time``.
+* ``encoding``: ``json`` (default) or ``binary`` (see :func:`encode_solution`).
+
+Reply: one sample whose payload is the :class:`~planner.solution.Solution` (JSON text or the
+binary form), with a JSON attachment :class:`ReplyMeta`.  An infeasible problem is a normal
+reply with its status.  Errors are ``reply_err`` with a JSON body
+``{"code", "message", "field", "retryable", "request_id", "instance"}`` where ``field`` is a
+dotted path relative to the problem (``transcription.N``, ``limits.tau_max``), the name of an
+envelope option (``deadline``), or null when the payload as a whole is at fault.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from typing import Any, Mapping
+
+import numpy as np
+from pydantic import BaseModel
+
+from planner.errors import CollocateError
+from planner.problem import Problem, parse_problem
+from planner.solution import Solution
+
+PROTOCOL_VERSION = 1
+DEFAULT_PREFIX = "collocate/v1"
+ENCODINGS = ("json", "binary")
+RESERVED_KEYS = ("request_id", "deadline", "encoding")
+ENVELOPE_KEYS = ("problem", "schema_version") + RESERVED_KEYS
+MAX_REQUEST_ID = 128
+BINARY_MAGIC = b"CLCB"
+BINARY_MEDIA_TYPE = "application/octet-stream;collocate-solution-v1"
+JSON_MEDIA_TYPE = "application/json"
+_HEADER = struct.Struct("<4sHHI")  # magic, format version, flags, metadata length
+
+
+class ErrorCode(str, Enum):
+    """Machine-readable error categories of ``reply_err`` bodies.
+
+    ``UNAVAILABLE`` is raised by the client only (no instance answered).
+    """
+
+    BAD_REQUEST = "BAD_REQUEST"
+    UNKNOWN_MODEL = "UNKNOWN_MODEL"
+    TOO_LARGE = "TOO_LARGE"
+    BUSY = "BUSY"
+    TIMEOUT = "TIMEOUT"
+    INTERNAL = "INTERNAL"
+    UNAVAILABLE = "UNAVAILABLE"
+
+
+_RETRYABLE = {ErrorCode.BUSY.value, ErrorCode.TIMEOUT.value, ErrorCode.UNAVAILABLE.value}
+
+
+class ServiceError(CollocateError):
+    """An error answered by (or about) the planning service.
+
+    Attributes:
+        code: an :class:`ErrorCode` value (a string).
+        field: dotted path of the offending field, or ``None``.
+        reason: readable reason without the field name.
+        retryable: True when the same request may succeed elsewhere or later.
+        request_id: the request this error answers, when known.
+        instance: the service instance that answered, when known.
+    """
+
+    def __init__(self, code: ErrorCode | str, field: str | None, reason: str, *, retryable: bool | None = None,
+                 request_id: str | None = None, instance: str | None = None) -> None:
+        super().__init__(field, reason)
+        self.code = code.value if isinstance(code, ErrorCode) else str(code)
+        self.retryable = self.code in _RETRYABLE if retryable is None else bool(retryable)
+        self.request_id = request_id
+        self.instance = instance
+
+    def to_dict(self) -> dict:
+        """The JSON error body ``{code, message, field, retryable, request_id, instance}``."""
+        return {"code": self.code, "message": str(self), "field": self.field, "retryable": self.retryable,
+                "request_id": self.request_id, "instance": self.instance}
+
+    def to_bytes(self) -> bytes:
+        """The error body as UTF-8 JSON."""
+        return json.dumps(self.to_dict()).encode()
+
+    @classmethod
+    def from_collocate(cls, exc: CollocateError, **kwargs) -> "ServiceError":
+        """Wrap a planner error (``ProblemError``, ``UnknownModelError``...) keeping code and field."""
+        if isinstance(exc, ServiceError):
+            return exc
+        return cls(exc.code, exc.field, exc.reason, retryable=False, **kwargs)
+
+    @classmethod
+    def from_dict(cls, body: Mapping) -> "ServiceError":
+        """Rebuild an error from its JSON body (tolerant of missing keys)."""
+        fieldname = body.get("field")
+        message = str(body.get("message", ""))
+        prefix = f"{fieldname}: "
+        reason = message[len(prefix):] if fieldname and message.startswith(prefix) else message
+        return cls(str(body.get("code", ErrorCode.INTERNAL.value)), fieldname, reason or "no message",
+                   retryable=bool(body.get("retryable", False)), request_id=body.get("request_id"),
+                   instance=body.get("instance"))
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> "ServiceError":
+        """Parse a ``reply_err`` body; a body that is not our JSON becomes an ``INTERNAL`` error."""
+        try:
+            body = json.loads(payload)
+            if isinstance(body, dict) and "code" in body:
+                return cls.from_dict(body)
+        except (ValueError, UnicodeDecodeError):
+            pass
+        return cls(ErrorCode.INTERNAL, None, f"unrecognized error reply: {payload[:200]!r}")
+
+
+# --- keys ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one service prefix (and optionally one instance).
+
+    Attributes:
+        prefix: e.g. ``collocate/v1``.
+        instance: this instance's id, or ``None`` on the client side.
+    """
+
+    prefix: str = DEFAULT_PREFIX
+    instance: str | None = None
+
+    @property
+    def plan(self) -> str:
+        """Any instance (declared *complete*, so a default query reaches exactly one)."""
+        return f"{self.prefix}/plan"
+
+    def plan_on(self, instance: str) -> str:
+        """One named instance."""
+        return f"{self.prefix}/{instance}/plan"
+
+    @property
+    def models(self) -> str:
+        """Registered models and their parameters."""
+        return f"{self.prefix}/models"
+
+    @property
+    def problems(self) -> str:
+        """The shipped problem files, as templates."""
+        return f"{self.prefix}/problems"
+
+    @property
+    def schema(self) -> str:
+        """The request JSON Schema."""
+        return f"{self.prefix}/schema"
+
+    @property
+    def health(self) -> str:
+        """Health of any instance."""
+        return f"{self.prefix}/health"
+
+    def health_of(self, instance: str) -> str:
+        """Health of one instance (``*`` for all, each on its own key)."""
+        return f"{self.prefix}/{instance}/health"
+
+    def alive(self, instance: str) -> str:
+        """Liveliness token of an instance."""
+        return f"{self.prefix}/alive/{instance}"
+
+    @property
+    def alive_glob(self) -> str:
+        """Liveliness tokens of all instances."""
+        return f"{self.prefix}/alive/*"
+
+    def instance_of_alive(self, key: str) -> str | None:
+        """The instance id of a liveliness key, or ``None`` if it is not one of ours."""
+        head = f"{self.prefix}/alive/"
+        name = key[len(head):] if key.startswith(head) else ""
+        return name if name and "/" not in name else None
+
+
+# --- service limits ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RequestLimits:
+    """What one request may ask of an instance (set at server start-up).
+
+    Attributes:
+        max_payload_bytes: largest accepted query payload.
+        max_N: largest ``transcription.N``.
+        max_knots: largest number of collocation points, ``N`` times points per interval
+            (trapezoidal 1, Hermite–Simpson 2, Radau ``degree``).
+        max_horizon: largest final time (``horizon.T`` or ``horizon.T_max``), s.
+        max_samples: largest number of returned samples, final time / ``output.dt``.
+        max_grid_points: largest ``path.grid_points`` (toppra).
+        max_dof: longest per-link list in ``model.params`` (``planar_chain`` links).
+        max_solve_time: cap of ``solver.max_wall_time``, s (an unlimited request gets this).
+        max_deadline: largest ``deadline``, s.
+    """
+
+    max_payload_bytes: int = 4 * 1024 * 1024
+    max_N: int = 2000
+    max_knots: int = 8000
+    max_horizon: float = 600.0
+    max_samples: int = 200_000
+    max_grid_points: int = 20_000
+    max_dof: int = 30
+    max_solve_time: float = 300.0
+    max_deadline: float = 3600.0
+
+    def to_dict(self) -> dict:
+        """The limits as JSON data (reported by ``health``)."""
+        return asdict(self)
+
+
+# --- requests ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Request:
+    """A parsed, validated planning request.
+
+    Attributes:
+        problem: the validated problem.
+        request_id: the caller's id, or ``None`` (the server then assigns one).
+        deadline: seconds the caller will wait, from receipt, or ``None``.
+        encoding: ``json`` or ``binary``.
+    """
+
+    problem: Problem
+    request_id: str | None = None
+    deadline: float | None = None
+    encoding: str = "json"
+
+
+def _bad(fieldname: str | None, reason: str, code: ErrorCode = ErrorCode.BAD_REQUEST) -> ServiceError:
+    return ServiceError(code, fieldname, reason, retryable=False)
+
+
+def _parse_request_id(value: Any) -> str | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        raise _bad("request_id", f"expected a string, got {type(value).__name__}")
+    text = str(value)
+    if not 1 <= len(text) <= MAX_REQUEST_ID or not text.isprintable():
+        raise _bad("request_id", f"expected 1 to {MAX_REQUEST_ID} printable characters")
+    return text
+
+
+def _parse_deadline(value: Any, limits: RequestLimits) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _bad("deadline", f"expected a number of seconds, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v) or v <= 0:
+        raise _bad("deadline", f"expected a finite number of seconds > 0, got {value}")
+    if v > limits.max_deadline:
+        raise _bad("deadline", f"{v:g} s exceeds this service's limit of {limits.max_deadline:g} s", ErrorCode.TOO_LARGE)
+    return v
+
+
+def _parse_encoding(value: Any) -> str:
+    if value is None:
+        return "json"
+    if value not in ENCODINGS:
+        raise _bad("encoding", f"expected one of {', '.join(ENCODINGS)}, got {value!r}")
+    return str(value)
+
+
+def _points_per_interval(problem: Problem) -> int:
+    t = problem.transcription
+    return {"trapezoidal": 1, "hermite_simpson": 2}.get(t.method, t.degree)
+
+
+def check_limits(problem: Problem, limits: RequestLimits) -> None:
+    """Check a validated problem against the service's limits.
+
+    Raises:
+        ServiceError: ``TOO_LARGE`` naming the field, or ``BAD_REQUEST`` for what a service
+            does not do (``sweep``).
+    """
+    if problem.sweep:
+        raise _bad("sweep", "the service solves one problem per query; send one query per sweep value")
+    n = problem.transcription.N
+    if n > limits.max_N:
+        raise _bad("transcription.N", f"{n} intervals exceed this service's limit of {limits.max_N}",
+                   ErrorCode.TOO_LARGE)
+    knots = n * _points_per_interval(problem)
+    if knots > limits.max_knots:
+        raise _bad("transcription.N", f"{n} intervals x {_points_per_interval(problem)} points = {knots} collocation "
+                                      f"points exceed this service's limit of {limits.max_knots}", ErrorCode.TOO_LARGE)
+    horizon = problem.horizon
+    t_end = None
+    if horizon is not None:
+        key, t_end = ("horizon.T", horizon.T) if horizon.T is not None else ("horizon.T_max", horizon.T_max)
+        if t_end is not None and t_end > limits.max_horizon:
+            raise _bad(key, f"{t_end:g} s exceeds this service's limit of {limits.max_horizon:g} s", ErrorCode.TOO_LARGE)
+    if t_end is not None:
+        samples = t_end / problem.output.dt
+        if samples > limits.max_samples:
+            raise _bad("output.dt", f"a {t_end:g} s trajectory sampled every {problem.output.dt:g} s has "
+                                    f"{samples:.0f} samples, above this service's limit of {limits.max_samples}",
+                       ErrorCode.TOO_LARGE)
+    if problem.path is not None and problem.path.grid_points > limits.max_grid_points:
+        raise _bad("path.grid_points", f"{problem.path.grid_points} exceeds this service's limit of "
+                                       f"{limits.max_grid_points}", ErrorCode.TOO_LARGE)
+    for key, value in problem.model.params.items():
+        if isinstance(value, list) and len(value) > limits.max_dof:
+            raise _bad(f"model.params.{key}", f"{len(value)} entries exceed this service's limit of "
+                                              f"{limits.max_dof}", ErrorCode.TOO_LARGE)
+    wall = problem.solver.max_wall_time
+    if wall is not None and wall > limits.max_solve_time:
+        raise _bad("solver.max_wall_time", f"{wall:g} s exceeds this service's limit of {limits.max_solve_time:g} s",
+                   ErrorCode.TOO_LARGE)
+
+
+def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits = RequestLimits()) -> Request:
+    """Parse and validate a query payload (either form, see the module docstring).
+
+    Only the problem's own schema and the service limits are checked here; vector lengths
+    against the model are checked by the worker (``planner.problem.bind``).
+
+    Args:
+        payload: the query payload.
+        limits: the service's limits.
+
+    Returns:
+        The :class:`Request`.
+
+    Raises:
+        ServiceError: ``BAD_REQUEST`` or ``TOO_LARGE``, naming the field; ``UNKNOWN_MODEL`` is
+            left to the caller, which knows the registry.
+    """
+    if payload is None or len(payload) == 0:
+        raise _bad(None, "empty payload: expected a JSON problem (see the schema key)")
+    if len(payload) > limits.max_payload_bytes:
+        raise _bad(None, f"payload of {len(payload)} bytes exceeds this service's limit of "
+                         f"{limits.max_payload_bytes} bytes", ErrorCode.TOO_LARGE)
+    try:
+        data = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise _bad(None, f"malformed JSON: {exc}") from None
+    except RecursionError:
+        raise _bad(None, "malformed JSON: nested too deeply") from None
+    if not isinstance(data, dict):
+        raise _bad(None, f"expected a JSON object (a problem or an envelope), got {type(data).__name__}")
+    if "problem" in data:
+        for key in data:
+            if key not in ENVELOPE_KEYS:
+                raise _bad(key, f"unknown envelope key (allowed: {', '.join(ENVELOPE_KEYS)})")
+        version = data.get("schema_version")
+        if version is not None and version != PROTOCOL_VERSION:
+            raise _bad("schema_version", f"this service speaks version {PROTOCOL_VERSION}, got {version!r}")
+        problem_data = data["problem"]
+        if not isinstance(problem_data, dict):
+            raise _bad("problem", f"expected a JSON object, got {type(problem_data).__name__}")
+        options = data
+    else:
+        options = {key: data[key] for key in RESERVED_KEYS if key in data}
+        problem_data = {key: value for key, value in data.items() if key not in RESERVED_KEYS}
+    request_id = _parse_request_id(options.get("request_id"))
+    deadline = _parse_deadline(options.get("deadline"), limits)
+    encoding = _parse_encoding(options.get("encoding"))
+    try:
+        problem = parse_problem(problem_data)
+    except CollocateError as exc:
+        raise ServiceError.from_collocate(exc, request_id=request_id) from None
+    except RecursionError:
+        raise _bad(None, "problem nested too deeply", ErrorCode.BAD_REQUEST) from None
+    try:
+        check_limits(problem, limits)
+    except ServiceError as exc:
+        exc.request_id = request_id
+        raise
+    return Request(problem=problem, request_id=request_id, deadline=deadline, encoding=encoding)
+
+
+def make_request(problem: Problem | Mapping, *, request_id: str | None = None, deadline: float | None = None,
+                 encoding: str = "json") -> bytes:
+    """The envelope payload for a problem (what :class:`~service.client.PlannerClient` sends).
+
+    Args:
+        problem: a :class:`Problem` or its JSON data (sent as is; the server validates it).
+        request_id: optional id echoed in the reply.
+        deadline: seconds the caller will wait.
+        encoding: ``json`` or ``binary``.
+    """
+    if isinstance(problem, Problem):
+        data = problem.model_dump(mode="json", exclude_none=True)
+    elif isinstance(problem, Mapping):
+        data = dict(problem)
+    else:
+        raise TypeError(f"expected a Problem or a mapping, got {type(problem).__name__}")
+    envelope: dict[str, Any] = {"problem": data, "encoding": encoding}
+    if request_id is not None:
+        envelope["request_id"] = request_id
+    if deadline is not None:
+        envelope["deadline"] = deadline
+    return json.dumps(envelope, allow_nan=True).encode()
+
+
+# --- replies -------------------------------------------------------------------------------------
+
+@dataclass
+class ReplyMeta:
+    """The JSON attachment of a successful plan reply.
+
+    Attributes:
+        request_id: the request answered.
+        instance: the instance that solved it.
+        encoding: ``json`` or ``binary``.
+        queued_s: seconds between receipt and dispatch to a worker.
+        solve_s: seconds the worker spent (parse, solve, verify, encode).
+        worker: the worker's pid.
+    """
+
+    request_id: str = ""
+    instance: str = ""
+    encoding: str = "json"
+    queued_s: float = 0.0
+    solve_s: float = 0.0
+    worker: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_bytes(self) -> bytes:
+        """UTF-8 JSON."""
+        return json.dumps(asdict(self)).encode()
+
+    @classmethod
+    def from_bytes(cls, payload: bytes | None) -> "ReplyMeta":
+        """Parse an attachment; a missing or foreign one gives an empty :class:`ReplyMeta`."""
+        if not payload:
+            return cls()
+        try:
+            body = json.loads(payload)
+        except (ValueError, UnicodeDecodeError):
+            return cls()
+        if not isinstance(body, dict):
+            return cls()
+        known = {k: body[k] for k in cls.__dataclass_fields__ if k in body}
+        return cls(**known)
+
+
+def _split_arrays(model: BaseModel, path: tuple[str, ...], arrays: list[tuple[tuple[str, ...], np.ndarray]]) -> dict:
+    """A model's JSON data with every ndarray field moved into ``arrays`` (by path)."""
+    plain = []
+    out: dict[str, Any] = {}
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        if isinstance(value, np.ndarray):
+            arrays.append((path + (name,), value))
+        elif isinstance(value, BaseModel):
+            out[name] = _split_arrays(value, path + (name,), arrays)
+        else:
+            plain.append(name)
+    out.update(model.model_dump(mode="json", include=set(plain)))
+    return out
+
+
+def encode_solution(solution: Solution, encoding: str = "json") -> bytes:
+    """Serialize a solution for a reply.
+
+    ``json`` is ``Solution.to_json()``.  ``binary`` is::
+
+        magic "CLCB" | u16 version (1) | u16 flags (0) | u32 n | n bytes of UTF-8 JSON metadata
+        | zero padding to a multiple of 8 | little-endian float64 array data
+
+    where the metadata is ``{"solution": <the solution's JSON without its arrays>, "arrays":
+    [{"path": ["trajectory", "q"], "shape": [m, nq], "offset": bytes from the data start}]}``.
+
+    Args:
+        solution: the solution.
+        encoding: ``json`` or ``binary``.
+
+    Returns:
+        The payload bytes.
+    """
+    if encoding == "json":
+        return solution.to_json().encode()
+    if encoding != "binary":
+        raise ValueError(f"unknown encoding {encoding!r}")
+    arrays: list[tuple[tuple[str, ...], np.ndarray]] = []
+    body = _split_arrays(solution, (), arrays)
+    specs = []
+    blocks = []
+    offset = 0
+    for path, value in arrays:
+        data = np.ascontiguousarray(value, dtype="<f8")
+        specs.append({"path": list(path), "shape": list(data.shape), "offset": offset})
+        blocks.append(data.tobytes())
+        offset += data.nbytes
+    meta = json.dumps({"solution": body, "arrays": specs}, allow_nan=True).encode()
+    head = _HEADER.pack(BINARY_MAGIC, 1, 0, len(meta))
+    pad = b"\0" * (-(len(head) + len(meta)) % 8)
+    return b"".join([head, meta, pad, *blocks])
+
+
+def decode_solution(payload: bytes | bytearray | memoryview) -> Solution:
+    """Parse a reply payload in either encoding (recognized by its first bytes).
+
+    Raises:
+        ValueError: the payload is neither a JSON solution nor a well-formed binary one.
+    """
+    payload = bytes(payload)
+    if not payload.startswith(BINARY_MAGIC):
+        return Solution.from_json(payload)
+    if len(payload) < _HEADER.size:
+        raise ValueError("truncated binary solution")
+    _, version, _flags, n = _HEADER.unpack_from(payload)
+    if version != 1:
+        raise ValueError(f"unsupported binary solution version {version}")
+    start = _HEADER.size
+    meta = json.loads(payload[start:start + n])
+    data_start = start + n + (-(start + n) % 8)
+    body = meta["solution"]
+    for spec in meta["arrays"]:
+        shape = tuple(int(s) for s in spec["shape"])
+        count = int(np.prod(shape)) if shape else 1
+        begin = data_start + int(spec["offset"])
+        if begin + 8 * count > len(payload):
+            raise ValueError("truncated binary solution")
+        arr = np.frombuffer(payload, dtype="<f8", count=count, offset=begin).reshape(shape).copy()
+        node = body
+        for part in spec["path"][:-1]:
+            node = node.setdefault(part, {})
+        node[spec["path"][-1]] = arr
+    return Solution.model_validate(body)
+
+
+def media_type(encoding: str) -> str:
+    """The Zenoh encoding string of a reply payload."""
+    return BINARY_MEDIA_TYPE if encoding == "binary" else JSON_MEDIA_TYPE
+
+
+__all__ = ["PROTOCOL_VERSION", "DEFAULT_PREFIX", "ENCODINGS", "RESERVED_KEYS", "ErrorCode", "ServiceError", "Keys",
+           "RequestLimits", "Request", "check_limits", "parse_request", "make_request", "ReplyMeta",
+           "encode_solution", "decode_solution", "media_type"]

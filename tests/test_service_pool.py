@@ -1,0 +1,114 @@
+"""The service's worker pool with stand-in jobs (no Zenoh, no solver): results, deaths, respawns."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from multiprocessing.connection import wait
+
+import pytest
+
+from service.protocol import ServiceError
+from service.server import WorkerEvent, WorkerPool
+
+pytestmark = pytest.mark.timeout(90)
+
+JOB = "tests.test_service_pool:stand_in_job"
+
+
+def stand_in_job(task: dict):
+    """A worker job for these tests: sleep, then echo, raise or exit as the task says."""
+    time.sleep(task.get("sleep", 0.0))
+    if task.get("exit"):
+        os._exit(3)
+    if task.get("raise"):
+        raise ValueError("stand-in failure")
+    return "ok", json.dumps({"pid": os.getpid(), "value": task.get("value")}).encode(), {"custom": True}
+
+
+def _drive(pool: WorkerPool, until, timeout: float = 30.0) -> list[WorkerEvent]:
+    """Collect pool events until ``until(events)`` is true (bounded)."""
+    events: list[WorkerEvent] = []
+    deadline = time.monotonic() + timeout
+    while not until(events):
+        assert time.monotonic() < deadline, f"timed out; events so far: {events}"
+        events.extend(pool.collect(wait(pool.waitables(), 0.2)))
+    return events
+
+
+@pytest.fixture
+def pool():
+    p = WorkerPool(2, job=JOB)
+    p.start(timeout=60)
+    yield p
+    p.close(timeout=5)
+
+
+def test_tasks_come_back_from_distinct_long_lived_workers(pool):
+    a, b = pool.idle()
+    pool.assign(a, 1, {"value": "x"}, request_id="r1", hard_deadline=None)
+    pool.assign(b, 2, {"value": "y"}, request_id="r2", hard_deadline=None)
+    assert not pool.idle()
+    events = _drive(pool, lambda ev: sum(e.kind == "done" for e in ev) == 2)
+    done = {e.task_id: e for e in events if e.kind == "done"}
+    assert {json.loads(done[1].body)["value"], json.loads(done[2].body)["value"]} == {"x", "y"}
+    assert json.loads(done[1].body)["pid"] != json.loads(done[2].body)["pid"]
+    assert done[1].info["custom"] and done[1].info["elapsed"] >= 0
+    assert len(pool.idle()) == 2
+    pids = {w.pid for w in pool.workers()}
+    pool.assign(pool.idle()[0], 3, {"value": "z"}, request_id="r3", hard_deadline=None)
+    events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
+    assert {w.pid for w in pool.workers()} == pids  # same processes: caches stay warm
+
+
+def test_a_killed_worker_loses_only_its_own_task_and_is_replaced(pool):
+    a, b = pool.idle()
+    pool.assign(a, 10, {"sleep": 30.0}, request_id="slow", hard_deadline=None)
+    pool.assign(b, 11, {"sleep": 0.5, "value": "other"}, request_id="fast", hard_deadline=None)
+    os.kill(a.pid, signal.SIGKILL)
+    events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev) and any(e.kind == "done" for e in ev)
+                    and any(e.kind == "ready" for e in ev))
+    died = [e for e in events if e.kind == "died"]
+    assert len(died) == 1 and died[0].task_id == 10 and "SIGKILL" in died[0].message
+    assert [e.task_id for e in events if e.kind == "done"] == [11]
+    assert len(pool.workers()) == 2 and a.pid not in {w.pid for w in pool.workers()}
+    worker = next(w for w in pool.idle() if w.pid != b.pid)
+    pool.assign(worker, 12, {"value": "after"}, request_id="after", hard_deadline=None)
+    events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
+    assert json.loads(events[-1].body)["value"] == "after"
+
+
+def test_an_exception_in_a_job_is_an_internal_error_and_the_worker_survives(pool):
+    worker = pool.idle()[0]
+    pool.assign(worker, 20, {"raise": True, "request_id": "boom"}, request_id="boom", hard_deadline=None)
+    events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
+    err = ServiceError.from_bytes(events[-1].body)
+    assert err.code == "INTERNAL" and "stand-in failure" in str(err) and not err.retryable
+    assert "traceback" in events[-1].info
+    assert worker.state == "idle" and worker.process.is_alive()
+
+
+def test_a_worker_that_exits_mid_task_is_reported(pool):
+    worker = pool.idle()[0]
+    pool.assign(worker, 30, {"exit": True}, request_id="x", hard_deadline=None)
+    events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev))
+    died = next(e for e in events if e.kind == "died")
+    assert died.task_id == 30 and "code 3" in died.message
+
+
+def test_kill_reports_the_death_without_the_task(pool):
+    worker = pool.idle()[0]
+    pool.assign(worker, 40, {"sleep": 30.0}, request_id="x", hard_deadline=time.monotonic())
+    pool.kill(worker)
+    events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev))
+    assert next(e for e in events if e.kind == "died").task_id is None
+    assert not any(e.kind == "done" for e in events)
+
+
+def test_a_plugin_that_cannot_be_imported_fails_the_start():
+    p = WorkerPool(1, plugins=("no_such_plugin_module_xyz",), job=JOB)
+    with pytest.raises(RuntimeError, match="no_such_plugin_module_xyz"):
+        p.start(timeout=60)
+    assert not p.workers()
