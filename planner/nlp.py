@@ -1,0 +1,317 @@
+"""The collocation NLP, built once per *structure* and cached.
+
+The structure is everything that changes the symbolic graph: the model's structure, the scheme,
+``N``, the dynamics form, which limit families exist and the solver options.  Everything else
+(boundary states, limit values, final-time bounds, cost weights, model parameters) enters as
+variable bounds, constraint bounds or NLP parameters, so a repeated query only calls IPOPT.
+
+Decision variables are held in named blocks (:class:`Layout`), never decoded by stride:
+
+- ``X`` (nx, M): states at every grid point (mesh points and interior points),
+- ``U`` (nu, Mf): actuator efforts at the collocation points,
+- ``Z`` (nq, Mf): accelerations at the collocation points (implicit dynamics only),
+- ``T``: final time (fixed problems give it equal bounds).
+
+Dynamics, implicit: ``x' = [qd, z]`` with ``ID(q, qd, z) - B u = 0`` at every point (no mass
+matrix solve in the graph).  Explicit: ``x' = [qd, FD(q, qd, u)]`` (a symbolic linear solve).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from planner.dynamics import Model
+from planner.transcription import Scheme
+
+COST_TERMS = ("effort", "time", "velocity", "acceleration", "torque_rate")
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """What makes two problems share one compiled NLP."""
+
+    model: tuple
+    scheme: str
+    N: int
+    dynamics: str
+    q_limited: tuple[bool, ...]
+    qd_limited: tuple[bool, ...]
+    qdd_limited: tuple[bool, ...]
+    tau_limited: bool
+    solver: str
+    options: tuple
+
+
+class Layout:
+    """Named blocks of a flat decision vector."""
+
+    def __init__(self) -> None:
+        self.blocks: dict[str, tuple[int, tuple[int, int]]] = {}
+        self.size = 0
+
+    def add(self, name: str, rows: int, cols: int) -> None:
+        self.blocks[name] = (self.size, (rows, cols))
+        self.size += rows * cols
+
+    def view(self, vec, name: str):
+        """The block ``name`` of ``vec`` (SX or NumPy), shaped (rows, cols) column-major."""
+        start, (rows, cols) = self.blocks[name]
+        part = vec[start:start + rows * cols]
+        if isinstance(part, np.ndarray):
+            return part.reshape((cols, rows)).T
+        return ca.reshape(part, rows, cols)
+
+    def pack(self, **arrays: np.ndarray) -> np.ndarray:
+        """Flat vector from blocks (missing blocks are zero)."""
+        out = np.zeros(self.size)
+        for name, arr in arrays.items():
+            if name in self.blocks:
+                start, (rows, cols) = self.blocks[name]
+                out[start:start + rows * cols] = np.asarray(arr, dtype=float).reshape(rows, cols).T.ravel()
+        return out
+
+
+@dataclass
+class Grid:
+    """Index sets of a scheme on N intervals.
+
+    Attributes:
+        M: number of grid points (state variables per component).
+        f_grid: grid index of each collocation point, shape (Mf,).
+        state_idx: grid indices of the state points of each interval, shape (N, ns), start first.
+        f_idx: indices into the collocation points of each interval's points, shape (N, s).
+        local_times: local time of each grid point within its interval, shape (M,).
+    """
+
+    M: int
+    f_grid: np.ndarray
+    state_idx: np.ndarray
+    f_idx: np.ndarray
+    grid_s: np.ndarray  # grid point times in units of h: k + local
+
+    @classmethod
+    def make(cls, scheme: Scheme, N: int) -> "Grid":
+        ns = len(scheme.state_points)
+        step = ns - 1
+        M = N * step + 1
+        state_idx = np.arange(N)[:, None] * step + np.arange(ns)[None, :]
+        s = scheme.n_points
+        if scheme.includes_start:
+            f_grid = np.arange(M)
+            f_idx = state_idx.copy()
+        else:
+            f_grid = np.arange(1, M)
+            f_idx = np.arange(N)[:, None] * s + np.arange(s)[None, :]
+        grid_s = (np.arange(N)[:, None] + np.asarray(scheme.state_points)[None, :-1]).ravel()
+        grid_s = np.append(grid_s, N)
+        return cls(M, f_grid, state_idx, f_idx, grid_s)
+
+
+class DeadlineCallback(ca.Callback):
+    """IPOPT's per-iteration callback: stops the solve once ``deadline`` (time.monotonic) passes.
+
+    The deadline is set before each call, so one compiled solver serves any time budget (the
+    budget is not a solver option, so it is not part of the cache key).
+    """
+
+    def __init__(self, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
+        self.deadline = float("inf")
+        self.expired = False
+        self.construct("deadline", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = self._sizes.get(ca.nlpsol_out(i), 0)
+        return ca.Sparsity.dense(n) if n else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if time.monotonic() > self.deadline:
+            self.expired = True
+            return [1]
+        return [0]
+
+
+@dataclass
+class CompiledNLP:
+    """A built NLP: the IPOPT solver Function and what is needed to fill and read it."""
+
+    key: StructureKey
+    solver: ca.Function
+    layout: Layout
+    grid: Grid
+    scheme: Scheme
+    n_g: int
+    g_blocks: dict[str, slice]
+    build_time: float
+    n_params: int
+    deadline: DeadlineCallback
+
+
+def _bern_rows(matrix: np.ndarray, skip_units: bool) -> np.ndarray:
+    """Rows of a Bernstein map that are not already a plain decision value (unit rows)."""
+    keep = []
+    for i, row in enumerate(matrix):
+        is_unit = np.count_nonzero(np.abs(row) > 1e-12) == 1 and abs(row.max() - 1.0) < 1e-12
+        if not (skip_units and is_unit) and np.any(np.abs(row) > 1e-12):
+            keep.append(i)
+    return np.array(keep, dtype=int)
+
+
+def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict) -> CompiledNLP:
+    """Assemble the NLP of a structure (see the module docstring) and create its solver."""
+    started = time.perf_counter()
+    N = key.N
+    grid = Grid.make(scheme, N)
+    nq, nu, nx = model.nq, model.nu, model.nx
+    mech = model.kind == "mechanical"
+    implicit = mech and key.dynamics == "implicit"
+    nz = nq if implicit else 0
+    Mf = len(grid.f_grid)
+    layout = Layout()
+    layout.add("X", nx, grid.M)
+    layout.add("U", nu, Mf)
+    if nz:
+        layout.add("Z", nz, Mf)
+    layout.add("T", 1, 1)
+    w = ca.SX.sym("w", layout.size)
+    p_model = ca.SX.sym("p_model", len(model.param_values))
+    p_cost = ca.SX.sym("p_cost", len(COST_TERMS))
+    p = ca.vertcat(p_model, p_cost)
+    weight = dict(zip(COST_TERMS, ca.vertsplit(p_cost)))
+    X, U, T = layout.view(w, "X"), layout.view(w, "U"), layout.view(w, "T")
+    Z = layout.view(w, "Z") if nz else None
+    h = T / N
+    Xf = X[:, grid.f_grid.tolist()]
+
+    # dynamics values at every collocation point, and the path equalities
+    g_parts: list[ca.SX] = []
+    g_blocks: dict[str, slice] = {}
+
+    def add_g(name: str, expr: ca.SX) -> None:
+        start = sum(int(e.numel()) for e in g_parts)
+        flat = ca.vec(expr)
+        g_parts.append(flat)
+        g_blocks[name] = slice(start, start + int(flat.numel()))
+
+    if mech:
+        q_f, qd_f = Xf[:nq, :], Xf[nq:, :]
+        if implicit:
+            acc = Z
+            resid = model.f_inverse_dynamics.map(Mf)(q_f, qd_f, Z, p_model) - ca.DM(model.B) @ U
+            add_g("dynamics", resid)
+        else:
+            acc = model.f_forward_dynamics.map(Mf)(q_f, qd_f, U, p_model)
+        F = ca.vertcat(qd_f, acc)
+    else:
+        acc = None
+        F = model.f_ode.map(Mf)(Xf, U, p_model)
+
+    # collocation defects, interval by interval
+    A = ca.DM(scheme.integration_matrix)  # (ns-1, s)
+    defects = []
+    for k in range(N):
+        si = grid.state_idx[k]
+        fk = F[:, grid.f_idx[k].tolist()]
+        x0 = X[:, int(si[0])]
+        defects.append(X[:, si[1:].tolist()] - ca.repmat(x0, 1, len(si) - 1) - h * (fk @ A.T))
+    add_g("defects", ca.horzcat(*defects))
+
+    # limits between points: Bernstein coefficients of the scheme's polynomials
+    bern_u = scheme.bernstein_of_values()
+    rows_u = _bern_rows(bern_u, skip_units=True)
+    if key.tau_limited and len(rows_u):
+        Bu = ca.DM(bern_u[rows_u])
+        add_g("tau_between", ca.horzcat(*[U[:, grid.f_idx[k].tolist()] @ Bu.T for k in range(N)]))
+    e_state, D_state = scheme.bernstein_of_state()
+    rows_x = _bern_rows(np.hstack([e_state[:, None], D_state]), skip_units=True)
+    rows_x = np.array([r for r in rows_x if r != len(e_state) - 1], dtype=int)  # the end is the next knot
+    limited_x = list(key.q_limited) + (list(key.qd_limited) if mech else [])
+    comps = [i for i, flag in enumerate(limited_x) if flag]
+    if comps and len(rows_x):
+        Dx = ca.DM(D_state[rows_x])
+        ex = ca.DM(e_state[rows_x])
+        parts = []
+        for k in range(N):
+            x0 = X[comps, int(grid.state_idx[k][0])]
+            fk = F[comps, grid.f_idx[k].tolist()]
+            parts.append(x0 @ ex.T + h * (fk @ Dx.T))
+        add_g("state_between", ca.horzcat(*parts))
+    if mech and any(key.qdd_limited):
+        comps_a = [i for i, flag in enumerate(key.qdd_limited) if flag]
+        rows_a = _bern_rows(bern_u, skip_units=implicit)
+        Ba = ca.DM(bern_u[rows_a])
+        add_g("qdd_between", ca.horzcat(*[acc[comps_a, grid.f_idx[k].tolist()] @ Ba.T for k in range(N)]))
+
+    # objective: the scheme's quadrature of the running cost, plus final time and torque rate
+    wq = ca.DM(scheme.quadrature_weights)
+    running = weight["effort"] * ca.sum1(U ** 2)
+    if mech:
+        running = running + weight["velocity"] * ca.sum1(qd_f ** 2) + weight["acceleration"] * ca.sum1(acc ** 2)
+    J = 0
+    for k in range(N):
+        J = J + h * (running[:, grid.f_idx[k].tolist()] @ wq)
+    f_times = grid.grid_s[grid.f_grid]  # in units of h
+    dU = U[:, 1:] - U[:, :-1]
+    dts = ca.DM(np.diff(f_times)).T * h
+    J = J + weight["time"] * T + weight["torque_rate"] * ca.sum2(ca.sum1(dU ** 2) / dts)
+
+    g = ca.vertcat(*g_parts)
+    nlp = {"x": w, "p": p, "f": J, "g": g}
+    deadline = DeadlineCallback(layout.size, int(g.numel()), int(p.numel()))
+    solver = ca.nlpsol("collocation", key.solver, nlp, dict(solver_options, iteration_callback=deadline))
+    return CompiledNLP(key=key, solver=solver, layout=layout, grid=grid, scheme=scheme, n_g=int(g.numel()),
+                       g_blocks=g_blocks, build_time=time.perf_counter() - started, n_params=int(p.numel()),
+                       deadline=deadline)
+
+
+class NLPCache:
+    """A per-process LRU cache of compiled NLPs (thread-safe)."""
+
+    def __init__(self, maxsize: int = 32) -> None:
+        self.maxsize = maxsize
+        self._items: OrderedDict[StructureKey, CompiledNLP] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: StructureKey, build) -> tuple[CompiledNLP, bool]:
+        """The NLP of ``key``, built with ``build()`` on a miss; returns ``(nlp, hit)``."""
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                self.hits += 1
+                return self._items[key], True
+        nlp = build()
+        with self._lock:
+            self.misses += 1
+            self._items[key] = nlp
+            while len(self._items) > self.maxsize:
+                self._items.popitem(last=False)
+        return nlp, False
+
+    def clear(self) -> None:
+        """Forget every compiled NLP."""
+        with self._lock:
+            self._items.clear()
+
+
+CACHE = NLPCache()

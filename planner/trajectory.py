@@ -1,0 +1,181 @@
+"""Time functions: a trajectory you can evaluate at any time, and sampling it at a rate.
+
+Every method returns a :class:`TimeFunction`: collocation a :class:`PiecewisePolynomial` built
+from the scheme's own interpolation, retiming its adapters.  Verification, sampling and plots only
+use this interface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from planner.solution import Trajectory
+
+
+class TimeFunction(Protocol):
+    """A trajectory defined for every ``t`` in ``[0, final_time]``."""
+
+    final_time: float
+    breakpoints: np.ndarray  # times where the derivatives may jump (mesh points), including 0 and T
+    interpolation: str
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, qd, qdd, tau)`` at times ``t`` (shape (m,)), each shape (m, n)."""
+
+
+@dataclass
+class PiecewisePolynomial:
+    """Polynomials in local time ``s = (t - t_k) / h_k`` on each interval.
+
+    Attributes:
+        breaks: interval boundaries, shape (N + 1,).
+        coeffs: monomial coefficients in ``s``, lowest power first, shape (N, degree + 1, dim).
+    """
+
+    breaks: np.ndarray
+    coeffs: np.ndarray
+
+    def __call__(self, t: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """Values (or time derivatives) at times ``t``, shape (m, dim)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.breaks) - 2)
+        h = self.breaks[k + 1] - self.breaks[k]
+        s = (t - self.breaks[k]) / h
+        c = self.coeffs[k]  # (m, deg+1, dim)
+        for _ in range(derivative):
+            c = c[:, 1:, :] * np.arange(1, c.shape[1])[None, :, None]
+        if c.shape[1] == 0:
+            return np.zeros((len(t), self.coeffs.shape[2]))
+        powers = s[:, None] ** np.arange(c.shape[1])[None, :]
+        return np.einsum("mp,mpd->md", powers, c) / (h[:, None] ** derivative)
+
+
+@dataclass
+class CollocationTrajectory:
+    """The trajectory a collocation scheme defines (see :mod:`planner.transcription.base`).
+
+    ``q`` and ``qd`` are the scheme's state polynomials, ``qdd`` the derivative of ``qd``'s
+    polynomial (the Lagrange polynomial of the accelerations at the points), ``tau`` the control
+    polynomial.  For explicit-ODE models ``q`` is the state, ``qd`` its derivative polynomial.
+    """
+
+    final_time: float
+    breakpoints: np.ndarray
+    interpolation: str
+    q_poly: PiecewisePolynomial
+    qd_poly: PiecewisePolynomial
+    tau_poly: PiecewisePolynomial
+    second_order: bool = True
+
+    def evaluate(self, t):
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.final_time)
+        q = self.q_poly(t)
+        if self.second_order:
+            qd = self.qd_poly(t)
+            qdd = self.qd_poly(t, 1)
+        else:
+            qd = self.q_poly(t, 1)
+            qdd = self.q_poly(t, 2)
+        return q, qd, qdd, self.tau_poly(t)
+
+    def tau_pieces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The effort as polynomials in local time: ``(breaks, coeffs (N, deg + 1, nu))``."""
+        return self.tau_poly.breaks, self.tau_poly.coeffs
+
+
+@dataclass
+class SampledTrajectory:
+    """A time function rebuilt from samples (for saved solutions of any method).
+
+    ``q`` is the cubic Hermite interpolant of (q, qd), ``qd`` that of (qd, qdd), ``qdd`` and
+    ``tau`` are piecewise linear.
+    """
+
+    final_time: float
+    breakpoints: np.ndarray
+    interpolation: str
+    samples: Trajectory
+
+    @classmethod
+    def from_samples(cls, traj: Trajectory) -> "SampledTrajectory":
+        t = np.asarray(traj.t, dtype=float)
+        return cls(float(t[-1]), t, "sampled: cubic Hermite positions and velocities, linear torques", traj)
+
+    def evaluate(self, t):
+        tr = self.samples
+        ts = np.asarray(tr.t, dtype=float)
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.final_time)
+        k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
+        h = (ts[k + 1] - ts[k])[:, None]
+        s = ((t - ts[k])[:, None]) / h
+        q, qd, qdd, tau = (np.asarray(a, dtype=float) for a in (tr.q, tr.qd, tr.qdd, tr.tau))
+
+        def hermite(y, dy, deriv=False):
+            y0, y1, d0, d1 = y[k], y[k + 1], dy[k] * h, dy[k + 1] * h
+            if deriv:
+                return ((6 * s**2 - 6 * s) * y0 + (3 * s**2 - 4 * s + 1) * d0 + (-6 * s**2 + 6 * s) * y1
+                        + (3 * s**2 - 2 * s) * d1) / h
+            return ((2 * s**3 - 3 * s**2 + 1) * y0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * y1
+                    + (s**3 - s**2) * d1)
+
+        def linear(y):
+            return y[k] + s * (y[k + 1] - y[k])
+
+        return hermite(q, qd), hermite(qd, qdd), linear(qdd), linear(tau)
+
+    def tau_pieces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The effort as linear pieces between samples: ``(breaks, coeffs (m - 1, 2, nu))``."""
+        tau = np.asarray(self.samples.tau, dtype=float)
+        return self.breakpoints, np.stack([tau[:-1], tau[1:] - tau[:-1]], axis=1)
+
+
+def sample_times(final_time: float, dt: float, max_samples: int = 200000) -> np.ndarray:
+    """``0, dt, 2 dt, ...`` up to and always including ``final_time``.
+
+    Raises:
+        ValueError: the rate would give more than ``max_samples`` samples.
+    """
+    n = int(np.floor(final_time / dt + 1e-9))
+    if n + 2 > max_samples:
+        raise ValueError(f"output.dt = {dt} gives {n + 2} samples over {final_time:.4g} s (max {max_samples})")
+    t = np.arange(n + 1) * dt
+    if final_time - t[-1] > 1e-9 * max(1.0, final_time):
+        t = np.append(t, final_time)
+    else:
+        t[-1] = final_time
+    return t
+
+
+def sample(fn: TimeFunction, dt: float, max_samples: int = 200000) -> Trajectory:
+    """Sample a time function at period ``dt`` (the last sample is at ``final_time``)."""
+    t = sample_times(fn.final_time, dt, max_samples)
+    q, qd, qdd, tau = fn.evaluate(t)
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, tau=tau, interpolation=fn.interpolation)
+
+
+def polynomial_from_basis(basis: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Coefficients of ``sum_j values[k, j] * basis_j`` per interval.
+
+    Args:
+        basis: (s, deg + 1) monomial coefficients of the basis polynomials.
+        values: (N, s, dim) values multiplying each basis polynomial.
+
+    Returns:
+        (N, deg + 1, dim).
+    """
+    return np.einsum("jp,njd->npd", basis, values)
+
+
+def integrate_poly(coeffs: np.ndarray) -> np.ndarray:
+    """Antiderivative (zero at s = 0) of per-interval polynomials, shape (N, deg + 2, dim)."""
+    N, p, d = coeffs.shape
+    out = np.zeros((N, p + 1, d))
+    out[:, 1:, :] = coeffs / np.arange(1, p + 1)[None, :, None]
+    return out
+
+
+__all__ = ["TimeFunction", "PiecewisePolynomial", "CollocationTrajectory", "SampledTrajectory", "sample",
+           "sample_times", "polynomial_from_basis", "integrate_poly"]
