@@ -182,11 +182,19 @@ def describe_error(exc: BaseException, source: str = "") -> str:
     return f"{source}: {text}"
 
 
+_INPUT_CODES = {"BAD_REQUEST", "UNKNOWN_MODEL", "TOO_LARGE"}
+
+
+def is_input_error(exc: BaseException) -> bool:
+    """True when the input is at fault (a bad file or field), not the solver or the service."""
+    return isinstance(exc, CollocateError) and str(getattr(exc, "code", "BAD_REQUEST")) in _INPUT_CODES
+
+
 def error_result(exc: BaseException, *, name: str, source: str = "", index: int | None = None) -> Result:
     """A failed :class:`Result` for an exception (with a short traceback when it is a bug)."""
     result = Result(name=name, source=source, index=index, error=describe_error(exc, source),
-                    invalid=isinstance(exc, CollocateError))
-    if not result.invalid:
+                    invalid=is_input_error(exc))
+    if not isinstance(exc, CollocateError):  # a bug: keep where it happened
         result.error += "\n" + traceback.format_exc(limit=4).rstrip()
     return result
 
@@ -308,7 +316,7 @@ def load_tasks(files: Sequence[Path]) -> list[Task]:
             task.members = [(label, p.model_dump(mode="json")) for label, p in sweep_members(problem)]
         except Exception as exc:  # noqa: BLE001 - reported as this file's failure
             task.error = describe_error(exc, str(path))
-            task.invalid = isinstance(exc, CollocateError)
+            task.invalid = is_input_error(exc)
         tasks.append(task)
     return tasks
 
@@ -389,9 +397,13 @@ def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | N
     """Send every problem to running service instances (``client.plan(problem, timeout)``).
 
     Sweep members are independent requests (a remote solve has no warm start), sent ``jobs`` at a
-    time from threads; the client spreads them over the instances it discovers.
+    time from threads; the client spreads them over the instances it discovers.  ``timeout=None``
+    keeps the client's default.
     """
     from concurrent.futures import ThreadPoolExecutor
+
+    def remote_solve(problem: Problem, **_ignored) -> Solution:
+        return client.plan(problem) if timeout is None else client.plan(problem, timeout)
 
     def plan(task: Task) -> list[Result]:
         if task.error:
@@ -401,7 +413,7 @@ def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | N
             problem = parse_problem(data)
             results.append(solve_one(problem, label=label, source=task.source,
                                      index=index if len(task.members) > 1 else None,
-                                     solve=lambda p, **_: client.plan(p, timeout)))
+                                     solve=remote_solve))
         return results
 
     by_task: dict[int, list[Result]] = {}
@@ -418,4 +430,4 @@ def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | N
 
 
 __all__ = ["Result", "Task", "reject_solution_file", "sweep_members", "run_sweep", "solve_one", "expand_paths", "load_tasks", "run_task",
-           "run_local", "run_remote", "output_stem", "default_jobs", "describe_error", "error_result"]
+           "run_local", "run_remote", "output_stem", "default_jobs", "describe_error", "error_result", "is_input_error"]

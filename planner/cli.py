@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 PROG = "collocate"
+DISCOVERY_SECONDS = 5.0  # --remote: how long to wait for a first service instance
 
 
 class CliError(Exception):
@@ -160,18 +161,22 @@ def _solution_summary(result: "Result", console: "Console", outputs: Sequence[st
     if result.warm_start:
         grid.add_row("start", "warm (from the previous sweep member)")
     console.print(grid)
-    _verification_block(sol.verification, console)
+    _verification_block(sol.verification, console,
+                        note="" if sol.ok else "of the last iterate: the solve did not converge")
     for path in outputs:
         console.print(_text("  written  ", "dim") + _text(path))
 
 
-def _verification_block(ver, console: "Console") -> None:
+def _verification_block(ver, console: "Console", note: str = "") -> None:
     from rich.table import Table
 
     grid = Table.grid(padding=(0, 2))
     grid.add_column(style="dim", no_wrap=True)
     grid.add_column()
-    grid.add_row("verification", _text("passed" if ver.passed else "FAILED", _status_style(ver.passed)))
+    verdict = _text("passed" if ver.passed else "FAILED", _status_style(ver.passed))
+    if note:
+        verdict.append(f"  ({note})", style="dim")
+    grid.add_row("verification", verdict)
     grid.add_row("  final-state error", _num(ver.final_state_error, ".3e"))
     grid.add_row("  max state deviation", _num(ver.max_state_deviation, ".3e"))
     grid.add_row("  max defect", _num(ver.max_defect, ".3e"))
@@ -329,8 +334,10 @@ def _make_client(args: argparse.Namespace):
         kwargs["prefix"] = args.prefix
     try:
         return PlannerClient(**kwargs)
-    except CollocateError as exc:
-        raise CliError(f"cannot reach the service: {exc}", EXIT_FAILED) from None
+    except (CollocateError, ValueError) as exc:  # service.config.ConfigError is a ValueError
+        raise CliError(f"--remote: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - zenoh's own errors: the session could not open
+        raise CliError(f"--remote: cannot open a Zenoh session: {type(exc).__name__}: {exc}", EXIT_FAILED) from None
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
@@ -341,6 +348,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     from planner.batch import Result, default_jobs, expand_paths, load_tasks, output_stem, run_local, run_remote
 
     formats = _flat_formats(args.format) or ["json"]
+    if not args.remote and (args.connect or args.prefix or args.timeout):
+        raise CliError("--connect, --prefix and --timeout apply to remote solving: add --remote")
     files, missing = expand_paths(args.paths)
     if not files:
         raise CliError("no problem files to solve:\n  " + "\n  ".join(f"{a}: {why}" for a, why in missing))
@@ -367,20 +376,24 @@ def cmd_batch(args: argparse.Namespace) -> int:
                                    + _text(r.name) + _text(f"  {r.status}", "dim"))
         progress.update(bar, advance=len(results), failed=failed)
 
-    where = "remotely" if args.remote else f"with {jobs} worker{'s' if jobs != 1 else ''}"
-    with progress:
-        bar = progress.add_task(f"solving {total} problem{'s' if total != 1 else ''} {where}", total=total,
-                                failed=0)
-        if args.remote:
-            client = _make_client(args)
-            try:
+    client = _make_client(args) if args.remote else None
+    try:
+        if client is not None and not client.wait_for_instances(1, DISCOVERY_SECONDS):
+            where = ", ".join(args.connect or ["the default endpoint"])
+            raise CliError(f"--remote: no planning-service instance found under prefix {client.keys.prefix} "
+                           f"through {where} within {DISCOVERY_SECONDS:g} s (is 'collocate serve' running?)",
+                           EXIT_FAILED)
+        where = "remotely" if client is not None else f"with {jobs} worker{'s' if jobs != 1 else ''}"
+        with progress:
+            bar = progress.add_task(f"solving {total} problem{'s' if total != 1 else ''} {where}", total=total,
+                                    failed=0)
+            if client is not None:
                 results = run_remote(tasks, client, args.jobs or 4, args.timeout, on_done)
-            finally:
-                close = getattr(client, "close", None)
-                if callable(close):
-                    close()
-        else:
-            results = run_local(tasks, jobs, on_done)
+            else:
+                results = run_local(tasks, jobs, on_done)
+    finally:
+        if client is not None:
+            client.close()
     results = [Result(name=a, source=a, error=f"{a}: {why}", invalid=True) for a, why in missing] + results
     _results_table(results, console, title=f"{len(results)} problems, {sum(r.ok for r in results)} solved")
     if results and any(r.outputs for r in results):

@@ -1,0 +1,293 @@
+"""The ``collocate`` command line, driven as a user drives it: a subprocess per command."""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from planner.output import read_solution
+from tests.cli_support import FAST_PROBLEM_TOML, REPO, make_solution, run_cli
+
+COMMANDS = ["solve", "batch", "plot", "check", "problems", "schema", "models"]
+SHIPPED = sorted(p.stem for p in (REPO / "problems").glob("*.toml"))
+
+
+def _no_traceback(proc) -> None:
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout, proc.stderr
+
+
+@pytest.fixture
+def fast(tmp_path):
+    path = tmp_path / "slide.toml"
+    path.write_text(FAST_PROBLEM_TOML)
+    return path
+
+
+# --- help and usage -----------------------------------------------------------------------------
+
+def test_top_level_help_lists_every_command():
+    proc = run_cli("--help")
+    assert proc.returncode == 0
+    for cmd in COMMANDS:
+        assert f"\n    {cmd} " in proc.stdout, cmd
+
+
+@pytest.mark.parametrize("cmd,expected", [
+    ("solve", ["PROBLEM", "--out", "--format", "--strict", "json, csv or npz", "sweep"]),
+    ("batch", ["PATH", "--jobs", "--out", "--format", "--report", "--remote", "--connect", "--prefix",
+               "--timeout", "tcp/127.0.0.1:7447"]),
+    ("plot", ["SOLUTION", "--out", "--animate", "--size", "--fps", "--max-frames"]),
+    ("check", ["SOLUTION", "verification"]),
+    ("problems", ["--dir"]),
+    ("schema", ["--out", "JSON Schema"]),
+    ("models", ["NAME", "parameters"]),
+])
+def test_each_command_help_describes_its_arguments(cmd, expected):
+    proc = run_cli(cmd, "--help")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"usage: collocate {cmd}")
+    for word in expected:
+        assert word in proc.stdout, (cmd, word)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ([], "required: COMMAND"),
+    (["solve"], "the following arguments are required: PROBLEM"),
+    (["solve", "x.toml", "--bogus"], "unrecognized arguments: --bogus"),
+    (["batch", "problems", "--jobs", "0"], "expected a positive integer, got 0"),
+    (["batch", "problems", "--jobs", "many"], "expected a positive integer, got 'many'"),
+    (["batch", "problems", "--format", "json,xml"], "unknown format 'xml'"),
+    (["plot", "s.json", "--size", "big"], "expected WIDTHxHEIGHT"),
+    (["plot", "s.json", "--fps", "-3"], "expected a positive number"),
+])
+def test_bad_flags_are_usage_errors_not_tracebacks(args, message):
+    proc = run_cli(*args)
+    assert proc.returncode == 2
+    assert "usage: collocate" in proc.stderr and message in proc.stderr
+    _no_traceback(proc)
+
+
+# --- solve --------------------------------------------------------------------------------------
+
+def test_solve_prints_the_summary_and_writes_the_solution(fast, tmp_path):
+    out = tmp_path / "res" / "slide.json"
+    proc = run_cli("solve", str(fast), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for word in ("slide", "optimal", "objective", "T ", "iterations", "build / solve", "verification", "passed",
+                 "final-state error", "max defect", "max limit violation", str(out)):
+        assert word in proc.stdout, word
+    sol = read_solution(out)
+    assert sol.ok and sol.spec["model"]["name"] == "point_mass"
+    # trapezoidal N = 20 is close to the exact optimum 12 of the double integrator
+    assert abs(sol.objective - 12.0) < 0.3
+
+
+def test_solve_writes_several_formats_and_defaults_its_file_name(fast, tmp_path):
+    proc = run_cli("solve", str(fast), "--format", "json,csv", "-f", "npz", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    for suffix in ("json", "csv", "npz"):
+        assert (tmp_path / f"slide.solution.{suffix}").is_file()
+    header = (tmp_path / "slide.solution.csv").read_text().splitlines()[0]
+    assert header == "t,q1,qd1,qdd1,tau1"
+    with np.load(tmp_path / "slide.solution.npz") as d:
+        assert str(d["status"]) == "optimal" and d["q"].shape[1] == 1
+
+
+def test_solve_out_dash_writes_json_to_stdout_and_the_summary_to_stderr(fast):
+    proc = run_cli("solve", str(fast), "--out", "-")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["status"] == "optimal"
+    assert "verification" in proc.stderr
+
+
+@pytest.mark.parametrize("edit,field", [
+    (("T = 1.0", "T = -1.0"), "horizon.T"),
+    (('name = "point_mass"', 'name = "point_mas"'), "model.name"),
+    (("q = [1.0]", "q = [1.0, 2.0]"), "final.q"),
+    (("effort = 1.0", "effort = 1.0\nspeed = 2.0"), "cost.speed"),
+    (('name = "slide"', 'name = "slide'), "invalid TOML"),
+])
+def test_solve_of_a_bad_file_names_the_file_and_the_field(tmp_path, edit, field):
+    path = tmp_path / "broken.toml"
+    path.write_text(FAST_PROBLEM_TOML.replace(*edit))
+    proc = run_cli("solve", str(path), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"collocate: error: {path}: ")
+    assert field in proc.stderr
+    _no_traceback(proc)
+
+
+def test_solve_of_a_missing_file_is_a_clear_error(tmp_path):
+    proc = run_cli("solve", str(tmp_path / "nope.toml"))
+    assert proc.returncode == 2 and "nope.toml" in proc.stderr and "No such file" in proc.stderr
+    _no_traceback(proc)
+
+
+def test_solve_exits_non_zero_when_the_solve_fails(tmp_path):
+    path = tmp_path / "impossible.toml"
+    # 1 m in 0.5 s from rest to rest needs |u| >= 16; allow 1
+    path.write_text(FAST_PROBLEM_TOML.replace("T = 1.0", "T = 0.5") + "[limits]\ntau_max = [1.0]\n")
+    proc = run_cli("solve", str(path), cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout
+    assert "infeasible" in proc.stdout
+    assert read_solution(tmp_path / "impossible.solution.json").status.value == "infeasible"
+
+
+def test_a_sweep_of_five_torque_limits_solves_with_warm_starts(tmp_path):
+    src = (REPO / "problems" / "double_integrator_mintime.toml").read_text()
+    path = tmp_path / "sweep.toml"
+    path.write_text('sweep = { "limits.tau_max" = [[1.0], [2.0], [3.0], [4.0], [5.0]] }\n' + src)
+    report = tmp_path / "report.json"
+    proc = run_cli("batch", str(path), "--out", str(tmp_path / "out"), "--report", str(report))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(report.read_text())["results"]
+    assert len(rows) == 5 and all(r["ok"] for r in rows)
+    assert [r["warm_start"] for r in rows] == [False, True, True, True, True]
+    name = tomllib.loads(src)["name"]
+    for k, (row, u) in enumerate(zip(rows, [1, 2, 3, 4, 5])):
+        assert row["name"] == f"{name}[limits.tau_max=[{u:.1f}]]"
+        assert row["name"] in proc.stdout
+        # rest to rest over 1 m in minimum time with |u| <= u_max: T = 2 / sqrt(u_max)
+        assert row["final_time"] == pytest.approx(2 / np.sqrt(u), rel=1e-4)
+        assert (tmp_path / "out" / f"sweep#{k}.json").is_file()
+    assert proc.stdout.count("warm") == 4
+
+
+def test_solve_runs_a_sweep_too(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('sweep = { "transcription.N" = [10, 20] }\n' + FAST_PROBLEM_TOML)
+    proc = run_cli("solve", str(path), "--out", str(tmp_path / "s.json"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "slide[transcription.N=10]" in proc.stdout and "slide[transcription.N=20]" in proc.stdout
+    assert read_solution(tmp_path / "s#1.json").spec["transcription"]["N"] == 20
+
+
+def test_a_sweep_with_mismatched_lists_names_the_sweep_field(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('sweep = { "transcription.N" = [10, 20], "cost.effort" = [1.0] }\n' + FAST_PROBLEM_TOML)
+    proc = run_cli("solve", str(path))
+    assert proc.returncode == 2 and "sweep.cost.effort" in proc.stderr
+    _no_traceback(proc)
+
+
+# --- batch --------------------------------------------------------------------------------------
+
+def test_batch_over_the_shipped_problems_in_every_format(tmp_path):
+    out = tmp_path / "out"
+    report = tmp_path / "report.json"
+    proc = run_cli("batch", str(REPO / "problems"), "--jobs", "2", "--out", str(out), "--format", "json,csv,npz",
+                   "--report", str(report))
+    rows = json.loads(report.read_text())["results"]
+    assert sorted(r["name"] for r in rows) == SHIPPED
+    for stem in SHIPPED:
+        assert stem in proc.stdout  # the summary table lists every problem
+        for suffix in ("json", "csv", "npz"):
+            assert (out / f"{stem}.{suffix}").is_file(), (stem, suffix)
+    assert "solving" in proc.stderr  # the progress bar
+    failed = [r["name"] + ": " + r["error"] for r in rows if not r["ok"]]
+    assert proc.returncode == 0 and not failed, "\n".join(failed)
+
+
+def test_batch_reports_a_broken_file_and_solves_the_rest(tmp_path):
+    folder = tmp_path / "probs"
+    folder.mkdir()
+    (folder / "a_good.toml").write_text(FAST_PROBLEM_TOML)
+    (folder / "b_broken.toml").write_text(FAST_PROBLEM_TOML.replace("[horizon]\nT = 1.0\n", ""))
+    (folder / "c_good.toml").write_text(FAST_PROBLEM_TOML.replace("N = 20", "N = 10"))
+    out = tmp_path / "out"
+    proc = run_cli("batch", str(folder), str(tmp_path / "missing.toml"), "--jobs", "2", "--out", str(out))
+    assert proc.returncode == 1
+    _no_traceback(proc)
+    assert "2 of 4 failed" in proc.stdout
+    assert f"{folder / 'b_broken.toml'}: horizon: collocation needs a horizon" in proc.stdout
+    assert "missing.toml: no such file or directory" in proc.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["a_good.json", "c_good.json"]
+
+
+def test_batch_with_nothing_to_solve_is_a_usage_error(tmp_path):
+    proc = run_cli("batch", str(tmp_path / "*.toml"))
+    assert proc.returncode == 2 and "no problem files to solve" in proc.stderr
+    _no_traceback(proc)
+
+
+# --- plot and check ------------------------------------------------------------------------------
+
+def test_plot_writes_a_png_of_the_requested_size(tmp_path):
+    sol = tmp_path / "arm.json"
+    sol.write_text(make_solution("arm2").to_json())
+    proc = run_cli("plot", str(sol), "--size", "900x700")
+    assert proc.returncode == 0, proc.stderr
+    with Image.open(tmp_path / "arm.png") as img:
+        assert img.size == (900, 700)
+        assert np.asarray(img.convert("L"), dtype=float).std() > 10
+
+
+def test_plot_animate_writes_a_gif_with_several_frames(tmp_path):
+    sol = tmp_path / "cp.json"
+    sol.write_text(make_solution("cartpole").to_json())
+    gif = tmp_path / "anim" / "cp.gif"
+    proc = run_cli("plot", str(sol), "--animate", "--out", str(gif), "--max-frames", "15", "--size", "320x240")
+    assert proc.returncode == 0, proc.stderr
+    with Image.open(gif) as img:
+        assert img.format == "GIF" and img.n_frames > 1 and img.size == (320, 240)
+
+
+def test_plot_of_a_bad_file_or_a_failed_solve_says_why(tmp_path):
+    junk = tmp_path / "junk.json"
+    junk.write_text("[1, 2")
+    proc = run_cli("plot", str(junk))
+    assert proc.returncode == 2 and f"{junk}: not valid JSON" in proc.stderr
+    _no_traceback(proc)
+    from planner.solution import Status
+    failed = tmp_path / "failed.json"
+    failed.write_text(make_solution("pendulum", status=Status.INFEASIBLE).to_json())
+    proc = run_cli("plot", str(failed))
+    assert proc.returncode == 1 and "no trajectory" in proc.stderr
+    _no_traceback(proc)
+
+
+def test_check_passes_on_a_fresh_solution_and_fails_on_a_tampered_one(fast, tmp_path):
+    out = tmp_path / "s.json"
+    assert run_cli("solve", str(fast), "--out", str(out)).returncode == 0
+    proc = run_cli("check", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "passed" in proc.stdout and "max defect" in proc.stdout
+    data = json.loads(out.read_text())
+    data["spec"]["limits"] = {"tau_max": [0.5]}  # the saved torques (|u| up to 6) now break a limit
+    tampered = tmp_path / "t.json"
+    tampered.write_text(json.dumps(data))
+    proc = run_cli("check", str(tampered))
+    assert proc.returncode == 1 and "FAILED" in proc.stdout
+    _no_traceback(proc)
+
+
+# --- listings ------------------------------------------------------------------------------------
+
+def test_problems_lists_every_shipped_problem_with_its_description():
+    proc = run_cli("problems")
+    assert proc.returncode == 0, proc.stderr
+    for stem in SHIPPED:
+        data = tomllib.loads((REPO / "problems" / f"{stem}.toml").read_text())
+        assert f"{stem}.toml" in proc.stdout
+        assert data["description"][:40] in proc.stdout
+
+
+def test_schema_is_the_problem_json_schema():
+    proc = run_cli("schema")
+    assert proc.returncode == 0
+    schema = json.loads(proc.stdout)
+    assert schema["$id"].startswith("collocate/problem/")
+    assert {"model", "horizon", "limits", "sweep"} <= schema["properties"].keys()
+
+
+def test_models_lists_parameters_with_defaults_and_docs():
+    proc = run_cli("models")
+    assert proc.returncode == 0
+    for name in ("pendulum", "arm2", "acrobot", "pendubot", "cartpole", "point_mass", "planar_chain"):
+        assert f"{name}  (" in proc.stdout
+    assert "link-1 mass, kg" in proc.stdout and "9.81" in proc.stdout
+    proc = run_cli("models", "cartpol")
+    assert proc.returncode == 2 and "unknown model 'cartpol'" in proc.stderr

@@ -1,0 +1,92 @@
+"""``collocate batch --remote`` against a real service instance on a loopback port."""
+
+import json
+import os
+import subprocess
+import sys
+import uuid
+
+import pytest
+
+from tests.cli_support import FAST_PROBLEM_TOML, REPO, run_cli
+
+pytest.importorskip("service.server")
+pytest.importorskip("service.client")
+
+SERVER = """\
+import signal, sys, threading
+from service.config import ServiceConfig, zenoh_config
+from service.server import PlannerServer
+
+if __name__ == "__main__":
+    port, prefix = sys.argv[1], sys.argv[2]
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    config = ServiceConfig(workers=1, prefix=prefix, instance="clitest")
+    with PlannerServer(config, zenoh_config(role="server", listen=[f"tcp/127.0.0.1:{port}"])):
+        print("ready", flush=True)
+        stop.wait()
+"""
+
+
+@pytest.fixture
+def service(tmp_path):
+    from service.config import pick_free_port
+
+    port = pick_free_port()
+    prefix = f"collocate/clitest{uuid.uuid4().hex[:8]}"
+    script = tmp_path / "server.py"
+    script.write_text(SERVER)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, str(script), str(port), prefix], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        if line.strip() != "ready":
+            proc.kill()
+            pytest.fail(f"the service did not start: {line}{proc.stderr.read()}")
+        yield f"tcp/127.0.0.1:{port}", prefix
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_batch_remote_solves_on_the_service_and_reports_bad_requests(tmp_path, service):
+    endpoint, prefix = service
+    (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
+    (tmp_path / "sweep.toml").write_text('sweep = { "transcription.N" = [10, 30] }\n' + FAST_PROBLEM_TOML)
+    (tmp_path / "wrong.toml").write_text(FAST_PROBLEM_TOML.replace("q = [1.0]", "q = [1.0, 2.0]")
+                                         .replace('name = "slide"', 'name = "wrong"'))
+    report = tmp_path / "report.json"
+    proc = run_cli("batch", str(tmp_path / "slide.toml"), str(tmp_path / "sweep.toml"), str(tmp_path / "wrong.toml"),
+                   "--remote", "--connect", endpoint, "--prefix", prefix, "--timeout", "60",
+                   "--out", str(tmp_path / "out"), "--report", str(report))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr
+    rows = {r["name"]: r for r in json.loads(report.read_text())["results"]}
+    assert rows["slide"]["ok"] and rows["slide[transcription.N=10]"]["ok"] and rows["slide[transcription.N=30]"]["ok"]
+    assert rows["slide"]["objective"] == pytest.approx(12.12, abs=0.05)
+    assert [name for name, r in rows.items() if not r["ok"]] == ["wrong"]
+    assert rows["wrong"]["status"] == "invalid" and "final.q" in rows["wrong"]["error"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["slide.json", "sweep#0.json", "sweep#1.json"]
+
+
+def test_batch_remote_without_a_service_fails_fast_and_clearly(tmp_path):
+    from service.config import pick_free_port
+
+    (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
+    proc = run_cli("batch", str(tmp_path / "slide.toml"), "--remote", "--connect",
+                   f"tcp/127.0.0.1:{pick_free_port()}", "--prefix", "collocate/nobody")
+    assert proc.returncode == 1
+    assert "no planning-service instance found under prefix collocate/nobody" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_remote_flags_without_remote_are_a_usage_error(tmp_path):
+    (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
+    proc = run_cli("batch", str(tmp_path / "slide.toml"), "--connect", "tcp/127.0.0.1:7447")
+    assert proc.returncode == 2 and "add --remote" in proc.stderr
