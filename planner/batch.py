@@ -13,7 +13,7 @@ import json
 import os
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -349,32 +349,53 @@ def default_jobs(n_tasks: int) -> int:
     return max(1, min(os.cpu_count() or 1, n_tasks))
 
 
-def run_local(tasks: Sequence[Task], jobs: int, on_done: Callable[[Task, list[Result]], None]) -> list[Result]:
+def run_local(tasks: Sequence[Task], jobs: int, on_done: Callable[[Task, list[Result]], None], *,
+              runner: Callable[[Task], list[Result]] = run_task) -> list[Result]:
     """Run tasks in a spawn-context process pool; failed files are reported without a worker.
+
+    A worker that dies (a crash in native code, the OOM killer) breaks a
+    ``ProcessPoolExecutor`` and with it every task still pending; those tasks are run again,
+    each alone in a fresh one-worker pool, so only the task that kills its worker again is
+    reported as failed.
 
     Args:
         tasks: from :func:`load_tasks`.
         jobs: worker processes.
         on_done: called in the parent as each task finishes, with its results.
+        runner: the function a worker applies to a task (picklable; tests substitute one).
 
     Returns:
         All results, in task order.
     """
-    import multiprocessing
-
     by_task: dict[int, list[Result]] = {}
-    pending: dict[Future, int] = {}
     runnable = [i for i, t in enumerate(tasks) if not t.error]
     for i, task in enumerate(tasks):
         if task.error:
             by_task[i] = run_task(task)
             on_done(task, by_task[i])
-    if runnable:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(runnable))), mp_context=ctx,
-                                 initializer=_warm_up) as pool:
-            for i in runnable:
-                pending[pool.submit(run_task, tasks[i])] = i
+    broken = _run_pool(runnable, tasks, jobs, by_task, on_done, runner)
+    for i in broken:  # one at a time, so a second death has exactly one suspect
+        if _run_pool([i], tasks, 1, by_task, on_done, runner):
+            by_task[i] = [Result(name=tasks[i].stem, source=tasks[i].source,
+                                 error=f"{tasks[i].source}: internal error: the worker process died while "
+                                       "solving this problem (a crash in native code, or out of memory)")]
+            on_done(tasks[i], by_task[i])
+    return [r for i in range(len(tasks)) for r in by_task[i]]
+
+
+def _run_pool(indices: Sequence[int], tasks: Sequence[Task], jobs: int, by_task: dict[int, list[Result]],
+              on_done: Callable[[Task, list[Result]], None], runner: Callable[[Task], list[Result]]) -> list[int]:
+    """Run ``tasks[indices]`` in one pool; returns the indices lost to a broken pool."""
+    import multiprocessing
+
+    if not indices:
+        return []
+    broken: list[int] = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(indices))), mp_context=ctx,
+                             initializer=_warm_up) as pool:
+        pending = {pool.submit(runner, tasks[i]): i for i in indices}
+        try:
             while pending:
                 done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
                 for fut in done:
@@ -382,14 +403,16 @@ def run_local(tasks: Sequence[Task], jobs: int, on_done: Callable[[Task, list[Re
                     try:
                         results = fut.result()
                     except BrokenProcessPool:
-                        results = [Result(name=tasks[i].stem, source=tasks[i].source,
-                                          error=f"{tasks[i].source}: internal error: the worker process died "
-                                                "(crash or out of memory) while solving this problem")]
+                        broken.append(i)
+                        continue
                     except Exception as exc:  # noqa: BLE001 - e.g. a result that cannot be unpickled
                         results = [error_result(exc, name=tasks[i].stem, source=tasks[i].source)]
                     by_task[i] = results
                     on_done(tasks[i], results)
-    return [r for i in range(len(tasks)) for r in by_task[i]]
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return sorted(broken)
 
 
 def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | None,

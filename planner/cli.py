@@ -1,7 +1,8 @@
 """The ``collocate`` command line: solve, batch, plot, check, and listings of problems and models.
 
 Exit status: 0 on success, 1 when a solve (or a check) fails, 2 for a usage error or an invalid
-input file (the message names the file and the field), 130 when interrupted.  Tables and the
+input file (the message names the file and the field), 3 when ``--remote`` finds no service
+instance (as ``collocate query``), 130 when interrupted.  Tables and the
 progress bar come from ``rich``, which honours ``NO_COLOR`` and plain output to pipes and files.
 The service engineer's ``serve`` and ``query`` commands join in through ``service.cli.register``
 when that module is present.
@@ -25,7 +26,7 @@ if TYPE_CHECKING:
     from planner.batch import Result, Task
     from planner.solution import Solution
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 PROG = "collocate"
 DISCOVERY_SECONDS = 5.0  # --remote: how long to wait for a first service instance
 
@@ -337,7 +338,8 @@ def _make_client(args: argparse.Namespace):
     except (CollocateError, ValueError) as exc:  # service.config.ConfigError is a ValueError
         raise CliError(f"--remote: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - zenoh's own errors: the session could not open
-        raise CliError(f"--remote: cannot open a Zenoh session: {type(exc).__name__}: {exc}", EXIT_FAILED) from None
+        raise CliError(f"--remote: cannot open a Zenoh session: {type(exc).__name__}: {exc}",
+                       EXIT_UNAVAILABLE) from None
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
@@ -382,7 +384,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
             where = ", ".join(args.connect or ["the default endpoint"])
             raise CliError(f"--remote: no planning-service instance found under prefix {client.keys.prefix} "
                            f"through {where} within {DISCOVERY_SECONDS:g} s (is 'collocate serve' running?)",
-                           EXIT_FAILED)
+                           EXIT_UNAVAILABLE)
         where = "remotely" if client is not None else f"with {jobs} worker{'s' if jobs != 1 else ''}"
         with progress:
             bar = progress.add_task(f"solving {total} problem{'s' if total != 1 else ''} {where}", total=total,
@@ -570,7 +572,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Trajectory optimization by direct collocation: solve problem files, batches and "
                     "sweeps, plot and check solutions.",
-        epilog="Exit status: 0 success, 1 a solve or check failed, 2 usage error or invalid input. "
+        epilog="Exit status: 0 success, 1 a solve or check failed, 2 usage error or invalid input, "
+               "3 no service instance answered (--remote, query). "
                "Run 'collocate COMMAND --help' for each command.")
     parser.add_argument("--version", action="version", version=f"{PROG} {planner.__version__}")
     parser.add_argument("--debug", action="store_true", help="show Python tracebacks of internal errors")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -252,11 +251,6 @@ def read_solution(path: str | Path) -> Solution:
         if err["type"] == "json_invalid":
             raise OutputError(str(path), f"not valid JSON: {err['msg']}") from None
         raise OutputError(str(path), f"not a Solution: {loc + ': ' if loc else ''}{err['msg']}") from None
-
-
-def finite_or_none(v: float | None) -> float | None:
-    """``v`` when it is a finite number, else ``None`` (for reports)."""
-    return v if v is not None and math.isfinite(v) else None
 
 
 __all__ = ["FORMATS", "OutputError", "parse_formats", "format_of", "with_format", "csv_header", "solution_table",

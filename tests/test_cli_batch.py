@@ -138,3 +138,29 @@ def test_output_stems_are_unique_and_sweep_members_are_numbered(tmp_path):
     assert output_stem(tasks[0], Result(name="n", index=3)) == "x_p#3"
     assert output_stem(tasks[0], Result(name="n")) == "x_p"
 
+
+
+def crash_on_doomed(task):
+    """A worker job for the test below: dies (like a segfault) on the task named doomed."""
+    import os
+
+    from planner.batch import Result
+
+    if task.stem == "doomed":
+        os._exit(70)
+    return [Result(name=task.stem, source=task.source, solution=make_solution("point_mass"))]
+
+
+def test_a_dying_worker_fails_only_its_own_task(tmp_path):
+    from planner.batch import Task, run_local
+
+    tasks = [Task(source=f"{name}.toml", stem=name, members=[(name, {})]) for name in ("a", "doomed", "b", "c")]
+    tasks.append(Task(source="bad.toml", stem="bad", error="bad.toml: horizon.T: must be > 0"))
+    done = []
+    results = run_local(tasks, 2, lambda task, rs: done.append(task.stem), runner=crash_on_doomed)
+    by_name = {r.name: r for r in results}
+    assert [r.name for r in results] == ["a", "doomed", "b", "c", "bad"]  # task order
+    assert by_name["a"].ok and by_name["b"].ok and by_name["c"].ok
+    assert not by_name["doomed"].ok and "worker process died" in by_name["doomed"].reason
+    assert by_name["bad"].status == "invalid"
+    assert sorted(done) == ["a", "b", "bad", "c", "doomed"]  # each reported exactly once

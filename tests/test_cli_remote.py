@@ -81,7 +81,7 @@ def test_batch_remote_without_a_service_fails_fast_and_clearly(tmp_path):
     (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
     proc = run_cli("batch", str(tmp_path / "slide.toml"), "--remote", "--connect",
                    f"tcp/127.0.0.1:{pick_free_port()}", "--prefix", "collocate/nobody")
-    assert proc.returncode == 1
+    assert proc.returncode == 3
     assert "no planning-service instance found under prefix collocate/nobody" in proc.stderr
     assert "Traceback" not in proc.stderr
 
@@ -90,3 +90,12 @@ def test_remote_flags_without_remote_are_a_usage_error(tmp_path):
     (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
     proc = run_cli("batch", str(tmp_path / "slide.toml"), "--connect", "tcp/127.0.0.1:7447")
     assert proc.returncode == 2 and "add --remote" in proc.stderr
+
+
+def test_the_service_commands_join_the_collocate_parser():
+    pytest.importorskip("service.cli")
+    proc = run_cli("--help")
+    assert "\n    serve " in proc.stdout and "\n    query " in proc.stdout
+    for cmd in ("serve", "query"):
+        proc = run_cli(cmd, "--help")
+        assert proc.returncode == 0 and proc.stdout.startswith(f"usage: collocate {cmd}")
