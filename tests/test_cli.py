@@ -291,3 +291,18 @@ def test_models_lists_parameters_with_defaults_and_docs():
     assert "link-1 mass, kg" in proc.stdout and "9.81" in proc.stdout
     proc = run_cli("models", "cartpol")
     assert proc.returncode == 2 and "unknown model 'cartpol'" in proc.stderr
+
+
+def test_the_console_script_runs_the_same_program():
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(sys.executable).with_name("collocate")
+    if not script.exists():
+        script = shutil.which("collocate")
+        if script is None:
+            pytest.skip("the package is not installed (pip install -e .): no collocate console script")
+    proc = subprocess.run([str(script), "--version"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.startswith("collocate ")
