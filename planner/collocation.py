@@ -35,14 +35,13 @@ _IPOPT_STATUS = {
 def _options(problem) -> tuple[str, dict, tuple]:
     s = problem.solver
     if s.name == "fatrop":
-        if not ca.has_nlpsol("fatrop"):
-            raise ProblemError("solver.name", "fatrop is not available in this CasADi build")
-        opts = {"fatrop.tol": s.tol, "fatrop.max_iter": s.max_iter, "print_time": False,
-                "fatrop.print_level": s.print_level, "structure_detection": "auto", "expand": True}
-    else:
-        opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
-                "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
-                "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
+        # fatrop needs the decision vector interleaved stage by stage (x0, u0, x1, ...) with no
+        # global variable such as a free final time; this transcription keeps named blocks.
+        raise ProblemError("solver.name", "fatrop is not supported by this transcription yet "
+                                          "(it needs stage-interleaved variables); use ipopt")
+    opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
+            "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
+            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
     # solver.max_wall_time is enforced by the NLP's iteration callback, not compiled in
     return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
 
@@ -62,6 +61,16 @@ def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
         tau_limited=bool(np.isfinite(bound.tau_max).any() or np.isfinite(bound.tau_min).any()),
         solver=solver, options=opts_key)
     return key, opts
+
+
+def _check_output(bound: Bound) -> None:
+    pr = bound.problem
+    hz = pr.horizon
+    T_max = hz.T if hz.T is not None else hz.T_max
+    samples = int(T_max / pr.output.dt) + 2
+    if samples > pr.output.max_samples:
+        raise ProblemError("output.dt", f"{pr.output.dt} s over up to {T_max} s gives {samples} samples "
+                                        f"(output.max_samples = {pr.output.max_samples})")
 
 
 def _check_costs(bound: Bound) -> None:
@@ -346,7 +355,9 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         A :class:`Solution`; a failed solve carries its status and message.
     """
     pr = bound.problem
+    started_at = time.monotonic()
     _check_costs(bound)
+    _check_output(bound)
     scheme = get_scheme(pr.transcription.method, pr.transcription.degree)
     key, opts = structure_key(bound, scheme)
     nlp, hit = CACHE.get(key, lambda: build_nlp(key, bound.model, scheme, opts))
@@ -357,7 +368,7 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     p = np.concatenate([bound.model.param_values, weights])
     lo, hi, lbg, ubg = _bounds(bound, nlp, T_bounds)
     budget = pr.solver.max_wall_time
-    deadline = time.monotonic() + budget if budget is not None else float("inf")
+    deadline = started_at + budget if budget is not None else float("inf")  # the build counts too
     if deadline_at is not None:
         deadline = min(deadline, deadline_at)
     w0 = _guess_from_problem(bound, nlp, T_guess)
@@ -395,6 +406,12 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
             break
     if len(tried) > 1:
         message += " (multi-start: " + "; ".join(tried) + ")"
+    if res is None:  # the budget ran out before the first iteration (e.g. during the build)
+        stats = Stats(solver=key.solver, build_time=0.0 if hit else nlp.build_time, cache_hit=hit,
+                      return_status="not started", n_variables=nlp.layout.size, n_constraints=nlp.n_g)
+        return Solution.failure(Status.TIMEOUT, f"solver.max_wall_time ({budget} s) ran out before the solve "
+                                f"started (NLP build took {nlp.build_time:.3g} s)", problem=pr.name,
+                                model=bound.model.name, stats=stats, spec=pr.model_dump(mode="json", exclude_none=True))
     stats = Stats(solver=key.solver, iterations=iterations, build_time=0.0 if hit else nlp.build_time,
                   solve_time=solve_time, cache_hit=hit, return_status=str(st.get("return_status", "")),
                   n_variables=nlp.layout.size, n_constraints=nlp.n_g)

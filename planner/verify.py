@@ -15,8 +15,6 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
-
 from planner.problem import Bound, bind
 from planner.solution import Solution, Verification
 from planner.trajectory import SampledTrajectory, TimeFunction
@@ -144,6 +142,8 @@ def _forward_simulate(bound: Bound, fn: TimeFunction, t: np.ndarray, x_ref: np.n
 
 
 def _simulate_generic(model, fn: TimeFunction, t: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    from scipy.integrate import solve_ivp  # heavy import, only needed for time functions without pieces
+
     ode, p = model.f_ode, model.param_values
 
     def rhs(ti, xi):
