@@ -256,16 +256,28 @@ def animate_solution(solution: Solution, out: str | Path, *, fps: float = 20.0, 
     times = _frame_times(t, fps, max_frames)
     q_frames = np.column_stack([np.interp(times, t, q[:, k]) for k in range(model.nq)])
     frames = np.array([mechanism_points(model, qk) for qk in q_frames])  # (F, nq + 1, 2)
+    dense = np.unique(np.linspace(0, t.shape[0] - 1, min(t.shape[0], 2000)).astype(int))
+    trail_t = t[dense]
+    trail = np.array([mechanism_points(model, q[k])[-1] for k in dense])  # the tip, finely
 
     prismatic = [k for k, jt in enumerate(model.joint_types) if jt == "prismatic"]
     span = float(np.ptp(frames[:, :, 0]) + np.ptp(frames[:, :, 1]))
     cart_w = max(0.1, 0.08 * max(span, 1.0))
     cart_h = 0.5 * cart_w
-    lo, hi = frames.reshape(-1, 2).min(axis=0), frames.reshape(-1, 2).max(axis=0)
+    everything = np.vstack([frames.reshape(-1, 2), trail])
+    lo, hi = everything.min(axis=0), everything.max(axis=0)
     if prismatic:
         lo, hi = lo - [cart_w, cart_h], hi + [cart_w, cart_h]
     pad = 0.1 * max(float(np.max(hi - lo)), 0.5)
     lo, hi = lo - pad, hi + pad
+    # widen the shorter side to the frame's proportions, so square metres fill the picture
+    ratio = 1.1 * float(size[0]) / float(size[1])
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    if half[0] < ratio * half[1]:
+        half[0] = ratio * half[1]
+    else:
+        half[1] = half[0] / ratio
+    lo, hi = centre - half, centre + half
 
     fig = _new_figure(size)
     ax = fig.add_subplot(1, 1, 1)
@@ -293,7 +305,8 @@ def animate_solution(solution: Solution, out: str | Path, *, fps: float = 20.0, 
         with writer.saving(fig, str(out), dpi=_DPI):
             for f, pts in enumerate(frames):
                 links.set_data(pts[:, 0], pts[:, 1])
-                tip_path.set_data(frames[: f + 1, -1, 0], frames[: f + 1, -1, 1])
+                upto = trail_t <= times[f] + 1e-12
+                tip_path.set_data(np.append(trail[upto, 0], pts[-1, 0]), np.append(trail[upto, 1], pts[-1, 1]))
                 for patch, k in zip(carts, prismatic):
                     patch.set_xy((pts[k, 0] - cart_w / 2, pts[k, 1] - cart_h / 2))
                 label.set_text(f"{name}   t = {times[f]:.2f} s")
