@@ -247,6 +247,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
     results = run_sweep(members, on_result=report, source=str(source))
     if len(results) == 1 and results[0].invalid:
         raise CliError(results[0].error)
+    if len(results) == 1 and results[0].solution is None:  # a bug, not the user's fault
+        error = results[0].error
+        if not args.debug:
+            error = error.splitlines()[0] + " (run with --debug for the traceback)"
+        raise CliError(error, EXIT_FAILED)
     for result in results:
         if result.solution is None:
             continue
@@ -262,7 +267,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         _solution_summary(results[0], console, results[0].outputs)
     else:
         _results_table(results, console)
-        _failures(results, console)
+        _failures(results, console, args.debug)
     if any(r.invalid for r in results):
         return EXIT_USAGE
     ok = all(r.ok and (r.solution.verification.passed or not args.strict) for r in results)
@@ -308,17 +313,19 @@ def _results_table(results: Sequence["Result"], console: "Console", title: str |
     console.print(table)
 
 
-def _failures(results: Sequence["Result"], console: "Console") -> None:
+def _failures(results: Sequence["Result"], console: "Console", debug: bool = False) -> None:
+    """List what failed and why (internal errors: one line, the traceback only with ``--debug``)."""
     failed = [r for r in results if not r.ok]
     if not failed:
         return
     console.print(_text(f"{len(failed)} of {len(results)} failed:", "bold red"))
     for r in failed:
-        if r.source and r.reason.startswith(r.source):
-            console.print(_text(f"  {r.reason}"))  # already names the file (and the field)
+        reason = r.reason if debug else r.reason.splitlines()[0]
+        if r.source and reason.startswith(r.source):
+            console.print(_text(f"  {reason}"))  # already names the file (and the field)
         else:
             where = f" ({r.source})" if r.source else ""
-            console.print(_text(f"  {r.name}{where}: ", "bold") + _text(r.reason))
+            console.print(_text(f"  {r.name}{where}: ", "bold") + _text(reason))
 
 
 def _make_client(args: argparse.Namespace):
@@ -400,7 +407,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     _results_table(results, console, title=f"{len(results)} problems, {sum(r.ok for r in results)} solved")
     if results and any(r.outputs for r in results):
         console.print(_text(f"outputs: {out_dir}/ ({', '.join(formats)})", "dim"))
-    _failures(results, console)
+    _failures(results, console, args.debug)
     if args.report:
         report = {"results": [r.summary() for r in results], "formats": formats, "out": str(out_dir),
                   "failed": sum(not r.ok for r in results)}

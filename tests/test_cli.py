@@ -306,3 +306,21 @@ def test_the_console_script_runs_the_same_program():
             pytest.skip("the package is not installed (pip install -e .): no collocate console script")
     proc = subprocess.run([str(script), "--version"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith("collocate ")
+
+
+def test_an_internal_error_is_one_line_unless_debug(fast, tmp_path, monkeypatch, capsys):
+    import importlib
+
+    from planner.cli import main
+
+    def broken(problem, **_):
+        raise RuntimeError("the solver exploded")
+
+    monkeypatch.setattr(importlib.import_module("planner.solve"), "solve", broken)  # the module, not the function
+    monkeypatch.chdir(tmp_path)
+    assert main(["solve", str(fast)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"collocate: error: {fast}: internal error: RuntimeError: the solver exploded")
+    assert "Traceback" not in err and "--debug" in err
+    assert main(["--debug", "solve", str(fast)]) == 1
+    assert "Traceback" in capsys.readouterr().err
