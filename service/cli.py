@@ -55,6 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="problem files served as templates (default: the repository's problems/)")
     s.add_argument("--drain-timeout", type=float, default=10.0,
                    help="seconds running solves may finish on shutdown (default: 10)")
+    s.add_argument("--hard-timeout-grace", type=float, default=10.0, metavar="SECONDS",
+                   help="a solve still running this long after its budget (deadline or max solve time) has its "
+                        "worker killed and is answered TIMEOUT (default: 10)")
     s.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     lim = serve.add_argument_group("limits")
     lim.add_argument("--max-payload", type=int, default=_LIMIT_DEFAULTS.max_payload_bytes, metavar="BYTES")
@@ -105,6 +108,7 @@ def run_serve(args: argparse.Namespace) -> int:
         config = ServiceConfig(prefix=args.prefix, instance=args.instance or default_instance_id(),
                                workers=args.workers if args.workers is not None else default_workers(),
                                max_queue=args.max_queue, limits=limits, drain_timeout=args.drain_timeout,
+                               hard_timeout_grace=args.hard_timeout_grace,
                                problems_dir=args.problems, plugins=tuple(args.plugin))
         zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
                              config_file=args.zenoh_config)

@@ -96,6 +96,7 @@ class PlannerClient:
         self._suspect: dict[str, float] = {}
         self._outstanding: Counter[str] = Counter()
         self._turn = 0
+        self._waited = False  # after the first discovery wait, absence is known: later waits are short
         self._session: zenoh.Session | None = zenoh.open(conf)
         try:
             self._watch = self._session.liveliness().declare_subscriber(self.keys.alive_glob, self._on_alive,
@@ -154,6 +155,7 @@ class PlannerClient:
         timeout = self.discovery_timeout if timeout is None else timeout
         with self._cond:
             self._cond.wait_for(lambda: len(self._alive) >= count, timeout)
+            self._waited = True
             return sorted(self._alive)
 
     def _choose(self, exclude: set[str]) -> str | None:
@@ -268,7 +270,8 @@ class PlannerClient:
                     time.sleep(min(pause, max(0.0, remaining)))
                     busy.clear()
                     continue
-                alive = self.wait_for_instances(1, min(self.discovery_timeout, remaining))
+                wait = 0.25 if self._waited else self.discovery_timeout
+                alive = self.wait_for_instances(1, min(wait, remaining))
                 if set(alive) - failed:
                     continue
                 if tried_any_key or failures >= self.max_attempts:

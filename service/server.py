@@ -767,17 +767,17 @@ class PlannerServer:
 
     def _finish(self, task: _Task, *, payload: bytes | None = None, encoding: str = "json",
                 meta: ReplyMeta | None = None, error: ServiceError | None = None) -> None:
-        """Answer an admitted task exactly once and free its slot."""
+        """Answer an admitted task exactly once and free its slot (first, so that a caller who
+        has its answer sees the slot free)."""
+        with self._lock:
+            self._inflight -= 1
+            self._counts[error.code if error is not None else "solved"] += 1
         if error is not None:
             error.request_id = error.request_id or task.request_id or None
             error.instance = self.keys.instance
-            self._count(error.code)
             task.answer.err(error)
         else:
-            self._count("solved")
             task.answer.ok(payload or b"", media_type(encoding), meta.to_bytes() if meta else None)
-        with self._lock:
-            self._inflight -= 1
 
     def _take_intake(self) -> None:
         from planner.dynamics import list_models  # noqa: PLC0415
@@ -821,9 +821,10 @@ class PlannerServer:
                 task = self._running.pop(worker.task_id, None)
                 self._pool.kill(worker)
                 if task is not None:
+                    budget = "deadline" if task.deadline_at is not None else "solver.max_wall_time"
                     self._finish(task, error=ServiceError(
-                        ErrorCode.TIMEOUT, "solver.max_wall_time", f"the solve overran its time budget by more than "
-                        f"{self.config.hard_timeout_grace:g} s; its worker was restarted", retryable=False))
+                        ErrorCode.TIMEOUT, budget, f"the solve was still running {self.config.hard_timeout_grace:g} s "
+                        f"after its time budget ran out; its worker was killed and is being replaced", retryable=False))
 
     def _dispatch(self, now: float) -> None:
         limits = self.config.limits
