@@ -411,11 +411,11 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
                       return_status="not started", n_variables=nlp.layout.size, n_constraints=nlp.n_g)
         return Solution.failure(Status.TIMEOUT, f"solver.max_wall_time ({budget} s) ran out before the solve "
                                 f"started (NLP build took {nlp.build_time:.3g} s)", problem=pr.name,
-                                model=bound.model.name, stats=stats, spec=pr.model_dump(mode="json", exclude_none=True))
+                                model=bound.model.name, stats=stats, spec=pr.to_data())
     stats = Stats(solver=key.solver, iterations=iterations, build_time=0.0 if hit else nlp.build_time,
                   solve_time=solve_time, cache_hit=hit, return_status=str(st.get("return_status", "")),
                   n_variables=nlp.layout.size, n_constraints=nlp.n_g)
-    spec = pr.model_dump(mode="json", exclude_none=True)
+    spec = pr.to_data()
     common = dict(problem=pr.name, method="collocation", model=bound.model.name, stats=stats, spec=spec)
     w = np.array(res["x"]).ravel()
     objective = float(res["f"])

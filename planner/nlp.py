@@ -176,9 +176,28 @@ def _bern_rows(matrix: np.ndarray, skip_units: bool) -> np.ndarray:
     return np.array(keep, dtype=int)
 
 
-def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict) -> CompiledNLP:
-    """Assemble the NLP of a structure (see the module docstring) and create its solver."""
+def _cols(start: int, stride: int, count: int) -> slice:
+    """Columns ``start, start + stride, ...`` (``count`` of them)."""
+    return slice(start, start + stride * (count - 1) + 1, stride)
+
+
+def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, graph: str = "sx") -> CompiledNLP:
+    """Assemble the NLP of a structure (see the module docstring) and create its solver.
+
+    The model's dynamics enter once, as a per-point function mapped over every collocation
+    point; defects, limit rows and the quadrature are strided column slices, so the graph has
+    a few dozen operations whatever N is.
+
+    Args:
+        key: the structure.
+        model: any model of that structure (its parameter values are not used).
+        scheme: the collocation scheme.
+        solver_options: nlpsol options.
+        graph: ``sx`` (one scalar graph: slower build, fastest evaluation) or ``mx`` (mapped
+            functions: build independent of N).
+    """
     started = time.perf_counter()
+    Sym = ca.SX if graph == "sx" else ca.MX
     N = key.N
     grid = Grid.make(scheme, N)
     nq, nu, nx = model.nq, model.nu, model.nx
@@ -192,87 +211,92 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
     if nz:
         layout.add("Z", nz, Mf)
     layout.add("T", 1, 1)
-    w = ca.SX.sym("w", layout.size)
-    p_model = ca.SX.sym("p_model", len(model.param_values))
-    p_cost = ca.SX.sym("p_cost", len(COST_TERMS))
+    w = Sym.sym("w", layout.size)
+    p_model = Sym.sym("p_model", len(model.param_values))
+    p_cost = Sym.sym("p_cost", len(COST_TERMS))
     p = ca.vertcat(p_model, p_cost)
     weight = dict(zip(COST_TERMS, ca.vertsplit(p_cost)))
     X, U, T = layout.view(w, "X"), layout.view(w, "U"), layout.view(w, "T")
-    Z = layout.view(w, "Z") if nz else None
     h = T / N
-    Xf = X[:, grid.f_grid.tolist()]
 
-    # dynamics values at every collocation point, and the path equalities
-    g_parts: list[ca.SX] = []
+    # one collocation point: state derivative, path equalities, running-cost integrands
+    xs, us, zs = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("z", nz)
+    ps = ca.SX.sym("p", len(model.param_values))
+    if mech:
+        q_s, qd_s = xs[:nq], xs[nq:]
+        if implicit:
+            acc_s = zs
+            path_s = model.f_inverse_dynamics(q_s, qd_s, zs, ps) - ca.DM(model.B) @ us
+        else:
+            acc_s = model.f_forward_dynamics(q_s, qd_s, us, ps)
+            path_s = ca.SX.zeros(0, 1)
+        f_s = ca.vertcat(qd_s, acc_s)
+        costs_s = ca.vertcat(ca.sumsqr(us), ca.sumsqr(qd_s), ca.sumsqr(acc_s))
+    else:
+        acc_s = ca.SX.zeros(0, 1)
+        path_s = ca.SX.zeros(0, 1)
+        f_s = model.f_ode(xs, us, ps)
+        costs_s = ca.vertcat(ca.sumsqr(us), 0, 0)
+    point = ca.Function("point", [xs, us, zs, ps], [f_s, path_s, costs_s, acc_s])
+    Zarg = layout.view(w, "Z") if nz else Sym(0, Mf)
+    Xf = X[:, int(grid.f_grid[0]):int(grid.f_grid[-1]) + 1]  # the f-points are a contiguous range
+    F, path, costs, acc = point.map(Mf)(Xf, U, Zarg, p_model)
+
+    g_parts: list = []
     g_blocks: dict[str, slice] = {}
 
-    def add_g(name: str, expr: ca.SX) -> None:
+    def add_g(name: str, exprs: list) -> None:
         start = sum(int(e.numel()) for e in g_parts)
-        flat = ca.vec(expr)
+        flat = ca.vertcat(*[ca.vec(e) for e in exprs])
         g_parts.append(flat)
         g_blocks[name] = slice(start, start + int(flat.numel()))
 
-    if mech:
-        q_f, qd_f = Xf[:nq, :], Xf[nq:, :]
-        if implicit:
-            acc = Z
-            resid = model.f_inverse_dynamics.map(Mf)(q_f, qd_f, Z, p_model) - ca.DM(model.B) @ U
-            add_g("dynamics", resid)
-        else:
-            acc = model.f_forward_dynamics.map(Mf)(q_f, qd_f, U, p_model)
-        F = ca.vertcat(qd_f, acc)
-    else:
-        acc = None
-        F = model.f_ode.map(Mf)(Xf, U, p_model)
+    if implicit:
+        add_g("dynamics", [path])
 
-    # collocation defects, interval by interval
-    A = ca.DM(scheme.integration_matrix)  # (ns-1, s)
-    defects = []
-    for k in range(N):
-        si = grid.state_idx[k]
-        fk = F[:, grid.f_idx[k].tolist()]
-        x0 = X[:, int(si[0])]
-        defects.append(X[:, si[1:].tolist()] - ca.repmat(x0, 1, len(si) - 1) - h * (fk @ A.T))
-    add_g("defects", ca.horzcat(*defects))
+    ns = len(scheme.state_points)
+    x_stride = ns - 1
+    f_stride = int(grid.f_idx[1, 0] - grid.f_idx[0, 0]) if N > 1 else 1
+    xcol = [_cols(int(grid.state_idx[0, i]), x_stride, N) for i in range(ns)]
+    fcol = [_cols(int(grid.f_idx[0, j]), f_stride, N) for j in range(scheme.n_points)]
+    A = scheme.integration_matrix  # (ns-1, s)
+
+    def combo(M_: ca.SX | ca.MX, coeffs: np.ndarray, rows=None):
+        """sum_j coeffs[j] * M_[rows, f-points j of every interval] -> (rows, N)."""
+        out = 0
+        for j, c in enumerate(coeffs):
+            if abs(c) > 1e-15:
+                block = M_[:, fcol[j]] if rows is None else M_[rows, fcol[j]]
+                out = out + float(c) * block
+        return out
+
+    X0 = X[:, xcol[0]]
+    add_g("defects", [X[:, xcol[i]] - X0 - h * combo(F, A[i - 1]) for i in range(1, ns)])
 
     # limits between points: Bernstein coefficients of the scheme's polynomials
     bern_u = scheme.bernstein_of_values()
     rows_u = _bern_rows(bern_u, skip_units=True)
     if key.tau_limited and len(rows_u):
-        Bu = ca.DM(bern_u[rows_u])
-        add_g("tau_between", ca.horzcat(*[U[:, grid.f_idx[k].tolist()] @ Bu.T for k in range(N)]))
+        add_g("tau_between", [combo(U, bern_u[r]) for r in rows_u])
     e_state, D_state = scheme.bernstein_of_state()
     rows_x = _bern_rows(np.hstack([e_state[:, None], D_state]), skip_units=True)
-    rows_x = np.array([r for r in rows_x if r != len(e_state) - 1], dtype=int)  # the end is the next knot
+    rows_x = [int(r) for r in rows_x if r != len(e_state) - 1]  # the end is the next knot
     limited_x = list(key.q_limited) + (list(key.qd_limited) if mech else [])
     comps = [i for i, flag in enumerate(limited_x) if flag]
-    if comps and len(rows_x):
-        Dx = ca.DM(D_state[rows_x])
-        ex = ca.DM(e_state[rows_x])
-        parts = []
-        for k in range(N):
-            x0 = X[comps, int(grid.state_idx[k][0])]
-            fk = F[comps, grid.f_idx[k].tolist()]
-            parts.append(x0 @ ex.T + h * (fk @ Dx.T))
-        add_g("state_between", ca.horzcat(*parts))
+    if comps and rows_x:
+        add_g("state_between", [float(e_state[r]) * X0[comps, :] + h * combo(F, D_state[r], comps) for r in rows_x])
     if mech and any(key.qdd_limited):
         comps_a = [i for i, flag in enumerate(key.qdd_limited) if flag]
         rows_a = _bern_rows(bern_u, skip_units=implicit)
-        Ba = ca.DM(bern_u[rows_a])
-        add_g("qdd_between", ca.horzcat(*[acc[comps_a, grid.f_idx[k].tolist()] @ Ba.T for k in range(N)]))
+        add_g("qdd_between", [combo(acc, bern_u[r], comps_a) for r in rows_a])
 
     # objective: the scheme's quadrature of the running cost, plus final time and torque rate
-    wq = ca.DM(scheme.quadrature_weights)
-    running = weight["effort"] * ca.sum1(U ** 2)
-    if mech:
-        running = running + weight["velocity"] * ca.sum1(qd_f ** 2) + weight["acceleration"] * ca.sum1(acc ** 2)
-    J = 0
-    for k in range(N):
-        J = J + h * (running[:, grid.f_idx[k].tolist()] @ wq)
+    running = weight["effort"] * costs[0, :] + weight["velocity"] * costs[1, :] + weight["acceleration"] * costs[2, :]
+    J = h * ca.sum2(combo(running, scheme.quadrature_weights))
     f_times = grid.grid_s[grid.f_grid]  # in units of h
     dU = U[:, 1:] - U[:, :-1]
-    dts = ca.DM(np.diff(f_times)).T * h
-    J = J + weight["time"] * T + weight["torque_rate"] * ca.sum2(ca.sum1(dU ** 2) / dts)
+    inv_dt = ca.DM(1.0 / np.diff(f_times)).T
+    J = J + weight["time"] * T + weight["torque_rate"] * ca.sum2(ca.sum1(dU ** 2) * inv_dt) / h
 
     g = ca.vertcat(*g_parts)
     nlp = {"x": w, "p": p, "f": J, "g": g}

@@ -168,6 +168,11 @@ class Problem(_Strict):
     output: Output = Field(default_factory=Output)
     sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
 
+    def to_data(self) -> dict:
+        """The problem as JSON-ready data, every field included (null stays null), so that
+        ``Problem.model_validate(p.to_data()) == p``."""
+        return self.model_dump(mode="json")
+
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
@@ -390,7 +395,7 @@ def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
     Raises:
         ProblemError: the path does not exist or the new value is invalid.
     """
-    data = problem.model_dump(mode="json", exclude_none=True)
+    data = problem.to_data()
     data.pop("sweep", None)
     for path, value in overrides.items():
         parts = path.split(".")
@@ -398,7 +403,9 @@ def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
         for part in parts[:-1]:
             if not isinstance(node, dict):
                 raise ProblemError(f"sweep.{path}", "not a field of the problem")
-            node = node.setdefault(part, {})
+            if node.get(part) is None:  # an optional section left out
+                node[part] = {}
+            node = node[part]
         if not isinstance(node, dict):
             raise ProblemError(f"sweep.{path}", "not a field of the problem")
         node[parts[-1]] = value

@@ -64,7 +64,7 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
 
     Returns:
         The :class:`Verification`.  ``passed`` means: every limit holds on the dense grid and the
-        forward simulation ran.
+        forward simulation ran (so never for an unconverged solve, which is not simulated).
     """
     model = bound.model
     notes: list[str] = []
@@ -82,7 +82,9 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
         defect = float(np.max(np.abs(qd.T - rhs)))
         x = q
     final_err = dev = None
-    sim_ok = True
+    sim_ok = simulate
+    if not simulate:
+        notes.append("not simulated: the solve did not converge, so this is the last iterate (not a solution)")
     if simulate:
         final_err, dev, sim_ok, note = _forward_simulate(bound, fn, t, x)
         if note:

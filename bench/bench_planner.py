@@ -1,0 +1,129 @@
+"""Planner benchmark: collocate against a naive CasADi Opti transcription, in one run.
+
+Run: ``python -m bench.bench_planner [--repeats 3] [--quick]``.  Writes bench/results/planner.md.
+
+- *naive*: bench/naive_opti.py (Opti, Python loop, one subject_to per defect, explicit ODE,
+  Hermite–Simpson), build + solve, same N, bounds, costs and tolerance.
+- *cold*: collocate's first solve of a structure in this process (model compilation, NLP build,
+  solve, verification; every cache cleared before).
+- *warm*: the same problem again (cached structure: only IPOPT and verification run).
+Medians over the repeats; ratios are against the naive baseline of the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import planner
+from bench.naive_opti import solve_naive
+from planner.dynamics import models as _models
+from planner.nlp import CACHE
+from planner.problem import bind
+from planner import verify as _verify
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+
+
+def clear_caches() -> None:
+    """Forget every compiled function, as in a fresh process (imports stay)."""
+    CACHE.clear()
+    _models._compile.cache_clear()
+    _verify._interval_integrator.cache_clear()
+
+
+def timed_solve(problem) -> tuple[float, planner.Solution]:
+    started = time.perf_counter()
+    sol = planner.solve(problem)
+    return time.perf_counter() - started, sol
+
+
+def compare(names: list[str], repeats: int) -> list[str]:
+    rows = ["| problem | naive build+solve s | naive status | collocate cold s | cold build s | cold solve s | "
+            "warm s | naive/cold | warm/cold | iterations (naive, collocate) | objective (naive, collocate) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in names:
+        problem = planner.load_problem(ROOT / "problems" / f"{name}.toml")
+        naive, cold, warm, builds, solves = [], [], [], [], []
+        for _ in range(repeats):
+            naive.append(solve_naive(bind(problem)))
+            clear_caches()
+            t_cold, sol = timed_solve(problem)
+            cold.append(t_cold)
+            builds.append(sol.stats.build_time)
+            solves.append(sol.stats.solve_time)
+            t_warm, sol_w = timed_solve(problem)
+            warm.append(t_warm)
+        n_tot = statistics.median(r["total"] for r in naive)
+        c, w = statistics.median(cold), statistics.median(warm)
+        rows.append(f"| {name} | {n_tot:.3f} | {naive[-1]['status']} | {c:.3f} | {statistics.median(builds):.3f} | "
+                    f"{statistics.median(solves):.3f} | {w:.3f} | {n_tot / c:.1f}x | {w / c:.0%} | "
+                    f"{naive[-1]['iterations']}, {sol.stats.iterations} | {naive[-1]['objective']:.6g}, {sol.objective:.6g} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+def dynamics_forms(names: list[str], repeats: int) -> list[str]:
+    rows = ["| problem | implicit cold s | explicit cold s | implicit warm s | explicit warm s | explicit/implicit (warm) |",
+            "|---|---|---|---|---|---|"]
+    for name in names:
+        base = planner.load_problem(ROOT / "problems" / f"{name}.toml")
+        res = {}
+        for form in ("implicit", "explicit"):
+            p = base.model_copy(deep=True)
+            p.transcription.dynamics = form
+            colds, warms = [], []
+            for _ in range(repeats):
+                clear_caches()
+                colds.append(timed_solve(p)[0])
+                warms.append(timed_solve(p)[0])
+            res[form] = (statistics.median(colds), statistics.median(warms))
+        rows.append(f"| {name} | {res['implicit'][0]:.3f} | {res['explicit'][0]:.3f} | {res['implicit'][1]:.3f} | "
+                    f"{res['explicit'][1]:.3f} | {res['explicit'][1] / res['implicit'][1]:.2f} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+def scaling(name: str, Ns: list[int]) -> list[str]:
+    rows = ["| N | build s | solve s | iterations | solve s / iteration | per-iteration ratio to N=first |",
+            "|---|---|---|---|---|---|"]
+    base = planner.load_problem(ROOT / "problems" / f"{name}.toml")
+    first = None
+    for N in Ns:
+        p = base.model_copy(deep=True)
+        p.transcription.N = N
+        p.output.dt = max(p.output.dt, 0.001)
+        clear_caches()
+        _, sol = timed_solve(p)
+        per = sol.stats.solve_time / max(1, sol.stats.iterations)
+        first = first or per
+        rows.append(f"| {N} | {sol.stats.build_time:.3f} | {sol.stats.solve_time:.3f} | {sol.stats.iterations} | "
+                    f"{per * 1e3:.2f} ms | {per / first:.1f}x ({N / Ns[0]:.0f}x N) |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="one repeat, N up to 400")
+    args = ap.parse_args()
+    repeats = 1 if args.quick else args.repeats
+    names = ["pendulum_mintime", "cartpole_swingup", "acrobot_swingup"]
+    out = ["# Planner benchmark", "", f"repeats: {repeats}; Hermite–Simpson, N = 100; medians.", "",
+           "## collocate vs naive Opti", ""]
+    out += compare(names, repeats)
+    out += ["", "## implicit (inverse dynamics) vs explicit (forward dynamics) form", ""]
+    out += dynamics_forms(names, repeats)
+    out += ["", "## solve time against N (cart-pole swing-up)", ""]
+    out += scaling("cartpole_swingup", [50, 100, 200, 400] if args.quick else [50, 100, 200, 400, 800, 1600])
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "planner.md").write_text("\n".join(out) + "\n")
+    print(f"\nwritten to {RESULTS / 'planner.md'}")
+
+
+if __name__ == "__main__":
+    main()
