@@ -510,3 +510,13 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
     finally:
         b.stop(signal.SIGKILL)
         assert a.stop() == 0, a.log()
+
+
+def test_the_demo_serves_queries_and_stops(tmp_path):
+    run = subprocess.run([sys.executable, "examples/demo.py", "--out", str(tmp_path)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=170)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "collocate serve: ready" in run.stdout and "collocate serve: stopped" in run.stdout
+    assert "acrobot_swingup: optimal" in run.stdout
+    sol = Solution.from_json((tmp_path / "acrobot_swingup.json").read_text())
+    assert sol.status is Status.OPTIMAL and sol.verification.passed
