@@ -59,7 +59,8 @@ def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
         qd_limited=tuple(bool(np.isfinite(v)) for v in bound.qd_max[:nqd]),
         qdd_limited=tuple(bool(np.isfinite(v)) for v in bound.qdd_max[:nqd]),
         tau_limited=bool(np.isfinite(bound.tau_max).any() or np.isfinite(bound.tau_min).any()),
-        solver=solver, options=opts_key)
+        solver=solver, options=opts_key,
+        compressed=scheme.name == "hermite_simpson" and pr.transcription.variant == "compressed")
     return key, opts
 
 
@@ -140,8 +141,14 @@ def _fill_nan(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _linear_guess(bound: Bound, nlp: CompiledNLP, T: float) -> np.ndarray:
-    """Straight line between the boundary states, velocities consistent with it, efforts that
-    hold the line's inverse dynamics where the limits allow."""
+    """Straight line between the boundary states, efforts that hold the line's inverse dynamics
+    where the limits allow (see :func:`_linear_arrays`), packed."""
+    X, U, Z = _linear_arrays(bound, nlp)
+    return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
+
+
+def _linear_arrays(bound: Bound, nlp: CompiledNLP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """States on every grid point, efforts and accelerations on every collocation point."""
     model, grid = bound.model, nlp.grid
     x0, xf = _fill_nan(bound.x0.copy(), bound.xf.copy())
     s = grid.grid_s / grid.grid_s[-1]
@@ -156,7 +163,7 @@ def _linear_guess(bound: Bound, nlp: CompiledNLP, T: float) -> np.ndarray:
         U = np.linalg.lstsq(model.B, Q, rcond=None)[0]
         U = np.clip(U, bound.tau_min[:, None], bound.tau_max[:, None])
     X = np.clip(X, *_state_box(bound))
-    return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
+    return X, U, Z
 
 
 def _state_box(bound: Bound):
@@ -189,21 +196,21 @@ def _guess_from_problem(bound: Bound, nlp: CompiledNLP, T: float) -> np.ndarray 
     grid, model = nlp.grid, bound.model
     tg = grid.grid_s / grid.grid_s[-1] * T
     interp = lambda rows: np.array([np.interp(tg, t_src, col) for col in np.asarray(rows, dtype=float).T])
-    base = nlp.layout.view(_linear_guess(bound, nlp, T), "X")
-    X = np.array(base)
+    X, U, Z = _linear_arrays(bound, nlp)
     if g.q is not None:
         X[: model.nq] = interp(g.q)
     if g.qd is not None and model.kind == "mechanical":
         X[model.nq:] = interp(g.qd)
-    U = interp(g.tau)[:, grid.f_grid] if g.tau is not None else nlp.layout.view(_linear_guess(bound, nlp, T), "U")
-    return nlp.layout.pack(X=X, U=U, T=[[T]])
+    if g.tau is not None:
+        U = interp(g.tau)[:, grid.f_grid]
+    return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
 
 
 # --- reading the solution ------------------------------------------------------------------------
 
-def _unpack(bound: Bound, nlp: CompiledNLP, w: np.ndarray):
+def _unpack(bound: Bound, nlp: CompiledNLP, w: np.ndarray, p: np.ndarray):
     lay = nlp.layout
-    X = lay.view(w, "X")
+    X = np.array(nlp.x_full(w, p))
     U = lay.view(w, "U")
     T = float(lay.view(w, "T")[0, 0])
     model = bound.model
@@ -421,7 +428,7 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     objective = float(res["f"])
     if not np.all(np.isfinite(w)) or not math.isfinite(objective):
         return Solution.failure(Status.ERROR, "the solver returned non-finite values", **common)
-    X, U, F, T = _unpack(bound, nlp, w)
+    X, U, F, T = _unpack(bound, nlp, w, p)
     fn = _build_function(bound, scheme, pr.transcription.N, X, U, F, T)
     knots = _knots(bound, scheme, nlp, X, U, F, T, fn)
     started = time.perf_counter()

@@ -46,6 +46,7 @@ class StructureKey:
     tau_limited: bool
     solver: str
     options: tuple
+    compressed: bool = False  # Hermite–Simpson with the midpoint states eliminated
 
 
 class Layout:
@@ -53,10 +54,14 @@ class Layout:
 
     def __init__(self) -> None:
         self.blocks: dict[str, tuple[int, tuple[int, int]]] = {}
+        self.columns: dict[str, np.ndarray] = {}
         self.size = 0
 
-    def add(self, name: str, rows: int, cols: int) -> None:
+    def add(self, name: str, rows: int, cols: int, of_columns: np.ndarray | None = None) -> None:
+        """Add a block; ``of_columns``: which columns of a wider array :meth:`pack` takes."""
         self.blocks[name] = (self.size, (rows, cols))
+        if of_columns is not None:
+            self.columns[name] = np.asarray(of_columns, dtype=int)
         self.size += rows * cols
 
     def view(self, vec, name: str):
@@ -73,6 +78,9 @@ class Layout:
         for name, arr in arrays.items():
             if name in self.blocks:
                 start, (rows, cols) = self.blocks[name]
+                arr = np.asarray(arr, dtype=float)
+                if name in self.columns and arr.ndim == 2 and arr.shape[1] != cols:
+                    arr = arr[:, self.columns[name]]
                 out[start:start + rows * cols] = np.asarray(arr, dtype=float).reshape(rows, cols).T.ravel()
         return out
 
@@ -164,6 +172,7 @@ class CompiledNLP:
     build_time: float
     n_params: int
     deadline: DeadlineCallback
+    x_full: ca.Function  # (w, p) -> states at every grid point (nx, M)
 
 
 def _bern_rows(matrix: np.ndarray, skip_units: bool) -> np.ndarray:
@@ -179,6 +188,14 @@ def _bern_rows(matrix: np.ndarray, skip_units: bool) -> np.ndarray:
 def _cols(start: int, stride: int, count: int) -> slice:
     """Columns ``start, start + stride, ...`` (``count`` of them)."""
     return slice(start, start + stride * (count - 1) + 1, stride)
+
+
+def _interleave(a, b):
+    """Columns a0, b0, a1, b1, ..., a_N from a (r, N + 1) and b (r, N)."""
+    r, n = b.shape
+    if r == 0:
+        return type(a)(0, 2 * n + 1)
+    return ca.horzcat(ca.reshape(ca.vertcat(a[:, :-1], b), r, 2 * n), a[:, -1])
 
 
 def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, graph: str = "sx") -> CompiledNLP:
@@ -205,8 +222,11 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
     implicit = mech and key.dynamics == "implicit"
     nz = nq if implicit else 0
     Mf = len(grid.f_grid)
+    compressed = key.compressed
+    if compressed and scheme.name != "hermite_simpson":
+        raise ValueError("the compressed form exists for hermite_simpson only")
     layout = Layout()
-    layout.add("X", nx, grid.M)
+    layout.add("X", nx, N + 1 if compressed else grid.M, grid.state_idx[:, 0].tolist() + [grid.M - 1] if compressed else None)
     layout.add("U", nu, Mf)
     if nz:
         layout.add("Z", nz, Mf)
@@ -239,8 +259,16 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
         costs_s = ca.vertcat(ca.sumsqr(us), 0, 0)
     point = ca.Function("point", [xs, us, zs, ps], [f_s, path_s, costs_s, acc_s])
     Zarg = layout.view(w, "Z") if nz else Sym(0, Mf)
-    Xf = X[:, int(grid.f_grid[0]):int(grid.f_grid[-1]) + 1]  # the f-points are a contiguous range
-    F, path, costs, acc = point.map(Mf)(Xf, U, Zarg, p_model)
+    if compressed:
+        # midpoint states from the knots: x_m = (x_k + x_k+1) / 2 + h / 8 (f_k - f_k+1)
+        Fk, pk, ck, ak = point.map(N + 1)(X, U[:, ::2], Zarg[:, ::2], p_model)
+        Xm = 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (Fk[:, :-1] - Fk[:, 1:])
+        Fm, pm, cm, am = point.map(N)(Xm, U[:, 1::2], Zarg[:, 1::2], p_model)
+        X = _interleave(X, Xm)
+        F, path, costs, acc = (_interleave(a, b) for a, b in ((Fk, Fm), (pk, pm), (ck, cm), (ak, am)))
+    else:
+        Xf = X[:, int(grid.f_grid[0]):int(grid.f_grid[-1]) + 1]  # the f-points are a contiguous range
+        F, path, costs, acc = point.map(Mf)(Xf, U, Zarg, p_model)
 
     g_parts: list = []
     g_blocks: dict[str, slice] = {}
@@ -271,7 +299,8 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
         return out
 
     X0 = X[:, xcol[0]]
-    add_g("defects", [X[:, xcol[i]] - X0 - h * combo(F, A[i - 1]) for i in range(1, ns)])
+    rows_defect = [ns - 1] if compressed else range(1, ns)  # compressed: the midpoint row is the definition
+    add_g("defects", [X[:, xcol[i]] - X0 - h * combo(F, A[i - 1]) for i in rows_defect])
 
     # limits between points: Bernstein coefficients of the scheme's polynomials
     bern_u = scheme.bernstein_of_values()
@@ -302,9 +331,10 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
     nlp = {"x": w, "p": p, "f": J, "g": g}
     deadline = DeadlineCallback(layout.size, int(g.numel()), int(p.numel()))
     solver = ca.nlpsol("collocation", key.solver, nlp, dict(solver_options, iteration_callback=deadline))
+    x_full = ca.Function("x_full", [w, p], [X])
     return CompiledNLP(key=key, solver=solver, layout=layout, grid=grid, scheme=scheme, n_g=int(g.numel()),
                        g_blocks=g_blocks, build_time=time.perf_counter() - started, n_params=int(p.numel()),
-                       deadline=deadline)
+                       deadline=deadline, x_full=x_full)
 
 
 class NLPCache:

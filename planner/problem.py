@@ -109,6 +109,9 @@ class Transcription(_Strict):
     method: Literal["trapezoidal", "hermite_simpson", "radau"] = "hermite_simpson"
     N: int = Field(default=50, ge=2, le=5000, description="number of intervals")
     degree: int = Field(default=3, ge=1, le=9, description="collocation points per interval (radau)")
+    variant: Literal["separated", "compressed"] = Field(
+        default="separated",
+        description="hermite_simpson only: midpoint states as variables (separated) or eliminated (compressed)")
     dynamics: Literal["implicit", "explicit"] = Field(
         default="implicit",
         description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "

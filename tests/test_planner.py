@@ -327,3 +327,18 @@ def test_fatrop_is_a_clear_error_until_supported():
     with pytest.raises(ProblemError) as err:
         planner.solve(block_move(solver={"name": "fatrop"}))
     assert err.value.field == "solver.name" and "ipopt" in str(err.value)
+
+
+def test_compressed_hermite_simpson_reaches_the_same_optima():
+    """The compressed form eliminates the midpoint states; the optimum is the separated one's."""
+    sol = planner.solve(block_move(transcription={"method": "hermite_simpson", "N": 20, "variant": "compressed"}))
+    assert sol.ok and sol.objective == pytest.approx(12.0, abs=1e-8)
+    assert sol.stats.n_variables < planner.solve(block_move()).stats.n_variables
+    pr = planner.load_problem(PROBLEMS / "cartpole_swingup.toml")
+    sep = planner.solve(pr)
+    pr.transcription.variant = "compressed"
+    comp = planner.solve(pr)
+    assert comp.ok and comp.verification.passed
+    assert comp.objective == pytest.approx(sep.objective, rel=1e-7)
+    # saved knots rebuild the same trajectory
+    assert check_saved(Solution.from_json(comp.to_json())).passed
