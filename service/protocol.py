@@ -397,13 +397,16 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
     """The envelope payload for a problem (what :class:`~service.client.PlannerClient` sends).
 
     Args:
-        problem: a :class:`Problem` or its JSON data (sent as is; the server validates it).
+        problem: a :class:`Problem` (its fields that were set are sent) or its JSON data (sent as
+            is; the server validates it).
         request_id: optional id echoed in the reply.
         deadline: seconds the caller will wait.
         encoding: ``json`` or ``binary``.
     """
     if isinstance(problem, Problem):
-        data = problem.model_dump(mode="json", exclude_none=True)
+        # only what was set: an explicit null (e.g. no wall-time limit) survives, and a server one
+        # version behind is not sent defaults of fields it does not know yet
+        data = problem.model_dump(mode="json", exclude_unset=True)
     elif isinstance(problem, Mapping):
         data = dict(problem)
     else:

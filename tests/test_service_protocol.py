@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,6 +57,16 @@ def test_make_request_accepts_a_problem_object():
     assert req.problem.model.name == "point_mass"
     with pytest.raises(TypeError):
         make_request(["not", "a", "problem"])
+
+
+def test_make_request_sends_what_was_set_including_explicit_nulls():
+    problem = parse_request(json.dumps(_with(solver__max_wall_time=None))).problem
+    sent = json.loads(make_request(problem))["problem"]
+    assert sent["solver"] == {"max_wall_time": None}  # unlimited, not the default 60 s
+    assert "output" not in sent and "limits" not in sent
+    assert parse_request(make_request(problem)).problem.solver.max_wall_time is None
+    problem.transcription.N = 30  # assignment counts as set
+    assert json.loads(make_request(problem))["problem"]["transcription"]["N"] == 30
 
 
 def test_integer_request_id_is_echoed_as_text():
@@ -240,6 +252,16 @@ def test_a_config_file_is_authoritative_and_flags_override_it(tmp_path):
 def test_bad_zenoh_settings_name_the_option(kwargs, option):
     with pytest.raises(ConfigError, match=option):
         zenoh_config(**kwargs)
+
+
+def test_every_zenoh_configuration_in_the_service_docs_is_valid():
+    import zenoh
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "service.md").read_text()
+    blocks = re.findall(r"```json5\n(.*?)```", text, re.S)
+    assert len(blocks) >= 4
+    for block in blocks:
+        zenoh.Config.from_json5(block)  # raises on an unknown key or a malformed value
 
 
 def test_invalid_config_file_is_reported(tmp_path):
