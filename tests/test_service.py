@@ -17,12 +17,16 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from planner.problem import load_problem, problem_json_schema
 from planner.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import ReplyMeta, ServiceError, decode_solution, make_request
+from tests.test_service_protocol import _json as FUZZ_JSON
+from tests.test_service_protocol import _keys as FUZZ_KEYS
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -337,6 +341,18 @@ def test_bad_queries_get_clear_errors_and_the_service_keeps_serving(session):
     after = _health(session, "svc-a")
     assert after["workers_ready"] == 2 and after["state"] == "serving" and after["in_flight"] == 0
     assert after["pid"] == before["pid"]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(FUZZ_KEYS), FUZZ_JSON)
+def test_fuzzed_queries_get_exactly_one_answer(session, key, value):
+    payload = json.dumps({**POINT_MASS, key: value}).encode()
+    kind, body, _ = _raw_plan(session, payload, timeout=60)  # asserts exactly one reply
+    if kind == "err":
+        assert body["code"] in ("BAD_REQUEST", "UNKNOWN_MODEL", "TOO_LARGE", "TIMEOUT"), body
+        assert body["message"] and (body["field"] is None or body["message"].startswith(body["field"]))
+    else:
+        assert isinstance(body, Solution)
 
 
 def test_wildcard_plan_queries_are_refused(session):

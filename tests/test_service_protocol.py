@@ -328,3 +328,37 @@ def test_serve_with_a_bad_option_exits_2(capsys):
 
     assert main(["serve", "--instance", "a/b"]) == 2
     assert "--instance" in capsys.readouterr().err
+
+
+# --- fuzzing ----------------------------------------------------------------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_json = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                     lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
+                     max_leaves=20)
+_keys = ["model", "initial", "final", "horizon", "limits", "cost", "transcription", "solver", "output", "name",
+         "method", "request_id", "deadline", "encoding", "problem", "sweep", "initial_guess", "path"]
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=200) | _json.map(lambda v: json.dumps(v).encode()))
+def test_any_payload_parses_or_is_a_service_error(payload):
+    try:
+        parse_request(payload)
+    except ServiceError as exc:
+        assert exc.code in ("BAD_REQUEST", "TOO_LARGE") and str(exc)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(_keys), _json)
+def test_any_mutation_of_a_good_problem_parses_or_names_a_field(key, value):
+    data = {**POINT_MASS, key: value}
+    try:
+        parse_request(json.dumps(data))
+    except ServiceError as exc:
+        assert exc.code in ("BAD_REQUEST", "TOO_LARGE")
+        if key != "problem":  # (a "problem" key turns the payload into an envelope)
+            assert exc.field, f"no field named for {key} = {value!r}: {exc}"
+            assert str(exc).startswith(f"{exc.field}: ")
