@@ -228,3 +228,9 @@ def test_compiled_functions_are_shared_across_parameter_values():
     a = build_model("acrobot", {"m1": 2.0})
     b = build_model("acrobot", {"m1": 3.0})
     assert a.functions is b.functions and a.structure == b.structure
+
+
+def test_a_last_link_without_inertia_about_its_joint_is_refused():
+    with pytest.raises(ModelError) as err:
+        build_model("arm2", {"r12": 0.0, "I2_33": 0.0})
+    assert err.value.field == "model.params.I2_33" and "singular" in str(err.value)

@@ -79,6 +79,7 @@ class Family:
     state_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     options: tuple[str, ...] = ()  # structural, non-numeric parameters (e.g. ``actuated``)
+    check: Callable[[dict], None] | None = None  # physical consistency of the values; raises ModelError
 
 
 _REGISTRY: dict[str, Family] = {}
@@ -253,6 +254,29 @@ def _flatten(family: Family, params: Mapping) -> tuple[list[str], list[float], t
     return names, values, structure
 
 
+MIN_JOINT_INERTIA = 1e-9  # kg m^2: below it the last link's mass matrix entry is numerically singular
+
+
+def _table(names: Sequence[str], values: Sequence[float]) -> dict:
+    """Flat parameter values back into a table (lists for ``name[k]`` entries)."""
+    table: dict = {}
+    for name, v in zip(names, values):
+        if "[" in name:
+            table.setdefault(name.split("[")[0], []).append(v)
+        else:
+            table[name] = v
+    return table
+
+
+def _last_link_has_inertia(field: str, inertia: float, mass: float, com: float) -> None:
+    """The last link must have inertia about its joint, or M(q) is singular."""
+    about_joint = inertia + mass * com**2
+    if about_joint < MIN_JOINT_INERTIA:
+        raise ModelError(field, f"the last link has no inertia about its joint ({about_joint:.3g} kg m^2): "
+                                "its centre of mass lies on the joint axis and its own inertia is zero, "
+                                "so the mass matrix is singular")
+
+
 def _symbolic_params(names: Sequence[str]) -> tuple[ca.SX, dict]:
     p = ca.SX.sym("p", len(names))
     table: dict = {}
@@ -331,6 +355,8 @@ def build_model(name: str, params: Mapping | None = None) -> Model:
         raise UnknownModelError("model.name", f"unknown model {name!r} (known: {', '.join(sorted(_REGISTRY))})")
     family = _REGISTRY[name]
     names, values, structure = _flatten(family, params or {})
+    if family.check is not None:
+        family.check(_table(names, values))
     extra = _structure_extra(family, params or {}, len(names))
     fn, chain, B, joint_types = _compile(name, tuple(names), structure, extra)
     if family.kind == "ode":
@@ -451,12 +477,16 @@ register(Family(
     lambda p, _: (Chain((Joint("revolute", damping=p["b"]),), (Link(p["m"], (p["l"], 0.0, 0.0), _rz_inertia(p["I_33"])),),
                         _gravity(p["g"])), (0,))))
 
+def _check_two_link(v: dict) -> None:
+    _last_link_has_inertia("model.params.I2_33", v["I2_33"], v["m2"], v["r12"])
+
+
 register(Family("arm2", "the seed's planar two-link arm, both joints actuated (uniform 1 m rods by default)",
-                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0, 1))))
+                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0, 1)), check=_check_two_link))
 register(Family("acrobot", "two-link arm, torque at joint 2 only (Spong's parameters by default)",
-                _two_link_params(_SPONG), "mechanical", lambda p, _: (_two_link_chain(p), (1,))))
+                _two_link_params(_SPONG), "mechanical", lambda p, _: (_two_link_chain(p), (1,)), check=_check_two_link))
 register(Family("pendubot", "two-link arm, torque at joint 1 only (uniform 1 m rods by default)",
-                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0,))))
+                _two_link_params(_ROD), "mechanical", lambda p, _: (_two_link_chain(p), (0,)), check=_check_two_link))
 
 register(Family(
     "cartpole", "cart on a rail along X0 (force input) with a free pole (Kelly 2017 defaults)",
@@ -500,4 +530,6 @@ register(Family(
      ListParam("inertias", (1 / 12, 1 / 12, 1 / 12), "inertias about the centres of mass (z), kg m^2", "nonnegative"),
      ListParam("damping", (0.0, 0.0, 0.0), "viscous damping per joint, N m s/rad", "nonnegative", optional=True),
      Param("g", 9.81, "gravity along -Y0, m/s^2")),
-    "mechanical", _planar_chain, options=("actuated",)))
+    "mechanical", _planar_chain, options=("actuated",),
+    check=lambda v: _last_link_has_inertia(f"model.params.inertias[{len(v['masses']) - 1}]", v["inertias"][-1],
+                                           v["masses"][-1], v["coms"][-1])))
