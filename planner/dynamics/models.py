@@ -477,6 +477,7 @@ register(Family(
     lambda p, _: (Chain((Joint("revolute", damping=p["b"]),), (Link(p["m"], (p["l"], 0.0, 0.0), _rz_inertia(p["I_33"])),),
                         _gravity(p["g"])), (0,))))
 
+
 def _check_two_link(v: dict) -> None:
     _last_link_has_inertia("model.params.I2_33", v["I2_33"], v["m2"], v["r12"])
 
