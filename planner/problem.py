@@ -139,10 +139,18 @@ class InitialGuess(_Strict):
 
 
 class PathSpec(_Strict):
-    """A geometric joint-space path for retiming (toppra): waypoints, first = initial.q."""
+    """A geometric joint-space path for retiming (toppra), and toppra's discretization.
 
-    waypoints: list[list[Number]] | None = None
-    grid_points: int = Field(default=200, ge=10, le=100000, description="toppra discretization")
+    The path is the not-a-knot cubic spline through the waypoints over their chord length;
+    ``initial.q`` and ``final.q`` are joined on at the ends where the waypoints do not start or
+    end there.  Without waypoints, ``method = "toppra"`` retimes the straight joint-space line
+    from ``initial.q`` to ``final.q``.  See docs/retiming.md.
+    """
+
+    waypoints: list[list[Number]] | None = Field(
+        default=None, description="joint positions the path passes through, in order (rad or m)")
+    grid_points: int = Field(default=200, ge=10, le=100000,
+                             description="toppra grid points along the path (toppra, collocation+toppra)")
 
 
 class Output(_Strict):

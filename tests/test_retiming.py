@@ -301,6 +301,29 @@ def test_ruckig_position_limits_are_checked_and_reported():
     assert sol.extra["ruckig"]["position_extrema_reported_by_ruckig"][0]["min"] > -0.1
 
 
+def test_exact_position_extrema_bound_a_dense_sampling_on_random_motions():
+    from planner.retiming.ruckig_adapter import _calculate, _time_function, phase_boundaries, position_extrema
+
+    rng = np.random.default_rng(7)
+    missed_by_ruckig = 0
+    for _ in range(60):
+        v = float(rng.uniform(0.5, 2.0))
+        data = point_mass(float(rng.uniform(-2, 2)), v, float(rng.uniform(0.5, 3.0)), float(rng.uniform(2.0, 50.0)),
+                          initial={"q": [0.0], "qd": [float(rng.uniform(-v, v))]},
+                          final={"q": [float(rng.uniform(-2, 2))], "qd": [float(rng.uniform(-v, v))]})
+        bound = bind(data)
+        _, traj, nq, _ = _calculate(bound)
+        fn = _time_function(bound, traj, nq, phase_boundaries(traj))
+        (lo, hi, t_lo, t_hi), = position_extrema(fn)
+        q = fn.kinematics(np.linspace(0.0, fn.final_time, 20001))[0][:, 0]
+        assert lo <= q.min() + 1e-12 and hi >= q.max() - 1e-12
+        assert q.min() - lo < 1e-5 and hi - q.max() < 1e-5
+        assert fn.kinematics(np.array([t_lo]))[0][0, 0] == pytest.approx(lo, abs=1e-12)
+        e = traj.position_extrema[0]
+        missed_by_ruckig += e.min > lo + 1e-9 or e.max < hi - 1e-9
+    assert missed_by_ruckig > 0  # ruckig 0.19.4's own extrema are not to be trusted
+
+
 def test_ruckig_fixed_duration_and_too_short_a_horizon():
     free = planner.solve(point_mass(1.0, 1.0, 2.0, 10.0)).final_time
     fixed = planner.solve(point_mass(1.0, 1.0, 2.0, 10.0, horizon={"T": 3.0}))

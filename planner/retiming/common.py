@@ -27,12 +27,35 @@ TAU_FIT_DEGREE = 5          # effort polynomial per piece handed to the forward 
 UNACTUATED_RTOL = 1e-9      # |Q - B tau| above this (relative to max(1, |Q|)) is reported
 
 
+CHUNK = 1024               # samples per call of the mapped inverse dynamics
+_MAPPED: dict[int, tuple] = {}
+
+
+def _mapped(f):
+    """``f.map(CHUNK)``, built once per function (building a map costs about half a call)."""
+    entry = _MAPPED.get(id(f))
+    if entry is None or entry[0] is not f:
+        entry = (f, f.map(CHUNK))
+        _MAPPED[id(f)] = entry
+    return entry[1]
+
+
 def generalized_forces(bound: Bound, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """``ID(q, qd, qdd)`` for rows of samples, vectorized, shape (m, nq)."""
+    """``ID(q, qd, qdd)`` for rows of samples, vectorized in chunks of ``CHUNK``, shape (m, nq)."""
     model = bound.model
-    m = q.shape[0]
-    out = model.f_inverse_dynamics.map(m)(q.T, qd.T, qdd.T, model.param_values)
-    return np.array(out, dtype=float).reshape(model.nq, m).T
+    m, nq = q.shape
+    F = _mapped(model.f_inverse_dynamics)
+    out = np.empty((m, nq))
+    for start in range(0, m, CHUNK):
+        stop = min(m, start + CHUNK)
+        args = []
+        for a in (q, qd, qdd):
+            block = np.zeros((nq, CHUNK))
+            block[:, : stop - start] = a[start:stop].T
+            args.append(block)
+        res = np.array(F(*args, model.param_values), dtype=float).reshape(nq, CHUNK)
+        out[start:stop] = res[:, : stop - start].T
+    return out
 
 
 def actuated_part(bound: Bound, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

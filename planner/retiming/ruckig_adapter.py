@@ -237,14 +237,18 @@ def position_extrema(fn: RetimedTrajectory) -> list[tuple[float, float, float, f
     a_mid = fn.kinematics(br[:-1] + 0.5 * h)[2]
     j = _jerk(fn)
     a0 = a_mid - 0.5 * j * h[:, None]
-    candidates = [br]
-    for k in range(len(h)):
-        for d in range(v0.shape[1]):
-            roots = np.roots([0.5 * j[k, d], a0[k, d], v0[k, d]]) if abs(j[k, d]) > 0 or abs(a0[k, d]) > 0 else []
-            for r in np.atleast_1d(roots):
-                if abs(r.imag) < 1e-12 and 0.0 < r.real < h[k]:
-                    candidates.append(np.array([br[k] + r.real]))
-    t = np.unique(np.concatenate(candidates))
+    A, B, C = 0.5 * j, a0, v0  # v(tau) = A tau^2 + B tau + C on each piece
+    disc = B**2 - 4 * A * C
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(A) > 1e-12 * np.maximum(1.0, np.abs(B))
+        r1 = np.where(quad, (-B - root) / (2 * A), -C / B)
+        r2 = np.where(quad, (-B + root) / (2 * A), np.nan)
+    roots = []
+    for r in (r1, r2):
+        ok = np.isfinite(r) & (r > 0) & (r < h[:, None]) & (~quad | (disc >= 0))
+        roots.append((br[:-1, None] + np.where(ok, r, 0.0))[ok])
+    t = np.unique(np.concatenate([br, *roots]))
     q = fn.kinematics(t)[0]
     lo, hi = np.argmin(q, axis=0), np.argmax(q, axis=0)
     return [(float(q[lo[d], d]), float(q[hi[d], d]), float(t[lo[d]]), float(t[hi[d]])) for d in range(q.shape[1])]

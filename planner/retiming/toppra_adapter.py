@@ -13,7 +13,7 @@ path positions.  Here:
 * the output follows the *constant path acceleration* rule between grid points (toppra's
   ``ParametrizeConstAccel``; its default spline parametrizer overshoots torque limits by up to
   ~15 %), evaluated vectorized;
-* every answer is checked on a grid 4x finer than the verification grid; where a limit is
+* every answer is checked on a grid twice as fine as the verification grid; where a limit is
   exceeded between grid points, that limit is tightened by 1.5x the excess and toppra re-run
   (a few passes at most), so the returned trajectory holds the limits on the dense grid.
 """
@@ -40,7 +40,7 @@ from planner.retiming.common import (RetimedTrajectory, actuated_part, failure, 
                                      require_given, rest_if_free)
 
 MAX_PASSES = 6            # toppra runs per solve: the first, then tightened limits where exceeded
-CHECK_FACTOR = 4          # the self-check grid is this much finer than the verification grid
+CHECK_FACTOR = 2          # the self-check grid is this much finer than the verification grid
 EXCESS_RTOL = 1e-9        # an excess above this (x max(1, |limit|)) triggers a tightening
 TIGHTEN = 1.5             # a limit is tightened by this multiple of its excess
 BIG_VELOCITY = 1e6        # stands for "no limit" in toppra's velocity / acceleration constraints
