@@ -43,6 +43,7 @@ from service.protocol import (DEFAULT_PREFIX, ErrorCode, Keys, ReplyMeta, Servic
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
 
+ZENOH_TIMEOUT = b"Timeout"  # the payload of the error reply Zenoh makes up when a query times out
 SUSPECT_SECONDS = 5.0  # an instance that answered nothing is avoided this long (or until it reappears)
 
 
@@ -187,7 +188,10 @@ class PlannerClient:
     # -- one query
     def _query(self, key: str, payload: bytes | None, timeout: float):
         """Send one query; return ``(kind, value, elapsed)`` with kind ``ok`` (payload bytes,
-        attachment bytes), ``err`` (a ServiceError) or ``empty``."""
+        attachment bytes), ``err`` (a ServiceError), ``timeout`` or ``empty``.
+
+        Zenoh itself answers a query that times out with an error reply whose payload is
+        ``Timeout`` (not one of our JSON bodies); that is reported as ``timeout``."""
         session = self._require_session()
         started = time.monotonic()
         kwargs: dict[str, Any] = {"timeout": max(0.01, timeout)}
@@ -204,7 +208,8 @@ class PlannerClient:
                 attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
                 result = ("ok", (sample.payload.to_bytes(), attachment))
             else:
-                result = ("err", ServiceError.from_bytes(reply.err.payload.to_bytes()))
+                body = reply.err.payload.to_bytes()
+                result = ("timeout", None) if body == ZENOH_TIMEOUT else ("err", ServiceError.from_bytes(body))
         if extra:
             log.warning("%s: %d extra replies ignored", key, extra)
         elapsed = time.monotonic() - started
@@ -214,7 +219,8 @@ class PlannerClient:
 
     # -- planning
     def plan(self, problem: Problem | Mapping, timeout: float = 60.0, *, encoding: str = "json",
-             instance: str | None = None, request_id: str | None = None) -> Solution:
+             instance: str | None = None, request_id: str | None = None,
+             attempt_timeout: float | None = None) -> Solution:
         """Solve a problem on the service.
 
         Args:
@@ -223,6 +229,9 @@ class PlannerClient:
             encoding: reply encoding, ``json`` or ``binary`` (faster for long trajectories).
             instance: send only to this instance (no spreading, no failover).
             request_id: id echoed in the reply (default: a random one).
+            attempt_timeout: seconds one instance is given before the request moves to another
+                (default: the whole ``timeout``).  Only useful against instances that hang without
+                dying (a dead one answers nothing at once); it must exceed the solve time.
 
         Returns:
             The :class:`~planner.solution.Solution`; an infeasible problem is a solution with
@@ -234,10 +243,11 @@ class PlannerClient:
                 ``UNAVAILABLE``), or the service failed (``INTERNAL``).
         """
         return self.plan_detailed(problem, timeout, encoding=encoding, instance=instance,
-                                  request_id=request_id).solution
+                                  request_id=request_id, attempt_timeout=attempt_timeout).solution
 
     def plan_detailed(self, problem: Problem | Mapping, timeout: float = 60.0, *, encoding: str = "json",
-                      instance: str | None = None, request_id: str | None = None) -> PlanResult:
+                      instance: str | None = None, request_id: str | None = None,
+                      attempt_timeout: float | None = None) -> PlanResult:
         """Like :meth:`plan`, also saying which instance answered, after how many attempts."""
         if not timeout > 0:
             raise ValueError(f"timeout must be > 0, got {timeout}")
@@ -281,11 +291,12 @@ class PlannerClient:
                                        + (f"; last: {last}" if last else ""), request_id=rid)
                 tried_any_key = True  # no liveliness seen: ask whichever instance serves <prefix>/plan
                 key = self.keys.plan
-            margin = min(1.0, 0.1 * remaining)
-            payload = make_request(problem, request_id=rid, deadline=max(0.05, remaining - margin), encoding=encoding)
+            budget = remaining if attempt_timeout is None else min(remaining, attempt_timeout)
+            margin = min(1.0, 0.1 * budget)
+            payload = make_request(problem, request_id=rid, deadline=max(0.05, budget - margin), encoding=encoding)
             attempts += 1
             try:
-                kind, value, elapsed = self._query(key, payload, remaining)
+                kind, value, elapsed = self._query(key, payload, budget)
             finally:
                 self._release(target)
             if kind == "ok":
@@ -312,12 +323,14 @@ class PlannerClient:
                 if not err.retryable:
                     raise err
                 failures += 1
-            else:  # empty reply set: the instance is gone (or the query timed out)
-                if elapsed >= remaining * 0.98:
+            else:  # empty reply set (the instance is gone) or Zenoh's own timeout
+                timed_out = kind == "timeout" or elapsed >= budget * 0.98
+                if timed_out and budget >= remaining * 0.98:
                     raise ServiceError(ErrorCode.TIMEOUT, None, f"no answer within {timeout:g} s"
                                        + (f" (last instance: {target})" if target else ""), request_id=rid,
                                        instance=target)
-                last = ServiceError(ErrorCode.UNAVAILABLE, None, f"instance {target or '(any)'} answered nothing",
+                what = f"no answer within {budget:.3g} s" if timed_out else "answered nothing"
+                last = ServiceError(ErrorCode.UNAVAILABLE, None, f"instance {target or '(any)'} {what}",
                                     instance=target)
                 if target is not None:
                     self._mark_suspect(target)

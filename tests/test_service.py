@@ -360,6 +360,17 @@ def test_wildcard_plan_queries_are_refused(session):
     assert kind == "err" and body["code"] == "BAD_REQUEST" and "wildcard" in body["message"]
 
 
+def test_a_short_timeout_ends_as_a_timeout(client):
+    """The timeout becomes the request's deadline, which caps IPOPT's wall time: the answer is
+    a solution with status timeout, or, when even that does not arrive in time, a TIMEOUT error."""
+    try:
+        sol = client.plan(_acrobot(n=300, name="too-slow"), timeout=0.5)
+    except ServiceError as exc:
+        assert exc.code == "TIMEOUT" and exc.retryable
+    else:
+        assert sol.status is Status.TIMEOUT
+
+
 def test_client_raises_request_errors_without_retrying(client):
     with pytest.raises(ServiceError) as info:
         client.plan(_with(limits__tau_max=[1, 2]), 30)
@@ -498,6 +509,20 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
         with PlannerClient([a.endpoint, b.endpoint]) as client:
             assert client.wait_for_instances(2, 15) == ["inst-a", "inst-b"]
             b_workers = [w["pid"] for w in client.health("inst-b")[0]["worker_processes"]]
+            # an instance that hangs without dying (stopped) costs one attempt timeout, then the other
+            # answers (a second client: the first one's choices stay unbiased by this)
+            with PlannerClient([a.endpoint, b.endpoint]) as other:
+                assert other.wait_for_instances(2, 15) == ["inst-a", "inst-b"]
+                b.proc.send_signal(signal.SIGSTOP)
+                try:
+                    hung = [other.plan_detailed(POINT_MASS, 30, attempt_timeout=1.5) for _ in range(2)]
+                    with pytest.raises(ServiceError) as info:  # pinned to the hung one: Zenoh's timeout
+                        other.plan(POINT_MASS, 1.0, instance="inst-b")
+                    assert info.value.code == "TIMEOUT"
+                finally:
+                    b.proc.send_signal(signal.SIGCONT)
+            assert all(r.solution.ok and r.instance == "inst-a" for r in hung)
+            assert max(r.attempts for r in hung) == 2
             problems = [_acrobot(name=f"two-{i}") for i in range(16)]
             results = []
             with ThreadPoolExecutor(4) as pool:
