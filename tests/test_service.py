@@ -233,6 +233,20 @@ def test_both_plan_keys_and_both_encodings(session, client):
     assert result.solution.ok and result.instance == "svc-a" and result.attempts == 1
 
 
+def test_a_second_server_on_a_taken_port_exits_with_a_clear_error(service):
+    run = subprocess.run([sys.executable, "-m", "service", "serve", "--listen", service.endpoint, "--workers", "1",
+                          "--instance", "dup"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert "cannot open the Zenoh session" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_a_missing_plugin_stops_the_start_up(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "service", "serve", "--listen", f"tcp/127.0.0.1:{pick_free_port()}",
+                          "--plugin", "no_such_collocate_plugin"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 2 and "--plugin no_such_collocate_plugin" in run.stderr
+
+
 def test_a_plugin_model_is_solved_by_the_workers(client):
     sol = client.plan({"model": {"name": "test_integrator"}, "initial": {"q": [0]}, "final": {"q": [1]},
                        "horizon": {"T": 1}, "cost": {"effort": 1}, "transcription": {"method": "trapezoidal", "N": 10}},
