@@ -107,8 +107,9 @@ def run(repeats: int) -> list[str]:
     t_rsolve, sol_r = _median_time(lambda: planner.solve(ruck), repeats)
 
     def row(label, seconds, duration, status, peak_tau, note=""):
+        peak_text = "-" if peak_tau is None else f"{peak_tau:.2f}"
         return (f"| {label} | {seconds * 1e3:.2f} | {t_warm / seconds:.1f}x | {duration:.4f} | "
-                f"{duration / sol_c.final_time:.3f} | {peak_tau:.2f} | {status} | {note} |")
+                f"{duration / sol_c.final_time:.3f} | {peak_text} | {status} | {note} |")
 
     peak_of = lambda sol: float(np.max(np.abs(sol.trajectory.tau)))  # noqa: E731
     rows = [
@@ -125,7 +126,7 @@ def run(repeats: int) -> list[str]:
             peak_of(sol_t), f"verification passed: {sol_t.verification.passed}"),
         row("stock toppra (per-point inv_dyn, ParametrizeSpline)", t_stock, stock.duration, "-", peak,
             f"dense-grid torque overshoot {over:+.1%}"),
-        row("ruckig `calculate`", t_calc, traj.duration, result.name, float("nan"), "kinematics only"),
+        row("ruckig `calculate`", t_calc, traj.duration, result.name, None, "kinematics only"),
         row("ruckig `planner.solve` (+ efforts, verification)", t_rsolve, sol_r.final_time, sol_r.status.value,
             peak_of(sol_r), f"verification passed: {sol_r.verification.passed}"),
     ]

@@ -114,6 +114,26 @@ def test_toppra_torques_from_inverse_dynamics_hold_the_limits_on_a_dense_grid():
     assert sol.verification.final_state_error < 1e-6
 
 
+def test_toppra_holds_the_limits_on_random_waypoint_paths():
+    rng = np.random.default_rng(3)
+    solved = 0
+    for _ in range(8):
+        lim = float(rng.uniform(25.0, 80.0))
+        waypoints = rng.uniform([-2.5, -1.5], [0.5, 2.0], size=(int(rng.integers(1, 3)), 2)).tolist()
+        data = arm2(path={"waypoints": waypoints, "grid_points": 100},
+                    limits={"tau_max": [lim, lim], "qd_max": [float(rng.uniform(2, 8))] * 2})
+        sol = planner.solve(data)
+        if sol.status == Status.INFEASIBLE:  # gravity beyond the limits somewhere on the path
+            assert "not controllable" in sol.message or "joint limits" in sol.message
+            continue
+        assert sol.status == Status.OPTIMAL and sol.verification.passed, sol.verification.notes
+        bound = bind(data)
+        fn = trajectory_from_solution(bound, sol)
+        assert np.max(np.abs(dense_efforts(bound, fn, 5001))) <= lim * (1 + 1e-6)
+        solved += 1
+    assert solved >= 4
+
+
 def test_toppra_duration_decreases_as_the_limits_grow():
     durations = [planner.solve(arm2(limits={"tau_max": [lim, lim]})).final_time for lim in (20.0, 40.0, 80.0, 160.0)]
     assert all(b < a for a, b in zip(durations, durations[1:])), durations

@@ -8,7 +8,6 @@ what remains, ``Q - B tau``, are forces the unactuated joints would need and is 
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -233,7 +232,3 @@ def knots_at(fn: RetimedTrajectory, t: np.ndarray, scheme: str) -> Knots:
     q, qd, qdd, tau = fn.evaluate(t)
     return Knots(t=t, q=q, qd=qd, qdd=qdd, tau=tau, interval_starts=list(range(len(t))), scheme=scheme)
 
-
-def finite_or_none(x: float) -> float | None:
-    """``x`` when finite, else ``None`` (JSON-friendly extras)."""
-    return float(x) if math.isfinite(x) else None

@@ -464,12 +464,17 @@ def _tighten(bound: Bound, eff: dict, excess: dict, report: dict) -> bool:
             dec[:-1] = np.maximum(dec[:-1], amount)
             dec[1:] = np.maximum(dec[1:], amount)
             eff[key] = eff[key] - sign * TIGHTEN * dec
-            moved = np.abs(eff[key] - nominal[None, :])
-            report[_NOMINAL[key]] = {"max": [float(v) for v in np.max(np.where(np.isfinite(moved), moved, 0), axis=0)],
+            finite = np.broadcast_to(np.isfinite(nominal), eff[key].shape)
+            moved = np.zeros_like(eff[key])
+            moved[finite] = np.abs(eff[key] - nominal[None, :])[finite]
+            report[_NOMINAL[key]] = {"max": [float(v) for v in np.max(moved, axis=0)],
                                      "grid_points": int(np.count_nonzero(np.any(moved > 0, axis=1)))}
         else:
             eff[key] = np.where(hit, eff[key] - TIGHTEN * ex, eff[key])
-            report[_NOMINAL[key]] = {"max": [float(v) for v in np.where(np.isfinite(nominal), nominal - eff[key], 0)]}
+            finite = np.isfinite(nominal)
+            moved = np.zeros_like(nominal, dtype=float)
+            moved[finite] = nominal[finite] - eff[key][finite]
+            report[_NOMINAL[key]] = {"max": [float(v) for v in moved]}
     return over
 
 
