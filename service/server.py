@@ -323,11 +323,10 @@ class WorkerPool:
             ready: what :func:`multiprocessing.connection.wait` returned.
             respawn: start a replacement for each dead worker.
         """
-        ready_set = set(map(id, ready))
         events: list[WorkerEvent] = []
         for w in self.workers():
-            ended = id(w.process.sentinel) in ready_set
-            if id(w.conn) in ready_set or ended:
+            ended = w.process.sentinel in ready  # an int (fd); pipes compare by identity
+            if w.conn in ready or ended:
                 events.extend(self._drain(w))
             if ended or w.state == "dead":
                 events.append(self._bury(w, respawn))
@@ -365,6 +364,9 @@ class WorkerPool:
 
     def _bury(self, w: _Worker, respawn: bool) -> WorkerEvent:
         w.process.join(1.0)
+        if w.process.is_alive():  # its pipe broke but it lingers: make sure it is gone
+            w.process.kill()
+            w.process.join(1.0)
         was_starting = not w.ready
         event = WorkerEvent("died", w.index, pid=w.pid, task_id=w.task_id,
                             message=f"worker process {w.pid} {_exit_text(w.process.exitcode)}")
