@@ -361,7 +361,6 @@ def retime(bound: Bound, path: JointPath, *, sd_start: float = 0.0, sd_end: floa
     Returns:
         A :class:`RetimeResult`; never raises for an infeasible or uncontrollable path.
     """
-    tp = _toppra()
     n = grid_points or (bound.problem.path.grid_points if bound.problem.path is not None else 200)
     grid = np.linspace(0.0, path.length, n)
     tpath = as_toppra_path(path)
@@ -370,66 +369,13 @@ def retime(bound: Bound, path: JointPath, *, sd_start: float = 0.0, sd_end: floa
     cache: dict = {}
     res = RetimeResult(status=Status.ERROR, message="toppra did not run")
     for attempt in range(MAX_PASSES):
-        t0 = time.perf_counter()
-        cons = _constraints(bound, path, eff, cache)
-        if not cons:
-            raise ProblemError("limits", "toppra needs at least one finite limit among tau_max, tau_min, qd_max "
-                                         "and qdd_max (without limits the time-optimal motion takes no time)")
-        with _quiet_toppra():
-            algo = tp.algorithm.TOPPRA(cons, tpath, gridpoints=grid, solver_wrapper="seidel")
-            res.build_time += time.perf_counter() - t0
-            t1 = time.perf_counter()
-            algo.compute_parameterization(sd_start, sd_end)
-            res.solve_time += time.perf_counter() - t1
-        data = algo.problem_data
-        res.passes = attempt + 1
-        res.return_code = data.return_code.name
-        if data.return_code != tp.algorithm.ParameterizationReturnCode.Ok or data.sd_vec is None:
-            res.status, res.message = _diagnose(bound, path, grid, algo, data.return_code, sd_start, sd_end, cache)
-            res.fn = None
+        previous = (res.status, res.message, res.fn, res.grid, res.sd, res.timing, res.return_code)
+        if not _one_pass(bound, path, tpath, grid, eff, cache, res, sd_start, sd_end, window, first=attempt == 0):
+            if attempt > 0:  # a tightened pass failed: keep the last answer, whose excess verification reports
+                res.status, res.message, res.fn, res.grid, res.sd, res.timing, res.return_code = previous
+                res.message += "; tightening the limits between grid points failed (see verification)"
             return res
-        sd = np.asarray(data.sd_vec, dtype=float)
-        T_opt = _duration(grid, sd)
-        if not math.isfinite(T_opt):
-            res.status = Status.INFEASIBLE
-            res.message = "toppra's path velocity vanishes inside the path: the path cannot be traversed"
-            return res
-        res.time_optimal_duration = T_opt if attempt == 0 else res.time_optimal_duration
-        message = f"time-optimal along the path (toppra, {n} grid points)"
-        if window is not None:
-            T_lo, T_hi = window
-            if T_opt > T_hi * (1 + 1e-9):
-                what = f"horizon.T = {T_hi:.6g} s" if T_lo == T_hi else f"horizon.T_max = {T_hi:.6g} s"
-                res.status = Status.INFEASIBLE
-                res.message = (f"{what} is shorter than the time-optimal duration along the path, "
-                               f"{T_opt:.6g} s (toppra)")
-                return res
-            if T_opt < T_lo:
-                t1 = time.perf_counter()
-                with _quiet_toppra():
-                    slow = tp.algorithm.TOPPRAsd(cons, tpath, gridpoints=grid, solver_wrapper="seidel")
-                    slow.set_desired_duration(T_lo)
-                    slow.compute_parameterization(sd_start, sd_end, atol=1e-10 * T_lo)
-                res.solve_time += time.perf_counter() - t1
-                sdata = slow.problem_data
-                if sdata.return_code != tp.algorithm.ParameterizationReturnCode.Ok or sdata.sd_vec is None:
-                    res.status, res.message = Status.ERROR, f"toppra's fixed-duration pass failed: {sdata.return_code.value}"
-                    return res
-                sd = np.asarray(sdata.sd_vec, dtype=float)
-                T_got = _duration(grid, sd)
-                if not abs(T_got - T_lo) <= 1e-6 * T_lo:
-                    res.status = Status.INFEASIBLE
-                    res.message = (f"toppra cannot stretch the motion to {T_lo:.6g} s (reached {T_got:.6g} s; the "
-                                   "slowest controllable profile is faster)")
-                    return res
-                sd = sd * (T_got / T_lo)  # a uniform time scaling of ~1e-10 hits the duration exactly
-                which = "horizon.T" if T_lo == T_hi else "horizon.T_min"
-                message = (f"fixed duration {which} = {T_lo:.6g} s along the path (toppra, time-optimal would be "
-                           f"{T_opt:.6g} s)")
-        timing = ConstAccelTiming(grid, sd)
-        fn = retimed_function(bound, path, timing)
-        res.status, res.message, res.fn, res.grid, res.sd, res.timing = Status.OPTIMAL, message, fn, grid, sd, timing
-        excess = _excess(bound, fn, timing)
+        excess = _excess(bound, res.fn, res.timing)
         if attempt == 0:
             res.first_pass_excess = {_NOMINAL[k]: float(max(0.0, np.max(v))) if v.size else 0.0
                                      for k, v in excess.items()}
@@ -441,6 +387,74 @@ def retime(bound: Bound, path: JointPath, *, sd_start: float = 0.0, sd_end: floa
         res.message += (f"; limits tightened between grid points in {res.passes - 1} extra pass"
                         f"{'es' if res.passes > 2 else ''}")
     return res
+
+
+def _one_pass(bound: Bound, path: JointPath, tpath, grid: np.ndarray, eff: dict, cache: dict, res: RetimeResult,
+              sd_start: float, sd_end: float, window: tuple[float, float] | None, first: bool) -> bool:
+    """One toppra run (and TOPPRAsd where the window asks to slow down) into ``res``; False on failure."""
+    tp = _toppra()
+    ok = tp.algorithm.ParameterizationReturnCode.Ok
+    n = len(grid)
+    t0 = time.perf_counter()
+    cons = _constraints(bound, path, eff, cache)
+    if not cons:
+        raise ProblemError("limits", "toppra needs at least one finite limit among tau_max, tau_min, qd_max "
+                                     "and qdd_max (without limits the time-optimal motion takes no time)")
+    with _quiet_toppra():
+        algo = tp.algorithm.TOPPRA(cons, tpath, gridpoints=grid, solver_wrapper="seidel")
+        res.build_time += time.perf_counter() - t0
+        t1 = time.perf_counter()
+        algo.compute_parameterization(sd_start, sd_end)
+        res.solve_time += time.perf_counter() - t1
+    data = algo.problem_data
+    res.passes += 1
+    res.return_code = data.return_code.name
+    res.fn = None
+    if data.return_code != ok or data.sd_vec is None:
+        res.status, res.message = _diagnose(bound, path, grid, algo, data.return_code, sd_start, sd_end, cache)
+        return False
+    sd = np.asarray(data.sd_vec, dtype=float)
+    T_opt = _duration(grid, sd)
+    if not math.isfinite(T_opt):
+        res.status = Status.INFEASIBLE
+        res.message = "toppra's path velocity vanishes inside the path: the path cannot be traversed"
+        return False
+    if first:
+        res.time_optimal_duration = T_opt
+    message = f"time-optimal along the path (toppra, {n} grid points)"
+    if window is not None:
+        T_lo, T_hi = window
+        if T_opt > T_hi * (1 + 1e-9):
+            what = f"horizon.T = {T_hi:.6g} s" if T_lo == T_hi else f"horizon.T_max = {T_hi:.6g} s"
+            res.status = Status.INFEASIBLE
+            res.message = f"{what} is shorter than the time-optimal duration along the path, {T_opt:.6g} s (toppra)"
+            return False
+        if T_opt < T_lo:
+            t1 = time.perf_counter()
+            with _quiet_toppra():
+                slow = tp.algorithm.TOPPRAsd(cons, tpath, gridpoints=grid, solver_wrapper="seidel")
+                slow.set_desired_duration(T_lo)
+                slow.compute_parameterization(sd_start, sd_end, atol=1e-10 * T_lo)
+            res.solve_time += time.perf_counter() - t1
+            sdata = slow.problem_data
+            if sdata.return_code != ok or sdata.sd_vec is None:
+                res.status, res.message = Status.ERROR, f"toppra's fixed-duration pass failed: {sdata.return_code.value}"
+                return False
+            sd = np.asarray(sdata.sd_vec, dtype=float)
+            T_got = _duration(grid, sd)
+            if not abs(T_got - T_lo) <= 1e-6 * T_lo:
+                res.status = Status.INFEASIBLE
+                res.message = (f"toppra cannot stretch the motion to {T_lo:.6g} s (reached {T_got:.6g} s; the "
+                               "slowest controllable profile is faster)")
+                return False
+            sd = sd * (T_got / T_lo)  # a uniform time scaling of ~1e-10 hits the duration exactly
+            which = "horizon.T" if T_lo == T_hi else "horizon.T_min"
+            message = (f"fixed duration {which} = {T_lo:.6g} s along the path (toppra, time-optimal would be "
+                       f"{T_opt:.6g} s)")
+    timing = ConstAccelTiming(grid, sd)
+    res.status, res.message, res.grid, res.sd, res.timing = Status.OPTIMAL, message, grid, sd, timing
+    res.fn = retimed_function(bound, path, timing)
+    return True
 
 
 def _tighten(bound: Bound, eff: dict, excess: dict, report: dict) -> bool:
