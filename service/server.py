@@ -557,11 +557,11 @@ class PlannerServer:
         self._declared = [
             declare(k.plan, self._on_plan, complete=True),
             declare(k.plan_on(k.instance), self._on_plan, complete=True),
-            declare(k.models, self._info_handler("models")),
-            declare(k.problems, self._info_handler("problems")),
-            declare(k.schema, self._info_handler("schema")),
-            declare(k.health, self._on_health),
-            declare(k.health_of(k.instance), self._on_health),
+            declare(k.models, self._info_handler("models", k.models)),
+            declare(k.problems, self._info_handler("problems", k.problems)),
+            declare(k.schema, self._info_handler("schema", k.schema)),
+            declare(k.health, self._health_handler(k.health)),
+            declare(k.health_of(k.instance), self._health_handler(k.health_of(k.instance))),
         ]
         self._token = self._session.liveliness().declare_token(k.alive(k.instance))
         log.info("instance %s serving under %s with %d workers", k.instance, k.prefix, self.config.workers)
@@ -672,22 +672,22 @@ class PlannerServer:
                 answer.err(ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}", retryable=True,
                                         instance=self.keys.instance))
 
-    def _info_handler(self, name: str) -> Callable[[zenoh.Query], None]:
+    # Information queryables reply on their own key, which intersects any query that reached them
+    # (a wildcard query such as <prefix>/** gets one reply per key, not one key twice).
+    def _info_handler(self, name: str, key: str) -> Callable[[zenoh.Query], None]:
         def handler(query: zenoh.Query) -> None:
-            _Answer(query, str(query.key_expr) if "*" not in str(query.key_expr) else getattr(self.keys, name)
-                    ).ok(self._info[name], "application/json")
+            _Answer(query, key).ok(self._info[name], "application/json")
         return handler
 
-    def _on_health(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
-        if "*" in key:  # e.g. <prefix>/** : answer on our own health key
-            key = self.keys.health_of(self.keys.instance)
-        try:
-            body = json.dumps(self.health()).encode()
-        except Exception as exc:  # noqa: BLE001
-            _Answer(query, key).err(ServiceError(ErrorCode.INTERNAL, None, f"health failed: {exc}"))
-            return
-        _Answer(query, key).ok(body, "application/json")
+    def _health_handler(self, key: str) -> Callable[[zenoh.Query], None]:
+        def handler(query: zenoh.Query) -> None:
+            try:
+                body = json.dumps(self.health()).encode()
+            except Exception as exc:  # noqa: BLE001 - still one answer
+                _Answer(query, key).err(ServiceError(ErrorCode.INTERNAL, None, f"health failed: {exc}"))
+                return
+            _Answer(query, key).ok(body, "application/json")
+        return handler
 
     def health(self) -> dict:
         """The instance's health (what the ``health`` key answers)."""

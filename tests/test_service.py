@@ -372,6 +372,10 @@ def test_fuzzed_queries_get_exactly_one_answer(session, key, value):
 def test_wildcard_plan_queries_are_refused(session):
     kind, body, _ = _raw_plan(session, make_request(POINT_MASS), key=f"{PREFIX}/*/plan")
     assert kind == "err" and body["code"] == "BAD_REQUEST" and "wildcard" in body["message"]
+    replies = list(session.get(f"{PREFIX}/**", timeout=10, consolidation=zenoh.ConsolidationMode.NONE))
+    keys = sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+    assert keys == sorted(f"{PREFIX}/{k}" for k in ("models", "problems", "schema", "health", "svc-a/health"))
+    assert sum(r.err is not None for r in replies) == 2  # plan and svc-a/plan refuse the wildcard
 
 
 def test_a_short_timeout_ends_as_a_timeout(client):
