@@ -231,6 +231,8 @@ def test_both_plan_keys_and_both_encodings(session, client):
     assert kind == "ok" and meta.request_id == "flat" and sol.status is Status.OPTIMAL
     result = client.plan_detailed(POINT_MASS, 30, encoding="binary")
     assert result.solution.ok and result.instance == "svc-a" and result.attempts == 1
+    # long-lived workers keep their compiled NLPs: the same structure again is a cache hit
+    assert any(client.plan(POINT_MASS, 30).stats.cache_hit for _ in range(3))
 
 
 def test_a_second_server_on_a_taken_port_exits_with_a_clear_error(service):
