@@ -90,7 +90,9 @@ class Verification(BaseModel):
     """Independent checks of what is returned.
 
     Attributes:
-        passed: the limits hold on the dense grid (within tolerance) and the dynamics defect is small.
+        passed: every limit holds on the dense grid (within tolerance) and the forward simulation
+            ran; never for an unconverged solve.  The defect and the simulation error are
+            reported, not thresholded: their acceptable size depends on the problem.
         final_state_error: |x_sim(T) - x(T)|_inf after forward-simulating the returned torque profile
             from the initial state with a tight-tolerance integrator.  Large for unstable
             swing-ups (open-loop divergence), which is reported, not hidden.

@@ -16,12 +16,15 @@ from planner.problem import Problem, bind, parse_problem
 from planner.solution import Solution, Status
 
 
-def solve(problem: Problem | Mapping | str, *, warm_start: Solution | None = None) -> Solution:
+def solve(problem: Problem | Mapping | str, *, warm_start: Solution | None = None,
+          deadline_at: float | None = None) -> Solution:
     """Solve a problem by its method.
 
     Args:
         problem: a :class:`Problem`, a mapping, or JSON text.
         warm_start: a previous solution of a neighbouring problem to start from (collocation).
+        deadline_at: a ``time.monotonic()`` instant after which the solve stops with ``timeout``
+            (in addition to ``solver.max_wall_time``).
 
     Returns:
         The :class:`Solution` (check ``solution.status``).
@@ -34,10 +37,10 @@ def solve(problem: Problem | Mapping | str, *, warm_start: Solution | None = Non
     method = bound.problem.method
     if method == "collocation":
         from planner.collocation import solve_collocation
-        sol = solve_collocation(bound, warm_start=warm_start)
+        sol = solve_collocation(bound, warm_start=warm_start, deadline_at=deadline_at)
     else:
         from planner.retiming import solve_retiming
-        sol = solve_retiming(bound, warm_start=warm_start)
+        sol = solve_retiming(bound, warm_start=warm_start, deadline_at=deadline_at)
     sol.stats.total_time = time.perf_counter() - started
     return sol
 

@@ -161,8 +161,9 @@ def _simulate_generic(model, fn: TimeFunction, t: np.ndarray, x0: np.ndarray) ->
 def check_saved(solution: Solution) -> Verification:
     """Re-run verification on a saved solution (its ``spec`` and ``trajectory``).
 
-    Collocation solutions are rebuilt exactly from their knots and scheme; other methods from
-    the samples (cubic Hermite positions/velocities, linear torques).
+    Collocation and retiming solutions are rebuilt exactly (knots and scheme, or the retiming's
+    own parameterization); anything else from the samples (cubic Hermite positions/velocities,
+    linear torques).
     """
     if solution.spec is None or solution.trajectory is None:
         return Verification(passed=False, notes=["the solution has no problem spec or no trajectory to check"])
@@ -171,6 +172,9 @@ def check_saved(solution: Solution) -> Verification:
     if solution.knots is not None and solution.method == "collocation":
         from planner.collocation import trajectory_from_knots
         fn = trajectory_from_knots(bound, solution.knots)
+    if fn is None and solution.method in ("toppra", "ruckig", "collocation+toppra"):
+        from planner.retiming import trajectory_from_solution
+        fn = trajectory_from_solution(bound, solution)  # None when the file no longer matches
     if fn is None:
         fn = SampledTrajectory.from_samples(solution.trajectory)
     return verify(bound, fn)

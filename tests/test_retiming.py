@@ -443,7 +443,7 @@ def test_shipped_retiming_problems_solve_verify_and_rebuild_exactly_when_saved(n
     problem = planner.load_problem(REPO / "problems" / f"{name}.toml")
     sol = planner.solve(problem)
     assert sol.status == Status.OPTIMAL and sol.verification.passed, (sol.message, sol.verification.notes)
-    assert sol.spec == problem.model_dump(mode="json", exclude_none=True)
+    assert sol.spec == problem.to_data()
     assert sol.objective == sol.final_time and sol.trajectory.t[-1] == sol.final_time
     assert sol.knots.scheme in ("toppra", "ruckig") and sol.stats.solver.endswith(sol.knots.scheme)
     saved = Solution.from_json(sol.to_json())
@@ -469,3 +469,15 @@ def test_cli_solves_a_toppra_problem(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "optimal" in proc.stdout and "toppra" in proc.stdout
     assert Solution.from_json(out.read_text()).method == "toppra"
+
+
+@pytest.mark.parametrize("name", ["arm2_toppra", "arm2_ruckig", "arm2_collocation_toppra"])
+def test_saved_retiming_solutions_recheck_exactly(name):
+    """check_saved rebuilds the retiming's own parameterization, not a lossy resampling."""
+    from planner.solution import Solution
+    from planner.verify import check_saved
+    sol = planner.solve(planner.load_problem(REPO / "problems" / f"{name}.toml"))
+    again = check_saved(Solution.from_json(sol.to_json()))
+    assert again.passed, again.notes
+    assert again.max_limit_violation == sol.verification.max_limit_violation
+    assert again.final_state_error == pytest.approx(sol.verification.final_state_error, rel=1e-6, abs=1e-9)

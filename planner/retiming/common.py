@@ -210,7 +210,7 @@ def finish(bound: Bound, fn: RetimedTrajectory, *, method: str, status: Status, 
     stats.verify_time = time.perf_counter() - started
     return Solution(problem=pr.name, method=pr.method, model=bound.model.name, status=status, message=message,
                     objective=fn.final_time, final_time=fn.final_time, trajectory=traj, knots=knots,
-                    verification=ver, stats=stats, extra=extra, spec=pr.model_dump(mode="json", exclude_none=True))
+                    verification=ver, stats=stats, extra=extra, spec=pr.to_data())
 
 
 def _force_scale(bound: Bound, fn: RetimedTrajectory, t: np.ndarray) -> float:
@@ -223,7 +223,7 @@ def failure(bound: Bound, status: Status, message: str, *, stats: Stats, extra: 
     """A failed retiming: status and reason, no trajectory (never ``None``)."""
     pr = bound.problem
     return Solution.failure(status, message, problem=pr.name, method=pr.method, model=bound.model.name,
-                            stats=stats, extra=extra or {}, spec=pr.model_dump(mode="json", exclude_none=True),
+                            stats=stats, extra=extra or {}, spec=pr.to_data(),
                             verification=Verification(passed=False, notes=[message]))
 
 
