@@ -67,8 +67,9 @@ def compare(names: list[str], repeats: int) -> list[str]:
 
 
 def dynamics_forms(names: list[str], repeats: int) -> list[str]:
-    rows = ["| problem | implicit cold s | explicit cold s | implicit warm s | explicit warm s | explicit/implicit (warm) |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| problem | implicit cold s | explicit cold s | implicit warm s | explicit warm s | explicit/implicit (warm) "
+            "| status, objective (implicit; explicit) |",
+            "|---|---|---|---|---|---|---|"]
     for name in names:
         base = planner.load_problem(ROOT / "problems" / f"{name}.toml")
         res = {}
@@ -79,10 +80,12 @@ def dynamics_forms(names: list[str], repeats: int) -> list[str]:
             for _ in range(repeats):
                 clear_caches()
                 colds.append(timed_solve(p)[0])
-                warms.append(timed_solve(p)[0])
-            res[form] = (statistics.median(colds), statistics.median(warms))
+                t_w, sol = timed_solve(p)
+                warms.append(t_w)
+            res[form] = (statistics.median(colds), statistics.median(warms), f"{sol.status.value} {sol.objective:.6g}")
         rows.append(f"| {name} | {res['implicit'][0]:.3f} | {res['explicit'][0]:.3f} | {res['implicit'][1]:.3f} | "
-                    f"{res['explicit'][1]:.3f} | {res['explicit'][1] / res['implicit'][1]:.2f} |")
+                    f"{res['explicit'][1]:.3f} | {res['explicit'][1] / res['implicit'][1]:.2f} | "
+                    f"{res['implicit'][2]}; {res['explicit'][2]} |")
         print(rows[-1], flush=True)
     return rows
 
