@@ -136,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     args = parser.parse_args(argv)
     repeats, batch = (5, 6) if args.quick else (args.repeats, args.batch)
+    load_before = os.getloadavg()[0]
 
     medium = planner.load_problem(ROOT / "problems" / "acrobot_swingup.toml")
     tiny = planner.parse_problem(TINY)
@@ -160,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             server.close()
     enc = encoding_costs(max(3, repeats // 5))
+    load_after = os.getloadavg()[0]
 
     inproc_ms = median_ms(base_tiny)
     lines = [
@@ -167,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"`python -m bench.bench_service{' --quick' if args.quick else ''}` on {platform.machine()}, "
         f"{os.cpu_count()} cores, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
-        "loopback peer, medians.",
+        f"loopback peer, medians; 1-minute load average {load_before:.2f} before, {load_after:.2f} after "
+        "(other work on the machine shows up as a smaller 2-worker gain).",
         "",
         "## Round trip of a tiny problem (point mass, N = 20) against solving it in-process",
         "",
