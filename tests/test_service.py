@@ -421,8 +421,14 @@ def _client_main() -> None:
                 print(json.dumps(row), flush=True)
 
 
+def _idle(session: zenoh.Session, instance: str) -> dict:
+    """Health once nothing is in flight (a solve whose caller gave up earlier may still run)."""
+    return _wait(lambda: (lambda h: h if h["in_flight"] == 0 else None)(_health(session, instance)), 120,
+                 f"{instance} to be idle", step=0.2)
+
+
 def test_four_client_processes_times_ten_queries_all_answered_once(service, session):
-    before = _health(session, "svc-a")["counts"].get("solved", 0)
+    before = _idle(session, "svc-a")["counts"].get("solved", 0)
     code = "from tests.test_service import _client_main; _client_main()"
     procs = [subprocess.Popen([sys.executable, "-c", code, service.endpoint, f"c{p}", "10"], cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for p in range(4)]
