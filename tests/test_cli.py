@@ -302,8 +302,7 @@ def test_the_console_script_runs_the_same_program():
     script = Path(sys.executable).with_name("collocate")
     if not script.exists():
         script = shutil.which("collocate")
-        if script is None:
-            pytest.skip("the package is not installed (pip install -e .): no collocate console script")
+    assert script is not None, "no collocate console script: make test installs the package (pip install -e .)"
     proc = subprocess.run([str(script), "--version"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith("collocate ")
 

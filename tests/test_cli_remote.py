@@ -10,9 +10,6 @@ import pytest
 
 from tests.cli_support import FAST_PROBLEM_TOML, REPO, run_cli
 
-pytest.importorskip("service.server")
-pytest.importorskip("service.client")
-
 SERVER = """\
 import signal, sys, threading
 from service.config import ServiceConfig, zenoh_config
@@ -93,7 +90,6 @@ def test_remote_flags_without_remote_are_a_usage_error(tmp_path):
 
 
 def test_the_service_commands_join_the_collocate_parser():
-    pytest.importorskip("service.cli")
     proc = run_cli("--help")
     assert "\n    serve " in proc.stdout and "\n    query " in proc.stdout
     for cmd in ("serve", "query"):
