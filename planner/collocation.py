@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -351,12 +352,42 @@ def _attempts(bound: Bound, nlp: CompiledNLP, first: np.ndarray, T_bounds, weigh
         yield _Attempt("time relaxation", _linear_guess(bound, nlp, T_lo), (0.5 * T_lo, 2.0 * T_lo), relaxed, then_fix=True)
 
 
-def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None) -> Solution:
+COARSE_MIN_N = 40  # transcription.coarse_start = "auto" solves on N / 4 first from this N on
+
+
+def _coarse_start(bound: Bound, nlp: CompiledNLP, T_bounds, deadline: float):
+    """Solve the problem on N / 4 intervals and evaluate its answer on this grid.
+
+    Mesh continuation: the coarse NLP has a quarter of the variables, so the exploratory
+    iterations of a nonconvex swing-up are cheap, and the fine solve then starts close.  The
+    coarse solve makes one attempt; when it fails the fine grid's own multi-start follows.
+
+    Returns:
+        ``(w0 or None, label, iterations, build_time, solve_time)``.
+    """
+    pr = bound.problem.model_copy(deep=True)
+    pr.transcription.N = max(10, bound.problem.transcription.N // 4)
+    pr.transcription.coarse_start = "off"
+    coarse = dataclasses.replace(bound, problem=pr)
+    sol = solve_collocation(coarse, deadline_at=deadline, _verify=False, _multistart=False)
+    label = f"coarse start on N = {pr.transcription.N}: {sol.status.value}"
+    st = sol.stats
+    if not sol.ok or sol.knots is None:
+        return None, label, st.iterations or 0, st.build_time, st.solve_time
+    prev = trajectory_from_knots(coarse, sol.knots)
+    T = float(np.clip(prev.final_time, *T_bounds))
+    return _guess_from_function(bound, nlp, prev, T), label, st.iterations or 0, st.build_time, st.solve_time
+
+
+def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None,
+                      _verify: bool = True, _multistart: bool = True) -> Solution:
     """Transcribe, solve and verify a collocation problem.
 
-    The NLP is taken from the per-process cache when its structure was built before.  A solve
-    that fails from its first guess is restarted from other initializations (:func:`_attempts`)
-    while ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
+    The NLP is taken from the per-process cache when its structure was built before.  Without a
+    guess or warm start, a problem with N >= ``COARSE_MIN_N`` is first solved on N / 4 intervals
+    (``transcription.coarse_start``).  A solve that fails from its first guess is restarted from
+    other initializations (:func:`_attempts`) while ``solver.max_wall_time`` (and
+    ``deadline_at``, a ``time.monotonic()`` instant) allow.
 
     Returns:
         A :class:`Solution`; a failed solve carries its status and message.
@@ -386,11 +417,18 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
             w0 = _guess_from_function(bound, nlp, prev, T_ws)
         except Exception:  # noqa: BLE001 - an unusable warm start falls back to the default guess
             w0 = None
-    if w0 is None:
-        w0 = _linear_guess(bound, nlp, T_guess)
     solve_time = 0.0
     iterations = 0
+    coarse_build = 0.0
     tried: list[str] = []
+    mode = pr.transcription.coarse_start
+    if w0 is None and (mode == "on" or (mode == "auto" and pr.transcription.N >= COARSE_MIN_N)):
+        w0, label, its, coarse_build, coarse_solve = _coarse_start(bound, nlp, T_bounds, deadline)
+        iterations += its
+        solve_time += coarse_solve
+        tried.append(label)
+    if w0 is None:
+        w0 = _linear_guess(bound, nlp, T_guess)
     res = st = None
     status, message = Status.ERROR, "no attempt was made"
     for attempt in _attempts(bound, nlp, w0, T_bounds, p[len(bound.model.param_values):]):
@@ -409,17 +447,17 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         tried.append(f"{attempt.label}: {st_a.value}")
         if res is None or st_a.ok or st_a == Status.TIMEOUT:
             res, st, status, message = r, s_, st_a, msg_a
-        if st_a.ok or st_a == Status.TIMEOUT:
+        if st_a.ok or st_a == Status.TIMEOUT or not _multistart:
             break
     if len(tried) > 1:
-        message += " (multi-start: " + "; ".join(tried) + ")"
+        message += " (attempts: " + "; ".join(tried) + ")"
     if res is None:  # the budget ran out before the first iteration (e.g. during the build)
         stats = Stats(solver=key.solver, build_time=0.0 if hit else nlp.build_time, cache_hit=hit,
                       return_status="not started", n_variables=nlp.layout.size, n_constraints=nlp.n_g)
         return Solution.failure(Status.TIMEOUT, f"solver.max_wall_time ({budget} s) ran out before the solve "
                                 f"started (NLP build took {nlp.build_time:.3g} s)", problem=pr.name,
                                 model=bound.model.name, stats=stats, spec=pr.to_data())
-    stats = Stats(solver=key.solver, iterations=iterations, build_time=0.0 if hit else nlp.build_time,
+    stats = Stats(solver=key.solver, iterations=iterations, build_time=(0.0 if hit else nlp.build_time) + coarse_build,
                   solve_time=solve_time, cache_hit=hit, return_status=str(st.get("return_status", "")),
                   n_variables=nlp.layout.size, n_constraints=nlp.n_g)
     spec = pr.to_data()
@@ -431,6 +469,8 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     X, U, F, T = _unpack(bound, nlp, w, p)
     fn = _build_function(bound, scheme, pr.transcription.N, X, U, F, T)
     knots = _knots(bound, scheme, nlp, X, U, F, T, fn)
+    if not _verify:  # an inner solve (coarse start): the knots are all the caller needs
+        return Solution(status=status, message=message, objective=objective, final_time=T, knots=knots, **common)
     started = time.perf_counter()
     try:
         traj = sample(fn, pr.output.dt, pr.output.max_samples)

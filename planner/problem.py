@@ -112,6 +112,10 @@ class Transcription(_Strict):
     variant: Literal["separated", "compressed"] = Field(
         default="separated",
         description="hermite_simpson only: midpoint states as variables (separated) or eliminated (compressed)")
+    coarse_start: Literal["auto", "on", "off"] = Field(
+        default="auto",
+        description="first solve on N/4 intervals and start from its answer (auto: when N >= 40 and no guess "
+                    "or warm start is given)")
     dynamics: Literal["implicit", "explicit"] = Field(
         default="implicit",
         description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "
