@@ -25,6 +25,7 @@ from planner.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import ReplyMeta, ServiceError, decode_solution, make_request
+from tests.test_service_protocol import POINT_MASS, _with
 from tests.test_service_protocol import _json as FUZZ_JSON
 from tests.test_service_protocol import _keys as FUZZ_KEYS
 
@@ -32,8 +33,6 @@ pytestmark = pytest.mark.timeout(180)
 
 ROOT = Path(__file__).resolve().parent.parent
 PREFIX = "collocate/v1"
-POINT_MASS = {"model": {"name": "point_mass"}, "initial": {"q": [0], "qd": [0]}, "final": {"q": [1], "qd": [0]},
-              "horizon": {"T": 1}, "cost": {"effort": 1}, "transcription": {"method": "trapezoidal", "N": 20}}
 PLUGIN = '''
 """A custom model registered at server start-up (requests never carry code)."""
 from planner.dynamics import register_ode_model
@@ -168,17 +167,6 @@ def _acrobot(n: int | None = None, name: str | None = None) -> dict:
         data["transcription"]["N"] = n
     if name is not None:
         data["name"] = name
-    return data
-
-
-def _with(**changes) -> dict:
-    data = json.loads(json.dumps(POINT_MASS))
-    for dotted, value in changes.items():
-        node = data
-        *parents, last = dotted.split("__")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[last] = value
     return data
 
 
