@@ -26,6 +26,7 @@ from planner import verify as _verify
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
+N_COMPARE = 100  # every comparison runs at N = 100, the baseline's published setting
 
 
 def clear_caches() -> None:
@@ -47,6 +48,7 @@ def compare(names: list[str], repeats: int) -> list[str]:
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in names:
         problem = planner.load_problem(ROOT / "problems" / f"{name}.toml")
+        problem.transcription.N = N_COMPARE
         naive, cold, warm, builds, solves = [], [], [], [], []
         for _ in range(repeats):
             naive.append(solve_naive(bind(problem)))
@@ -72,6 +74,7 @@ def dynamics_forms(names: list[str], repeats: int) -> list[str]:
             "|---|---|---|---|---|---|---|"]
     for name in names:
         base = planner.load_problem(ROOT / "problems" / f"{name}.toml")
+        base.transcription.N = N_COMPARE
         res = {}
         for form in ("implicit", "explicit"):
             p = base.model_copy(deep=True)
