@@ -352,7 +352,7 @@ def _attempts(bound: Bound, nlp: CompiledNLP, first: np.ndarray, T_bounds, weigh
         yield _Attempt("time relaxation", _linear_guess(bound, nlp, T_lo), (0.5 * T_lo, 2.0 * T_lo), relaxed, then_fix=True)
 
 
-COARSE_MIN_N = 40  # transcription.coarse_start = "auto" solves on N / 4 first from this N on
+COARSE_MIN_N = 80  # transcription.coarse_start = "auto" solves on N / 4 (>= 20 intervals) first from this N on
 
 
 def _coarse_start(bound: Bound, nlp: CompiledNLP, T_bounds, deadline: float):

@@ -114,7 +114,7 @@ class Transcription(_Strict):
         description="hermite_simpson only: midpoint states as variables (separated) or eliminated (compressed)")
     coarse_start: Literal["auto", "on", "off"] = Field(
         default="auto",
-        description="first solve on N/4 intervals and start from its answer (auto: when N >= 40 and no guess "
+        description="first solve on N/4 intervals and start from its answer (auto: when N >= 80 and no guess "
                     "or warm start is given)")
     dynamics: Literal["implicit", "explicit"] = Field(
         default="implicit",
