@@ -163,12 +163,14 @@ def test_infeasible_problem_is_reported_as_infeasible_within_its_deadline():
 
 
 def test_max_wall_time_is_honoured():
-    pr = planner.load_problem(PROBLEMS / "acrobot_swingup.toml")
-    pr.transcription.N = 300
-    pr.solver.max_wall_time = 0.5
+    """~600 iterations on N = 400 take seconds; the budget stops the solve part-way."""
+    pr = planner.load_problem(PROBLEMS / "pendulum_swingup.toml")
+    pr.transcription.N = 400
+    pr.transcription.coarse_start = "off"
+    pr.solver.max_wall_time = 0.6
     sol = planner.solve(pr)
     assert sol.status == Status.TIMEOUT
-    assert sol.stats.total_time < 0.5 + 1.5  # one IPOPT iteration and the verification may overrun
+    assert sol.stats.total_time < 0.6 + 1.5  # one IPOPT iteration and the sampling may overrun
     assert "max_wall_time" in sol.message
 
 

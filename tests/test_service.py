@@ -170,6 +170,14 @@ def _acrobot(n: int | None = None, name: str | None = None) -> dict:
     return data
 
 
+def _too_slow(name: str = "too-slow") -> dict:
+    """A solve of seconds that converges (the fixed-time pendulum swing-up, N = 400, no coarse start)."""
+    data = load_problem(ROOT / "problems" / "pendulum_swingup.toml").model_dump(mode="json", exclude_none=True)
+    data["transcription"].update(N=400, coarse_start="off")
+    data["name"] = name
+    return data
+
+
 def _without(key: str) -> dict:
     return {k: v for k, v in POINT_MASS.items() if k != key}
 
@@ -372,7 +380,7 @@ def test_a_short_timeout_ends_as_a_timeout(client):
     """The timeout becomes the request's deadline, which caps IPOPT's wall time: the answer is
     a solution with status timeout, or, when even that does not arrive in time, a TIMEOUT error."""
     try:
-        sol = client.plan(_acrobot(n=300, name="too-slow"), timeout=0.5)
+        sol = client.plan(_too_slow(), timeout=0.5)
     except ServiceError as exc:
         assert exc.code == "TIMEOUT" and exc.retryable
     else:
@@ -442,7 +450,7 @@ def test_four_client_processes_times_ten_queries_all_answered_once(service, sess
 
 
 def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, client):
-    slow = make_request(_acrobot(n=400, name="slow"), request_id="slow-kill", deadline=120)
+    slow = make_request(_too_slow("slow"), request_id="slow-kill", deadline=120)
     result: dict = {}
     thread = threading.Thread(target=lambda: result.update(r=_raw_plan(session, slow, timeout=120)))
     thread.start()
@@ -486,7 +494,7 @@ def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything():
         assert "killed" in body["message"] and body["request_id"] == "overrun"
         _wait(lambda: _health(s, "svc-busy")["workers_ready"] == 1, 60, "the worker to be replaced")
         # one running, one queued; a queued request whose deadline passes is answered TIMEOUT
-        send("running", make_request(_acrobot(n=400, name="running"), request_id="running"))
+        send("running", make_request(_too_slow("running"), request_id="running"))
         _wait(lambda: _health(s, "svc-busy")["busy_workers"] == 1, 30, "the first solve to start")
         send("queued", make_request(_acrobot(name="queued"), request_id="queued"))
         _wait(lambda: _health(s, "svc-busy")["queue_depth"] == 1, 30, "the second request to queue")
