@@ -379,6 +379,34 @@ def _coarse_start(bound: Bound, nlp: CompiledNLP, T_bounds, deadline: float):
     return _guess_from_function(bound, nlp, prev, T), label, st.iterations or 0, st.build_time, st.solve_time
 
 
+def _uses_coarse_start(problem) -> bool:
+    mode = problem.transcription.coarse_start
+    return problem.initial_guess is None and (mode == "on" or (mode == "auto" and problem.transcription.N >= COARSE_MIN_N))
+
+
+def prebuild(bound: Bound) -> int:
+    """Compile the NLPs a solve of ``bound`` will use (its own and its coarse start's), no solve.
+
+    A service worker calls it at start-up so that the first query of a known structure only
+    solves.
+
+    Returns:
+        How many NLPs were built (0 when all were cached already).
+    """
+    built = 0
+    bounds = [bound]
+    if _uses_coarse_start(bound.problem):
+        pr = bound.problem.model_copy(deep=True)
+        pr.transcription.N = max(10, bound.problem.transcription.N // 4)
+        pr.transcription.coarse_start = "off"
+        bounds.append(dataclasses.replace(bound, problem=pr))
+    for b in bounds:
+        scheme = get_scheme(b.problem.transcription.method, b.problem.transcription.degree)
+        key, opts = structure_key(b, scheme)
+        built += not CACHE.get(key, lambda: build_nlp(key, b.model, scheme, opts))[1]
+    return built
+
+
 def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None,
                       _verify: bool = True, _multistart: bool = True) -> Solution:
     """Transcribe, solve and verify a collocation problem.
@@ -421,8 +449,7 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     iterations = 0
     coarse_build = 0.0
     tried: list[str] = []
-    mode = pr.transcription.coarse_start
-    if w0 is None and (mode == "on" or (mode == "auto" and pr.transcription.N >= COARSE_MIN_N)):
+    if w0 is None and _uses_coarse_start(pr):
         w0, label, its, coarse_build, coarse_solve = _coarse_start(bound, nlp, T_bounds, deadline)
         iterations += its
         solve_time += coarse_solve

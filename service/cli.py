@@ -51,6 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--max-queue", type=int, default=16, help="requests that may wait for a worker (default: 16)")
     s.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="module imported at start-up (server and workers) to register custom models; repeatable")
+    s.add_argument("--prewarm", action="append", type=Path, default=[], metavar="PATH",
+                   help="problem file, or directory of *.toml, whose NLPs every worker compiles at start-up "
+                        "(repeatable)")
     s.add_argument("--problems", type=Path, default=None, metavar="DIR",
                    help="problem files served as templates (default: the repository's problems/)")
     s.add_argument("--drain-timeout", type=float, default=10.0,
@@ -92,6 +95,23 @@ def _setup_logging(level: str) -> None:
         root.setLevel(level)
 
 
+def _prewarm_files(paths: list[Path]) -> tuple[Path, ...]:
+    """Files and directories (their *.toml) given to --prewarm, as files.
+
+    Raises:
+        ConfigError: a path that does not exist.
+    """
+    files: list[Path] = []
+    for path in paths:
+        if path.is_dir():
+            files.extend(sorted(path.glob("*.toml")))
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise ConfigError(f"--prewarm {path}: no such file or directory")
+    return tuple(files)
+
+
 def run_serve(args: argparse.Namespace) -> int:
     """``collocate serve``: start, print a ``ready`` line, serve until SIGINT/SIGTERM, shut down."""
     import zenoh  # noqa: PLC0415
@@ -109,7 +129,8 @@ def run_serve(args: argparse.Namespace) -> int:
                                workers=args.workers if args.workers is not None else default_workers(),
                                max_queue=args.max_queue, limits=limits, drain_timeout=args.drain_timeout,
                                hard_timeout_grace=args.hard_timeout_grace,
-                               problems_dir=args.problems, plugins=tuple(args.plugin))
+                               problems_dir=args.problems, plugins=tuple(args.plugin),
+                               prewarm=_prewarm_files(args.prewarm))
         zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
                              config_file=args.zenoh_config)
         server = PlannerServer(config, zconf)

@@ -174,6 +174,8 @@ class ServiceConfig:
         problems_dir: where the ``problems`` templates come from.
         plugins: modules imported at start-up (in the server and in every worker) to register
             custom models, e.g. with ``planner.dynamics.register_ode_model``.
+        prewarm: problem files whose NLPs every worker compiles at start-up, so that the first
+            query of those structures only solves.
         startup_timeout: seconds to wait for the workers to come up.
     """
 
@@ -186,6 +188,7 @@ class ServiceConfig:
     hard_timeout_grace: float = 10.0
     problems_dir: Path | None = None
     plugins: tuple[str, ...] = ()
+    prewarm: tuple[Path, ...] = ()
     startup_timeout: float = 120.0
 
     def validate(self) -> "ServiceConfig":

@@ -107,8 +107,20 @@ def _warm() -> None:
         pass
 
 
-def _worker_main(conn: Connection, plugins: Sequence[str], job_path: str) -> None:
-    """Entry point of a worker process: import plugins, then solve tasks until told to stop."""
+def _prewarm(paths: Sequence[str]) -> None:
+    """Compile the NLPs of these problem files into this worker's cache."""
+    from planner.collocation import prebuild  # noqa: PLC0415
+    from planner.problem import bind, load_problem  # noqa: PLC0415
+
+    for path in paths:
+        bound = bind(load_problem(path))
+        if bound.problem.method == "collocation":
+            prebuild(bound)
+
+
+def _worker_main(conn: Connection, plugins: Sequence[str], job_path: str, prewarm: Sequence[str] = ()) -> None:
+    """Entry point of a worker process: import plugins, compile the prewarm problems' NLPs, then
+    solve tasks until told to stop."""
     # Ctrl-C (and `timeout`, `kill -- -pgid`) signal the whole process group: the server decides
     # when its workers stop, and kills them with SIGKILL; PR_SET_PDEATHSIG covers a killed server.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -120,6 +132,7 @@ def _worker_main(conn: Connection, plugins: Sequence[str], job_path: str) -> Non
         job = _resolve(job_path)
         if job_path == DEFAULT_JOB:
             _warm()
+            _prewarm(prewarm)
     except BaseException as exc:  # noqa: BLE001 - reported to the server, which fails its start-up
         conn.send(("fatal", f"{type(exc).__name__}: {exc}"))
         return
@@ -212,9 +225,11 @@ class WorkerPool:
         job: ``"module:function"`` run for each task; the default solves problems.
     """
 
-    def __init__(self, size: int, *, plugins: Sequence[str] = (), job: str = DEFAULT_JOB) -> None:
+    def __init__(self, size: int, *, plugins: Sequence[str] = (), job: str = DEFAULT_JOB,
+                 prewarm: Sequence[str] = ()) -> None:
         self.size = size
         self.plugins = tuple(plugins)
+        self.prewarm = tuple(str(p) for p in prewarm)
         self.job = job
         self._ctx = mp.get_context("spawn")
         self._workers: list[_Worker | None] = [None] * size
@@ -224,7 +239,7 @@ class WorkerPool:
     # -- lifecycle
     def _spawn(self, index: int) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
-        process = self._ctx.Process(target=_worker_main, args=(child, self.plugins, self.job),
+        process = self._ctx.Process(target=_worker_main, args=(child, self.plugins, self.job, self.prewarm),
                                     name=f"collocate-worker-{index}", daemon=True)
         process.start()
         child.close()
@@ -527,7 +542,8 @@ class PlannerServer:
         Raises:
             RuntimeError: a plugin or a worker failed, or the session could not open.
         """
-        from planner.problem import problem_json_schema  # noqa: PLC0415
+        from planner.errors import CollocateError  # noqa: PLC0415
+        from planner.problem import load_problem, problem_json_schema  # noqa: PLC0415
         from service.config import zenoh_config  # noqa: PLC0415
 
         for name in self.config.plugins:
@@ -541,7 +557,13 @@ class PlannerServer:
             "problems": json.dumps(_problems_payload(problems_dir), default=str).encode(),
             "schema": json.dumps(problem_json_schema()).encode(),
         }
-        self._pool = WorkerPool(self.config.workers, plugins=self.config.plugins, job=self._job)
+        for path in self.config.prewarm:  # a bad file fails the start-up here, naming it
+            try:
+                load_problem(path)
+            except CollocateError as exc:
+                raise RuntimeError(f"--prewarm {path}: {exc}") from None
+        self._pool = WorkerPool(self.config.workers, plugins=self.config.plugins, job=self._job,
+                                prewarm=self.config.prewarm)
         self._pool.start(self.config.startup_timeout)  # before Zenoh starts its threads
         zconf = self._zconf if self._zconf is not None else zenoh_config()
         self.listen = endpoints_of(zconf, "listen")

@@ -245,6 +245,26 @@ def test_a_missing_plugin_stops_the_start_up(tmp_path):
     assert run.returncode == 2 and "--plugin no_such_collocate_plugin" in run.stderr
 
 
+def test_prewarmed_workers_answer_the_first_query_from_their_cache():
+    svc = ServiceProcess("svc-warm", extra=("--prewarm", "problems/cartpole_swingup.toml")).wait_ready()
+    client = PlannerClient(connect=[svc.endpoint], prefix=PREFIX)
+    try:
+        client.wait_for_instances(1, timeout=30)
+        sol = client.plan(load_problem(ROOT / "problems" / "cartpole_swingup.toml"), 60)
+        assert sol.ok and sol.stats.cache_hit and sol.stats.build_time == 0.0
+    finally:
+        client.close()
+        svc.stop()
+
+
+@pytest.mark.parametrize("path, words", [("no/such/file.toml", "no such file"), ("README.md", "invalid TOML")])
+def test_a_bad_prewarm_path_stops_the_start_up(path, words):
+    run = subprocess.run([sys.executable, "-m", "service", "serve", "--listen", f"tcp/127.0.0.1:{pick_free_port()}",
+                          "--workers", "1", "--prewarm", path], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and f"--prewarm {path}" in run.stderr and words in run.stderr, run.stderr
+    assert "Traceback" not in run.stderr
+
+
 def test_a_plugin_model_is_solved_by_the_workers(client):
     sol = client.plan({"model": {"name": "test_integrator"}, "initial": {"q": [0]}, "final": {"q": [1]},
                        "horizon": {"T": 1}, "cost": {"effort": 1}, "transcription": {"method": "trapezoidal", "N": 10}},
