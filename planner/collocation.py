@@ -7,7 +7,6 @@ import math
 import time
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from planner.errors import ProblemError
@@ -105,26 +104,20 @@ def _bounds(bound: Bound, nlp: CompiledNLP, T_bounds: tuple[float, float]):
         hi = np.where(_mask(lay, "Z"), lay.pack(Z=np.repeat(bound.qdd_max[:nq, None], Mf, axis=1)), hi)
     lbg = np.zeros(nlp.n_g)
     ubg = np.zeros(nlp.n_g)
-    scheme = nlp.scheme
-    N = bound.problem.transcription.N
-    if "tau_between" in nlp.g_blocks:
-        sl = nlp.g_blocks["tau_between"]
-        rows = (sl.stop - sl.start) // (model.nu * N)
-        lbg[sl] = np.tile(bound.tau_min, rows * N)
-        ubg[sl] = np.tile(bound.tau_max, rows * N)
-    if "state_between" in nlp.g_blocks:
-        sl = nlp.g_blocks["state_between"]
-        comps = [i for i in range(nx) if np.isfinite(x_lo[i]) or np.isfinite(x_hi[i])]
-        reps = (sl.stop - sl.start) // len(comps)
-        lbg[sl] = np.tile(x_lo[comps], reps)
-        ubg[sl] = np.tile(x_hi[comps], reps)
-    if "qdd_between" in nlp.g_blocks:
-        sl = nlp.g_blocks["qdd_between"]
-        comps = [i for i in range(nq) if np.isfinite(bound.qdd_max[i])]
-        reps = (sl.stop - sl.start) // len(comps)
-        lbg[sl] = np.tile(-bound.qdd_max[comps], reps)
-        ubg[sl] = np.tile(bound.qdd_max[comps], reps)
-    del scheme
+
+    def fill(name: str, low: np.ndarray, high: np.ndarray) -> None:
+        """Bounds of a limit block: its rows are (components x intervals), components fastest."""
+        if name in nlp.g_blocks:
+            sl = nlp.g_blocks[name]
+            reps = (sl.stop - sl.start) // len(low)
+            lbg[sl] = np.tile(low, reps)
+            ubg[sl] = np.tile(high, reps)
+
+    x_comps = [i for i in range(nx) if np.isfinite(x_lo[i]) or np.isfinite(x_hi[i])]
+    a_comps = [i for i in range(nq) if np.isfinite(bound.qdd_max[i])]
+    fill("tau_between", bound.tau_min, bound.tau_max)
+    fill("state_between", x_lo[x_comps], x_hi[x_comps])
+    fill("qdd_between", -bound.qdd_max[a_comps], bound.qdd_max[a_comps])
     return lo, hi, lbg, ubg
 
 

@@ -198,7 +198,7 @@ def _interleave(a, b):
     return ca.horzcat(ca.reshape(ca.vertcat(a[:, :-1], b), r, 2 * n), a[:, -1])
 
 
-def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, graph: str = "sx") -> CompiledNLP:
+def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict) -> CompiledNLP:
     """Assemble the NLP of a structure (see the module docstring) and create its solver.
 
     The model's dynamics enter once, as a per-point function mapped over every collocation
@@ -210,11 +210,12 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
         model: any model of that structure (its parameter values are not used).
         scheme: the collocation scheme.
         solver_options: nlpsol options.
-        graph: ``sx`` (one scalar graph: slower build, fastest evaluation) or ``mx`` (mapped
-            functions: build independent of N).
+
+    The graph is one SX expression: an MX graph of the same mapped functions built 4x faster
+    but evaluated 7x slower per IPOPT iteration (cart-pole, acrobot, pendulum at N = 100).
     """
     started = time.perf_counter()
-    Sym = ca.SX if graph == "sx" else ca.MX
+    Sym = ca.SX
     N = key.N
     grid = Grid.make(scheme, N)
     nq, nu, nx = model.nq, model.nu, model.nx
@@ -289,7 +290,7 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
     fcol = [_cols(int(grid.f_idx[0, j]), f_stride, N) for j in range(scheme.n_points)]
     A = scheme.integration_matrix  # (ns-1, s)
 
-    def combo(M_: ca.SX | ca.MX, coeffs: np.ndarray, rows=None):
+    def combo(M_: ca.SX, coeffs: np.ndarray, rows=None):
         """sum_j coeffs[j] * M_[rows, f-points j of every interval] -> (rows, N)."""
         out = 0
         for j, c in enumerate(coeffs):
