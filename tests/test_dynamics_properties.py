@@ -37,7 +37,7 @@ def _pin(params):
     return model
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)  # the same cases on every run
+@settings(max_examples=60, deadline=None)
 @given(chains())
 def test_random_chains_match_pin_and_have_a_valid_mass_matrix(case):
     params, (q, qd, qdd) = case
