@@ -42,6 +42,18 @@ def timed_solve(problem) -> tuple[float, planner.Solution]:
     return time.perf_counter() - started, sol
 
 
+def cold_and_warm(problem, repeats: int) -> tuple[list[float], list[float], list[planner.Solution]]:
+    """``repeats`` pairs of a cold solve (every cache cleared) and a warm repeat of it."""
+    cold, warm, cold_solutions = [], [], []
+    for _ in range(repeats):
+        clear_caches()
+        t_cold, sol = timed_solve(problem)
+        cold.append(t_cold)
+        cold_solutions.append(sol)
+        warm.append(timed_solve(problem)[0])
+    return cold, warm, cold_solutions
+
+
 def compare(names: list[str], repeats: int) -> list[str]:
     rows = ["| problem | naive build+solve s | naive status | collocate cold s | cold build s | cold solve s | "
             "warm s | naive/cold | warm/cold | iterations (naive, collocate) | objective (naive, collocate) |",
@@ -49,16 +61,11 @@ def compare(names: list[str], repeats: int) -> list[str]:
     for name in names:
         problem = planner.load_problem(ROOT / "problems" / f"{name}.toml")
         problem.transcription.N = N_COMPARE
-        naive, cold, warm, builds, solves = [], [], [], [], []
-        for _ in range(repeats):
-            naive.append(solve_naive(bind(problem)))
-            clear_caches()
-            t_cold, sol = timed_solve(problem)
-            cold.append(t_cold)
-            builds.append(sol.stats.build_time)
-            solves.append(sol.stats.solve_time)
-            t_warm, sol_w = timed_solve(problem)
-            warm.append(t_warm)
+        naive = [solve_naive(bind(problem)) for _ in range(repeats)]
+        cold, warm, sols = cold_and_warm(problem, repeats)
+        builds = [s.stats.build_time for s in sols]
+        solves = [s.stats.solve_time for s in sols]
+        sol = sols[-1]
         n_tot = statistics.median(r["total"] for r in naive)
         c, w = statistics.median(cold), statistics.median(warm)
         rows.append(f"| {name} | {n_tot:.3f} | {naive[-1]['status']} | {c:.3f} | {statistics.median(builds):.3f} | "
@@ -79,12 +86,8 @@ def dynamics_forms(names: list[str], repeats: int) -> list[str]:
         for form in ("implicit", "explicit"):
             p = base.model_copy(deep=True)
             p.transcription.dynamics = form
-            colds, warms = [], []
-            for _ in range(repeats):
-                clear_caches()
-                colds.append(timed_solve(p)[0])
-                t_w, sol = timed_solve(p)
-                warms.append(t_w)
+            colds, warms, sols = cold_and_warm(p, repeats)
+            sol = sols[-1]
             res[form] = (statistics.median(colds), statistics.median(warms), f"{sol.status.value} {sol.objective:.6g}")
         rows.append(f"| {name} | {res['implicit'][0]:.3f} | {res['explicit'][0]:.3f} | {res['implicit'][1]:.3f} | "
                     f"{res['explicit'][1]:.3f} | {res['explicit'][1] / res['implicit'][1]:.2f} | "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -27,6 +28,17 @@ ARM2_P2P = {
     "limits": {"tau_max": [40.0, 40.0], "q_min": ["free", -2.5], "q_max": ["free", 2.5]},
 }
 MINE = ["arm2_toppra", "arm2_ruckig", "arm2_collocation_toppra"]
+
+
+@contextlib.contextmanager
+def _quiet_toppra():
+    """Silence toppra's logger while calling it directly (its failures are expected here)."""
+    logger = logging.getLogger("toppra")
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(logging.NOTSET)
 
 
 def arm2(method: str = "toppra", **changes) -> dict:
@@ -156,13 +168,10 @@ def test_uncontrollable_path_is_an_infeasible_status_not_none():
 
     con = JointTorqueConstraint(bound.model.inverse_dynamics, np.array([[-10.0, 10.0]] * 2), np.zeros(2),
                                 discretization_scheme=DiscretizationType.Interpolation)
-    logging.getLogger("toppra").setLevel(logging.CRITICAL)
-    try:
+    with _quiet_toppra():
         algo = ta.TOPPRA([con], as_toppra_path(path), gridpoints=np.linspace(0, path.length, 50),
                          solver_wrapper="seidel")
         assert algo.compute_trajectory() is None
-    finally:
-        logging.getLogger("toppra").setLevel(logging.NOTSET)
 
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # toppra's logger.warn
@@ -185,14 +194,11 @@ def test_fixed_duration_is_exact_and_shorter_than_optimal_is_infeasible():
 
     con = JointTorqueConstraint(bound.model.inverse_dynamics, np.array([[-40.0, 40.0]] * 2), np.zeros(2),
                                 discretization_scheme=DiscretizationType.Interpolation)
-    logging.getLogger("toppra").setLevel(logging.CRITICAL)
-    try:
+    with _quiet_toppra():
         sd_algo = ta.TOPPRAsd([con], as_toppra_path(path), gridpoints=np.linspace(0, path.length, 200),
                               solver_wrapper="seidel")
         sd_algo.set_desired_duration(0.5)
         sd_algo.compute_parameterization(0.0, 0.0)
-    finally:
-        logging.getLogger("toppra").setLevel(logging.NOTSET)
     assert sd_algo.problem_data.return_code == ta.ParameterizationReturnCode.Ok
     sd = sd_algo.problem_data.sd_vec
     assert float(np.sum(2 * np.diff(sd_algo.gridpoints) / (sd[:-1] + sd[1:]))) > 0.6

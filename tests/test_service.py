@@ -161,21 +161,22 @@ def _wait(predicate, timeout: float, what: str, step: float = 0.05):
         time.sleep(step)
 
 
-def _acrobot(n: int | None = None, name: str | None = None) -> dict:
-    data = load_problem(ROOT / "problems" / "acrobot_swingup.toml").model_dump(mode="json", exclude_none=True)
-    if n is not None:
-        data["transcription"]["N"] = n
+def _from_file(stem: str, name: str | None = None, **transcription) -> dict:
+    """A shipped problem as request data, with its name and transcription fields replaced."""
+    data = load_problem(ROOT / "problems" / f"{stem}.toml").model_dump(mode="json", exclude_none=True)
+    data["transcription"].update(transcription)
     if name is not None:
         data["name"] = name
     return data
 
 
+def _acrobot(n: int | None = None, name: str | None = None) -> dict:
+    return _from_file("acrobot_swingup", name, **({"N": n} if n is not None else {}))
+
+
 def _too_slow(name: str = "too-slow") -> dict:
     """A solve of seconds that converges (the fixed-time pendulum swing-up, N = 400, no coarse start)."""
-    data = load_problem(ROOT / "problems" / "pendulum_swingup.toml").model_dump(mode="json", exclude_none=True)
-    data["transcription"].update(N=400, coarse_start="off")
-    data["name"] = name
-    return data
+    return _from_file("pendulum_swingup", name, N=400, coarse_start="off")
 
 
 def _without(key: str) -> dict:
