@@ -153,7 +153,7 @@ def _linear_arrays(bound: Bound, nlp: CompiledNLP) -> tuple[np.ndarray, np.ndarr
     Z = np.zeros((nq, Mf))
     if model.kind == "mechanical":
         Xf = X[:, grid.f_grid]
-        Q = np.array(model.f_inverse_dynamics.map(Mf)(Xf[:nq], Xf[nq:], Z, model.param_values))
+        Q = model.inverse_dynamics_rows(Xf[:nq].T, Xf[nq:].T, Z.T).T
         U = np.linalg.lstsq(model.B, Q, rcond=None)[0]
         U = np.clip(U, bound.tau_min[:, None], bound.tau_max[:, None])
     X = np.clip(X, *_state_box(bound))

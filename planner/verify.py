@@ -74,8 +74,8 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
     max_viol = max(viol.values()) if viol else 0.0
     p = model.param_values
     if model.kind == "mechanical":
-        lhs = np.array(model.f_inverse_dynamics.map(len(t))(q.T, qd.T, qdd.T, p))
-        defect = float(np.max(np.abs(lhs - model.B @ tau.T)))
+        lhs = model.inverse_dynamics_rows(q, qd, qdd)
+        defect = float(np.max(np.abs(lhs - tau @ model.B.T)))
         x = np.hstack([q, qd])
     else:
         rhs = np.array(model.f_ode.map(len(t))(q.T, tau.T, p))

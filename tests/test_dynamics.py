@@ -234,3 +234,14 @@ def test_a_last_link_without_inertia_about_its_joint_is_refused():
     with pytest.raises(ModelError) as err:
         build_model("arm2", {"r12": 0.0, "I2_33": 0.0})
     assert err.value.field == "model.params.I2_33" and "singular" in str(err.value)
+
+
+def test_inverse_dynamics_rows_equals_the_pointwise_call_across_chunks():
+    from planner.dynamics.models import ROWS_CHUNK
+    model = build_model("planar_chain", {"damping": [0.1, 0.2, 0.3]})
+    m = ROWS_CHUNK + 37  # more rows than one chunk
+    q, qd, qdd = RNG.uniform(-3, 3, size=(3, m, 3))
+    rows = model.inverse_dynamics_rows(q, qd, qdd)
+    assert rows.shape == (m, 3)
+    for k in (0, ROWS_CHUNK - 1, ROWS_CHUNK, m - 1):
+        assert _close(rows[k], model.inverse_dynamics(q[k], qd[k], qdd[k]))

@@ -24,6 +24,7 @@ from planner.dynamics.chain import Chain, Joint, Link
 from planner.errors import ModelError, UnknownModelError
 
 Bound = Literal["any", "positive", "nonnegative"]
+ROWS_CHUNK = 1024  # samples per call of the mapped inverse dynamics (Model.inverse_dynamics_rows)
 
 
 @dataclass(frozen=True)
@@ -163,6 +164,29 @@ class Model:
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """Generalized forces ``M qdd + c + g + D qd``, shape (nq,)."""
         return self._call("inverse_dynamics", q, qd, qdd)
+
+    def inverse_dynamics_rows(self, q, qd, qdd) -> np.ndarray:
+        """:meth:`inverse_dynamics` for rows of samples, each array shape (m, nq) -> (m, nq).
+
+        Evaluated in chunks of ``ROWS_CHUNK`` by one mapped function built once per model
+        structure (building a map costs about half a call, so it is not rebuilt per call).
+        """
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
+        m, nq = q.shape
+        mapped = self.functions.get("inverse_dynamics_rows")
+        if mapped is None:
+            mapped = self.functions["inverse_dynamics_rows"] = self._mech("inverse_dynamics").map(ROWS_CHUNK)
+        out = np.empty((m, nq))
+        for start in range(0, m, ROWS_CHUNK):
+            stop = min(m, start + ROWS_CHUNK)
+            blocks = []
+            for a in (q, qd, qdd):
+                block = np.zeros((nq, ROWS_CHUNK))
+                block[:, : stop - start] = a[start:stop].T
+                blocks.append(block)
+            res = np.array(mapped(*blocks, self.param_values), dtype=float).reshape(nq, ROWS_CHUNK)
+            out[start:stop] = res[:, : stop - start].T
+        return out
 
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space mass matrix ``M(q)``, shape (nq, nq)."""

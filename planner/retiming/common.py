@@ -26,37 +26,6 @@ TAU_FIT_DEGREE = 5          # effort polynomial per piece handed to the forward 
 UNACTUATED_RTOL = 1e-9      # |Q - B tau| above this (relative to max(1, |Q|)) is reported
 
 
-CHUNK = 1024               # samples per call of the mapped inverse dynamics
-_MAPPED: dict[int, tuple] = {}
-
-
-def _mapped(f):
-    """``f.map(CHUNK)``, built once per function (building a map costs about half a call)."""
-    entry = _MAPPED.get(id(f))
-    if entry is None or entry[0] is not f:
-        entry = (f, f.map(CHUNK))
-        _MAPPED[id(f)] = entry
-    return entry[1]
-
-
-def generalized_forces(bound: Bound, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """``ID(q, qd, qdd)`` for rows of samples, vectorized in chunks of ``CHUNK``, shape (m, nq)."""
-    model = bound.model
-    m, nq = q.shape
-    F = _mapped(model.f_inverse_dynamics)
-    out = np.empty((m, nq))
-    for start in range(0, m, CHUNK):
-        stop = min(m, start + CHUNK)
-        args = []
-        for a in (q, qd, qdd):
-            block = np.zeros((nq, CHUNK))
-            block[:, : stop - start] = a[start:stop].T
-            args.append(block)
-        res = np.array(F(*args, model.param_values), dtype=float).reshape(nq, CHUNK)
-        out[start:stop] = res[:, : stop - start].T
-    return out
-
-
 def actuated_part(bound: Bound, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares efforts ``tau`` with ``B tau ~ Q`` and the residual ``Q - B tau``.
 
@@ -99,13 +68,13 @@ class RetimedTrajectory:
         """``(q, qd, qdd, tau)`` at times ``t``; ``tau`` is the actuated part of ``ID(q, qd, qdd)``."""
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.final_time)
         q, qd, qdd = self.kinematics(t)
-        tau, _ = actuated_part(self.bound, generalized_forces(self.bound, q, qd, qdd))
+        tau, _ = actuated_part(self.bound, self.bound.model.inverse_dynamics_rows(q, qd, qdd))
         return q, qd, qdd, tau
 
     def unactuated_residual(self, t: np.ndarray) -> float:
         """``max |Q - B tau|`` over ``t``: the force the unactuated joints would need."""
         q, qd, qdd = self.kinematics(np.clip(t, 0.0, self.final_time))
-        _, res = actuated_part(self.bound, generalized_forces(self.bound, q, qd, qdd))
+        _, res = actuated_part(self.bound, self.bound.model.inverse_dynamics_rows(q, qd, qdd))
         return float(np.max(np.abs(res))) if res.size else 0.0
 
     def tau_pieces(self) -> tuple[np.ndarray, np.ndarray]:
@@ -215,7 +184,7 @@ def finish(bound: Bound, fn: RetimedTrajectory, *, method: str, status: Status, 
 
 def _force_scale(bound: Bound, fn: RetimedTrajectory, t: np.ndarray) -> float:
     q, qd, qdd = fn.kinematics(t)
-    Q = generalized_forces(bound, q, qd, qdd)
+    Q = bound.model.inverse_dynamics_rows(q, qd, qdd)
     return float(np.max(np.abs(Q))) if Q.size else 1.0
 
 

@@ -35,7 +35,7 @@ from planner.solution import Solution, Stats, Status
 from planner.trajectory import TimeFunction
 from planner.verify import dense_grid
 
-from planner.retiming.common import (RetimedTrajectory, actuated_part, failure, finish, generalized_forces,
+from planner.retiming.common import (RetimedTrajectory, actuated_part, failure, finish,
                                      horizon_window, knots_at, require_mechanical, require_time_cost_only,
                                      require_given, rest_if_free)
 
@@ -177,9 +177,9 @@ def torque_coefficients(bound: Bound, path: JointPath, grid: np.ndarray) -> tupl
     """
     p, ps, pss = path(grid, 0), path(grid, 1), path(grid, 2)
     zero = np.zeros_like(p)
-    c = generalized_forces(bound, p, zero, zero)
-    a = generalized_forces(bound, p, zero, ps) - c
-    b = generalized_forces(bound, p, ps, pss) - c
+    c = bound.model.inverse_dynamics_rows(p, zero, zero)
+    a = bound.model.inverse_dynamics_rows(p, zero, ps) - c
+    b = bound.model.inverse_dynamics_rows(p, ps, pss) - c
     return tuple(actuated_part(bound, v)[0] for v in (a, b, c))  # type: ignore[return-value]
 
 
