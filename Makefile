@@ -31,14 +31,17 @@ test: $(TEST_STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m bench
 
-# Mutation testing of the core modules (not in CI; tens of minutes on 2 cores): the score per module
-# and the surviving mutants, triaged in docs/testing.md.  MUTATE_JOBS sets the parallel runs.
-MUTATE_JOBS ?= 2
+# Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
+# each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's
+# [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation_run.py --list`); MUTATE_JOBS
+# sets the parallel runs, MUTATE_ARGS passes more options (e.g. --every 1 for every mutant).
+MUTATE_MODULES ?= chain retiming service client
+MUTATE_JOBS ?= 1
+MUTATE_ARGS ?=
+
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,mutate]"
-	rm -rf mutants
-	env -u PYTHONPATH COLLOCATE_COLD_CACHES=1 CI=true $(BIN)/mutmut run --max-children $(MUTATE_JOBS) || true
-	$(BIN)/python tests/mutation_report.py
+	$(BIN)/python tests/mutation_run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache mutants

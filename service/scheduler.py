@@ -351,11 +351,13 @@ class Scheduler:
                          float(event.info.get("elapsed", 0.0)))
                 return
             if event.result == "ok":
+                load = self.load()
+                load["in_flight"] -= 1  # this request's slot is freed with its answer, before the reply
                 meta = ReplyMeta(request_id=task.request_id, instance=self.instance,
                                  encoding=task.request.encoding,
                                  queued_s=round((task.dispatched or task.received) - task.received, 6),
                                  solve_s=round(float(event.info.get("elapsed", 0.0)), 6), worker=event.pid,
-                                 extra={"load": self.load(), "status": event.info.get("status")})
+                                 extra={"load": load, "status": event.info.get("status")})
                 self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
                              status=str(event.info.get("status", "")))
             else:

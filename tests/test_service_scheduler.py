@@ -1,0 +1,330 @@
+"""The scheduler's admission, budget and deadline rules, driven step by step with a stand-in pool.
+
+No Zenoh, no processes, no thread: the tests call the scheduler's steps (``admit``,
+``_take_intake``, ``_dispatch``, ``_expire``, ``_on_event``, ``_shutdown_step``) with explicit
+monotonic instants, so every rule of ``service/scheduler.py``'s docstring is checked at its exact
+boundary (a deadline that is due now, a memory figure at exactly 90 % of the limit).  Each test
+says which wrong answer it rules out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from service.config import ServiceConfig
+from service.limits import RequestLimits, estimate_memory
+from service.pool import WorkerEvent
+from service.protocol import ServiceError, parse_request
+from service.scheduler import (ANSWER_SLACK, ANSWER_SLACK_FRACTION, MEMORY_SAMPLE_PERIOD, OOM_FRACTION,
+                               PACKAGING_RESERVE_MAX, Scheduler)
+from tests.test_service_protocol import POINT_MASS
+
+GiB = 1024 ** 3
+
+
+class Reply:
+    """Stands in for a query's :class:`~service.answer.Answer`: records its one answer."""
+
+    key = "collocate/v1/unit/plan"
+
+    def __init__(self) -> None:
+        self.done = False
+        self.replies: list = []
+
+    def ok(self, payload, encoding, attachment=None):
+        self.done = True
+        self.replies.append(("ok", payload, encoding, attachment))
+
+    def err(self, error):
+        self.done = True
+        self.replies.append(("err", error))
+
+    @property
+    def error(self) -> ServiceError:
+        ((kind, err),) = self.replies
+        assert kind == "err"
+        return err
+
+
+class FakeWorker:
+    def __init__(self, index: int, since: float) -> None:
+        self.index, self.pid, self.state, self.since = index, 1000 + index, "idle", since
+        self.task_id = self.request_id = self.hard_deadline = None
+        self.tasks_done = 0
+
+
+class FakePool:
+    """The scheduler's view of :class:`~service.pool.WorkerPool`, with idle workers and a log."""
+
+    def __init__(self, size: int) -> None:
+        self._workers = [FakeWorker(i, since=float(i)) for i in range(size)]
+        self.assigned: list[tuple] = []
+        self.killed: list[int] = []
+        self.respawn_at: float | None = None
+
+    def workers(self):
+        return list(self._workers)
+
+    def idle(self):
+        return sorted((w for w in self._workers if w.state == "idle"), key=lambda w: w.since)
+
+    def assign(self, worker, task_id, task, *, request_id, hard_deadline):
+        worker.state, worker.task_id, worker.request_id, worker.hard_deadline = "busy", task_id, request_id, hard_deadline
+        self.assigned.append((worker.pid, task_id, task, hard_deadline))
+
+    def kill(self, worker):
+        worker.state, worker.task_id = "killed", None
+        self.killed.append(worker.pid)
+
+    def next_respawn(self):
+        return self.respawn_at
+
+
+def _scheduler(workers=1, max_queue=0, grace=10.0, **limits) -> tuple[Scheduler, FakePool]:
+    pool = FakePool(workers)
+    config = ServiceConfig(instance="unit", workers=workers, max_queue=max_queue, hard_timeout_grace=grace,
+                           limits=RequestLimits(**limits))
+    return Scheduler(config, "unit", pool), pool
+
+
+def _payload(deadline=None, wall=None, request_id="r", **changes) -> bytes:
+    problem = json.loads(json.dumps(POINT_MASS))
+    if wall is not None:
+        problem["solver"] = {"max_wall_time": wall}
+    for key, value in changes.items():
+        section, name = key.split("__")
+        problem.setdefault(section, {})[name] = value
+    data = {"problem": problem, "request_id": request_id}
+    if deadline is not None:
+        data["deadline"] = deadline
+    return json.dumps(data).encode()
+
+
+def _admitted(s: Scheduler, payload: bytes, received: float) -> Reply:
+    """Admit one query as if it arrived at ``received`` (monotonic) and parse it."""
+    reply = Reply()
+    assert s.admit(reply, payload) is None
+    s._intake[-1].received = received
+    s._take_intake()
+    return reply
+
+
+# --- admission -------------------------------------------------------------------------------------
+
+def test_admission_takes_workers_plus_queue_and_a_finished_request_frees_its_slot():
+    """Capacity is ``workers + max_queue``: 2 + 1 admitted, the 4th refused naming the count, and
+    one answer later a slot is free again.  Rules out an off-by-one capacity (``>`` for ``>=``), a
+    slot never released, and counting a refused query as in flight."""
+    s, _ = _scheduler(workers=2, max_queue=1)
+    replies = [Reply() for _ in range(3)]
+    assert [s.admit(r, b"{}") for r in replies] == [None, None, None]
+    reason = s.admit(Reply(), b"{}")
+    assert reason is not None and reason.startswith("3 requests in flight (workers 2 + queue 1)")
+    assert s.load() == {"in_flight": 3, "capacity": 3, "workers": 2}
+    s._take_intake()  # b"{}" is not a request: each is answered BAD_REQUEST, its slot freed
+    assert all(r.error.code == "BAD_REQUEST" for r in replies)
+    assert s.load()["in_flight"] == 0 and s.admit(Reply(), b"{}") is None
+    assert s.snapshot()["counts"] == {"BAD_REQUEST": 3} and s.snapshot()["queue_depth"] == 1
+
+
+def test_a_closing_instance_admits_nothing():
+    """Rules out admitting during the drain (the query would never be solved)."""
+    s, _ = _scheduler(workers=1, max_queue=5)
+    s.stop_admitting()
+    assert s.admit(Reply(), b"{}") == "this instance is shutting down"
+    assert s.load()["in_flight"] == 0 and s.snapshot()["state"] == "stopping"
+
+
+def test_a_urdf_path_and_an_unknown_model_are_refused_before_queueing():
+    """The server reads no files named by a request, and an unknown model is UNKNOWN_MODEL naming
+    ``model.name``, both answered with the request's own id.  Rules out queueing them for a worker."""
+    s, pool = _scheduler()
+    urdf = _admitted(s, _payload(request_id="u1", model__urdf="/etc/passwd"), 0.0)
+    unknown = _admitted(s, _payload(request_id="u2", model__name="warp_drive"), 0.0)
+    assert (urdf.error.code, urdf.error.field, urdf.error.request_id) == ("BAD_REQUEST", "model.urdf", "u1")
+    assert (unknown.error.code, unknown.error.field, unknown.error.request_id) == ("UNKNOWN_MODEL", "model.name", "u2")
+    assert "point_mass" in unknown.error.reason and unknown.error.instance == "unit"
+    assert not s._pending and not pool.assigned
+
+
+# --- the budget of a solve -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("deadline, wall, budget, field", [
+    (None, None, 300.0, "solver.max_wall_time"),  # the server's cap alone
+    (None, 7.0, 7.0, "solver.max_wall_time"),     # the request's own wall time
+    (20.0, 7.0, 7.0, "solver.max_wall_time"),     # its wall time ends before its deadline
+    (9.0, 7.5, 6.0, "deadline"),                  # 3 s spent queued: 6 s of the deadline are left
+    (9.0, None, 6.0, "deadline"),
+    (3.0005, None, 1e-3, "deadline"),             # almost nothing left: the 1 ms floor
+])
+def test_the_budget_is_the_smallest_of_the_cap_the_wall_time_and_what_is_left_of_the_deadline(
+        deadline, wall, budget, field):
+    """Received at t = 100, dispatched at t = 103.  The worker is told to stop ``reserve`` =
+    min(1 s, 10 % of the budget) before it ends, the scheduler answers TIMEOUT itself at 1.05 x
+    budget + 30 ms, and the worker is killed ``grace`` after the budget.  Rules out a budget that
+    ignores the time spent queued, the request's wall time, or the server's cap, and a kill
+    that comes before the worker's own answer is due."""
+    s, pool = _scheduler(grace=4.0)
+    _admitted(s, _payload(deadline=deadline, wall=wall), received=100.0)
+    task = s._pending[0]
+    s._dispatch(103.0)
+    ((pid, task_id, job, hard),) = pool.assigned
+    assert task.budget == pytest.approx(budget, rel=1e-12) and task.budget_field == field
+    reserve = min(PACKAGING_RESERVE_MAX, 0.1 * budget)
+    assert job["deadline_at"] == pytest.approx(103.0 + budget - reserve, rel=1e-12)
+    assert job["problem"].solver.max_wall_time == pytest.approx(budget, rel=1e-12)
+    assert job["problem"].solver.print_level == 0
+    assert task.answer_by == pytest.approx(103.0 + budget * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK, rel=1e-12)
+    assert hard == pytest.approx(103.0 + budget + 4.0, rel=1e-12)
+    assert job["deadline_at"] < 103.0 + budget < min(task.answer_by, hard)
+    assert (pid, task_id, task.dispatched, task.worker_pid) == (1000, task.task_id, 103.0, 1000)
+    assert job["request_id"] == "r" and job["max_horizon"] == 600.0 and job["samples_capped"] is False
+    assert job["size_field"] == estimate_memory(task.request.problem)[1] == "transcription.N"
+
+
+def test_returned_samples_are_capped_at_the_service_limit_and_the_worker_is_told():
+    """A request asking for more samples than the service returns gets the service's limit, and
+    the job says it was capped (the worker then names the limit in its TOO_LARGE).  Rules out
+    sending the request's own ``max_samples`` on, or not flagging the cap."""
+    s, pool = _scheduler(max_queue=1, max_samples=500)
+    _admitted(s, _payload(output__max_samples=600), 0.0)
+    _admitted(s, _payload(output__max_samples=500), 0.0)
+    s._dispatch(0.0)
+    pool._workers[0].state = "idle"
+    s._dispatch(0.0)
+    (_, _, first, _), (_, _, second, _) = pool.assigned
+    assert first["problem"].output.max_samples == 500 and first["samples_capped"] is True
+    assert second["problem"].output.max_samples == 500 and second["samples_capped"] is False
+
+
+def test_queued_requests_go_to_the_worker_idle_the_longest_in_arrival_order():
+    """Two idle workers (idle since t = 0 and t = 1), three queued requests: the first two go out
+    in order, the first to the worker idle the longest; the third waits.  Rules out serving the
+    queue out of order, or dispatching more tasks than there are idle workers."""
+    s, pool = _scheduler(workers=2, max_queue=5)
+    for rid in ("a", "b", "c"):
+        _admitted(s, _payload(request_id=rid), 0.0)
+    s._dispatch(1.0)
+    assert [(pid, job["request_id"]) for pid, _, job, _ in pool.assigned] == [(1000, "a"), (1001, "b")]
+    assert [t.request_id for t in s._pending] == ["c"] and set(s._running) == {1, 2}
+
+
+# --- deadlines ---------------------------------------------------------------------------------------
+
+def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout_retryable_at_the_deadline():
+    """Deadline 2 s from receipt at t = 10: still queued at t = 11.999, answered at t = 12 exactly
+    (TIMEOUT naming ``deadline``, retryable: another instance may have room).  Rules out expiring
+    late (``<`` for ``<=``) or early, and a non-retryable queue timeout."""
+    s, _ = _scheduler(workers=1)
+    s.pool._workers[0].state = "busy"
+    reply = _admitted(s, _payload(deadline=2.0), received=10.0)
+    assert s._pending[0].deadline_at == 12.0
+    s._expire(11.999)
+    assert not reply.done
+    assert s._timer(11.0) == pytest.approx(MEMORY_SAMPLE_PERIOD)  # a busy worker: sample its memory soon
+    s.pool._workers[0].state = "idle"
+    assert s._timer(11.8) == pytest.approx(0.2)  # the deadline is the next thing due
+    s._expire(12.0)
+    err = reply.error
+    assert (err.code, err.field, err.retryable, err.request_id) == ("TIMEOUT", "deadline", True, "r")
+    assert "2 s passed while the request waited" in err.reason
+    assert not s._pending and s.load()["in_flight"] == 0
+
+
+def test_a_solve_that_overruns_is_answered_timeout_then_its_worker_is_killed_at_the_grace():
+    """Budget 5 s (the request's wall time) from t = 0: no answer before ``answer_by``; at
+    ``answer_by`` TIMEOUT naming ``solver.max_wall_time``, not retryable (the same request would
+    overrun anywhere); at the hard deadline (5 + 3 s) the worker is killed, once.  The worker's late
+    result is then dropped, not sent as a second answer.  Rules out a scheduler that waits for
+    the worker forever, kills it at the budget (before its own timeout answer can arrive), or
+    answers twice."""
+    s, pool = _scheduler(grace=3.0)
+    reply = _admitted(s, _payload(wall=5.0), received=0.0)
+    s._dispatch(0.0)
+    task = s._running[1]
+    s._expire(task.answer_by - 1e-6)
+    assert not reply.done
+    assert s._timer(task.answer_by - 0.01) == pytest.approx(0.01, abs=1e-9)
+    s._expire(task.answer_by)
+    err = reply.error
+    assert (err.code, err.field, err.retryable) == ("TIMEOUT", "solver.max_wall_time", False)
+    assert "5 s budget" in err.reason and not s._running
+    s._expire(7.999)
+    assert pool.killed == []
+    assert s._timer(7.9) == pytest.approx(0.1)  # the hard deadline is the next thing due
+    s._expire(8.0)
+    assert pool.killed == [1000]
+    s._expire(9.0)
+    assert pool.killed == [1000]
+    s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"late"))
+    assert len(reply.replies) == 1
+
+
+def test_a_killed_worker_whose_task_is_still_running_answers_that_task_timeout():
+    """A long budget and a short grace: 5 % of 100 s is more than the 2 s grace, so the hard
+    deadline (102 s) comes before ``answer_by`` (105.03 s).  At 102 s the worker is killed and its
+    task answered TIMEOUT naming the grace.  Rules out killing a worker and leaving its querier
+    without an answer."""
+    s, pool = _scheduler(grace=2.0)
+    reply = _admitted(s, _payload(wall=100.0), received=0.0)
+    s._dispatch(0.0)
+    assert s._running[1].answer_by > 102.0
+    s._expire(101.999)
+    assert not reply.done and pool.killed == []
+    s._expire(102.0)
+    err = reply.error
+    assert (err.code, err.field, err.retryable) == ("TIMEOUT", "solver.max_wall_time", False)
+    assert "still running 2 s after" in err.reason and pool.killed == [1000]
+
+
+def test_a_result_in_time_is_the_answer_with_its_times():
+    """The reply carries the queue wait, the solve time, the worker and the load *after* this
+    answer (the client weighs instances by it).  Rules out losing a worker's answer or its
+    metadata, and a reported load that still counts the request being answered."""
+    s, _ = _scheduler(workers=1, max_queue=1)
+    reply = _admitted(s, _payload(wall=5.0, request_id="in-time"), received=1.0)
+    s._dispatch(1.25)
+    s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"solution",
+                            info={"elapsed": 0.5, "status": "optimal"}))
+    ((kind, payload, encoding, attachment),) = reply.replies
+    meta = json.loads(attachment)
+    assert (kind, payload, encoding) == ("ok", b"solution", "application/json")
+    assert meta["request_id"] == "in-time" and meta["queued_s"] == 0.25 and meta["solve_s"] == 0.5
+    assert meta["worker"] == 1000 and meta["extra"]["status"] == "optimal"
+    assert meta["extra"]["load"] == {"in_flight": 0, "capacity": 2, "workers": 1}
+
+
+@pytest.mark.parametrize("fraction, code, retryable", [(OOM_FRACTION, "TOO_LARGE", False),
+                                                        (OOM_FRACTION - 0.01, "INTERNAL", True)])
+def test_a_worker_death_is_out_of_memory_from_90_percent_of_its_limit(fraction, code, retryable):
+    """At exactly 90 % of the limit the death is TOO_LARGE (the request would exhaust any worker),
+    below it a retryable INTERNAL error.  Rules out a strict ``>`` and swapped retryability."""
+    s, _ = _scheduler(max_worker_memory=2 * GiB)
+    reply = _admitted(s, _payload(), received=0.0)
+    s._dispatch(0.0)
+    s._on_event(WorkerEvent("died", 0, pid=1000, task_id=1, memory=math.ceil(fraction * 2 * GiB),
+                            message="worker process 1000 was killed by SIGKILL"))
+    err = reply.error
+    assert (err.code, err.retryable) == (code, retryable)
+    assert err.field == ("transcription.N" if code == "TOO_LARGE" else None)
+
+
+def test_the_drain_answers_the_queue_busy_and_running_solves_internal_when_it_ends():
+    """Shutting down with one solve running and one queued: the queued one is answered BUSY at
+    once (retryable elsewhere), the running one may finish until the drain ends, then it is
+    answered INTERNAL (retryable).  Rules out dropping queued requests and cutting running
+    solves before the drain timeout."""
+    s, _ = _scheduler(workers=1, max_queue=1)
+    running = _admitted(s, _payload(request_id="run"), received=0.0)
+    s._dispatch(0.0)
+    queued = _admitted(s, _payload(request_id="wait"), received=0.0)
+    s.stop_admitting()
+    s._shutdown_at = 10.0
+    assert s._shutdown_step(9.999) is False
+    assert (queued.error.code, queued.error.retryable) == ("BUSY", True) and not running.done
+    assert s._shutdown_step(10.0) is True
+    assert (running.error.code, running.error.retryable) == ("INTERNAL", True)
+    assert s.load()["in_flight"] == 0
