@@ -4,7 +4,9 @@
 The targets are the ``[tool.collocate.mutate.<name>]`` tables of pyproject.toml: the files to
 mutate (``files``), the tests that may kill them (``tests``: pytest arguments), the sample
 (``every``: mutants whose number ``n`` in ``...__mutmut_<n>`` satisfies ``n % every == 1``; 1
-means all of them) and any further mutmut settings (``mutmut``, e.g. ``process_isolation``).
+means all of them; ``functions``: optional globs of the dotted functions sampled, e.g.
+``service.scheduler.Scheduler._expire``) and any further mutmut settings (``mutmut``, e.g.
+``process_isolation``).
 ``[tool.mutmut]`` holds the settings every target shares.
 
 Each target runs in its own scratch copy of the tree, ``mutants/<name>/`` (mutmut reads its
@@ -17,12 +19,15 @@ the score of that sample and its survivors.
 
 Options: ``--jobs J`` (mutmut's ``--max-children``, default 1), ``--every K`` (overrides the
 target's sample), ``--keep`` (reuse an existing scratch copy and its results: only the
-unchecked mutants of the sample run), ``--list`` (print the targets and stop).
+unchecked mutants of the sample run), ``--ref REF`` (mutate the files of commit ``REF`` with
+its own tests, in ``mutants/<name>@<REF>/``: the "before" of a session's new tests; the targets
+are still this tree's), ``--list`` (print the targets and stop).
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import os
 import re
@@ -55,13 +60,13 @@ def _toml_value(value) -> str:
     raise TypeError(f"cannot write {value!r} as a TOML value")
 
 
-def mutmut_section(shared: dict, target: dict) -> str:
-    """The ``[tool.mutmut]`` section of one target's scratch copy."""
+def mutmut_section(shared: dict, target: dict, tree: Path) -> str:
+    """The ``[tool.mutmut]`` section of one target's scratch copy ``tree``."""
     settings = dict(shared)
     settings.update(target.get("mutmut", {}))
     settings["only_mutate"] = list(target["files"])
     # a test file that does not exist (yet: a "before" run of tests added later) is left out
-    tests = [t for t in target["tests"] if not t.startswith("tests/") or (ROOT / t.split("::")[0]).exists()]
+    tests = [t for t in target["tests"] if not t.startswith("tests/") or (tree / t.split("::")[0]).exists()]
     settings["pytest_add_cli_args_test_selection"] = tests
     return "[tool.mutmut]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in settings.items())
 
@@ -80,8 +85,13 @@ def replace_mutmut_section(text: str, section: str) -> str:
     return "".join(kept).rstrip("\n") + "\n\n" + section
 
 
-def copy_tree(dest: Path) -> None:
-    """The working tree's files (tracked and untracked, not ignored) copied to ``dest``."""
+def copy_tree(dest: Path, ref: str | None = None) -> None:
+    """The working tree's files (tracked and untracked, not ignored) copied to ``dest``, or the
+    files of the commit ``ref`` (e.g. ``main``, for a "before" run with its tests)."""
+    if ref is not None:
+        archive = subprocess.run(["git", "archive", ref], cwd=ROOT, check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+        return
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT, check=True,
                            capture_output=True).stdout.decode().split("\0")
     for name in filter(None, files):
@@ -110,12 +120,27 @@ def all_mutants(workdir: Path) -> list[str]:
     return sorted(names)
 
 
-def sample(names: list[str], every: int) -> list[str]:
-    """The mutants numbered 1 mod ``every`` (all of them for ``every = 1``)."""
+def function_of(name: str) -> str:
+    """The dotted function a mutant is in: ``service.scheduler.xǁSchedulerǁ_expire__mutmut_3`` is
+    ``service.scheduler.Scheduler._expire``, ``service.limits.x_check_limits__mutmut_5`` is
+    ``service.limits.check_limits``."""
+    base = MUTANT_NUMBER.sub("", name)
+    module, _, func = base.rpartition(".")
+    if func.startswith("xǁ"):
+        cls, _, meth = func[2:].partition("ǁ")
+        return f"{module}.{cls}.{meth}"
+    return f"{module}.{func[2:] if func.startswith('x_') else func}"
+
+
+def sample(names: list[str], every: int, functions: list[str] | None = None) -> list[str]:
+    """The mutants numbered 1 mod ``every`` (all of them for ``every = 1``), of the functions
+    matching one of the ``functions`` globs (all functions when ``None``)."""
     out = []
     for name in names:
         m = MUTANT_NUMBER.search(name)
-        if m and (every == 1 or int(m.group(1)) % every == 1):
+        if not m or (every != 1 and int(m.group(1)) % every != 1):
+            continue
+        if functions is None or any(fnmatch.fnmatchcase(function_of(name), f) for f in functions):
             out.append(name)
     return out
 
@@ -126,16 +151,17 @@ def _env() -> dict:
     return env
 
 
-def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int | None, keep: bool) -> int:
-    workdir = ROOT / "mutants" / name
+def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int | None, keep: bool,
+               ref: str | None = None) -> int:
+    workdir = ROOT / "mutants" / (name if ref is None else f"{name}@{ref}")
     if workdir.exists() and not keep:
         shutil.rmtree(workdir)
     if not workdir.exists():
         workdir.mkdir(parents=True)
-        copy_tree(workdir)
-        text = (ROOT / "pyproject.toml").read_text("utf-8")
-        (workdir / "pyproject.toml").write_text(replace_mutmut_section(text, mutmut_section(shared, target)))
-    chosen = sample(all_mutants(workdir), every or int(target.get("every", 1)))
+        copy_tree(workdir, ref)
+        text = (workdir / "pyproject.toml").read_text("utf-8")
+        (workdir / "pyproject.toml").write_text(replace_mutmut_section(text, mutmut_section(shared, target, workdir)))
+    chosen = sample(all_mutants(workdir), every or int(target.get("every", 1)), target.get("functions"))
     (workdir / "sample.txt").write_text("".join(n + "\n" for n in chosen))
     print(f"== {name}: {len(chosen)} mutants sampled of {', '.join(target['files'])}", flush=True)
     if chosen:
@@ -153,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=int, default=None)
     parser.add_argument("--keep", action="store_true")
     parser.add_argument("--list", action="store_true")
+    parser.add_argument("--ref", default=None, help="mutate this commit's tree with its tests (a 'before' run)")
     args = parser.parse_args(argv)
     shared, targets = load_targets()
     if args.list or not args.targets:
@@ -164,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown target(s) {', '.join(unknown)}; known: {', '.join(targets)}")
     status = 0
     for name in args.targets:
-        status |= run_target(name, shared, targets[name], jobs=args.jobs, every=args.every, keep=args.keep)
+        status |= run_target(name, shared, targets[name], jobs=args.jobs, every=args.every, keep=args.keep,
+                             ref=args.ref)
     return status
 
 
