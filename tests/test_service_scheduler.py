@@ -11,13 +11,18 @@ from __future__ import annotations
 
 import json
 import math
+import time
+from types import SimpleNamespace
 
 import pytest
 
+from planner.problem import parse_problem
+from planner.solution import Status
 from service.config import ServiceConfig
 from service.limits import RequestLimits, estimate_memory
-from service.pool import WorkerEvent
-from service.protocol import ServiceError, parse_request
+from service.pool import WorkerEvent, WorkerPool, _Worker
+from service.protocol import ServiceError, decode_reply
+from service.worker import out_of_memory, solve_job
 from service.scheduler import (ANSWER_SLACK, ANSWER_SLACK_FRACTION, MEMORY_SAMPLE_PERIOD, OOM_FRACTION,
                                PACKAGING_RESERVE_MAX, Scheduler)
 from tests.test_service_protocol import POINT_MASS
@@ -328,3 +333,103 @@ def test_the_drain_answers_the_queue_busy_and_running_solves_internal_when_it_en
     assert s._shutdown_step(10.0) is True
     assert (running.error.code, running.error.retryable) == ("INTERNAL", True)
     assert s.load()["in_flight"] == 0
+
+
+# --- the worker's side of the deadline and the limits ------------------------------------------------
+
+def test_the_deadline_reaches_the_solver_in_the_worker_job():
+    """The same problem solved by the worker's job with no deadline is optimal; with a deadline
+    that has already passed it is answered (``ok``) with status timeout: the solve itself stopped,
+    the answer still came.  Rules out a job that ignores ``deadline_at`` (only the scheduler giving
+    up), or one that turns the timeout into an error without a solution."""
+    problem = parse_problem(POINT_MASS)
+    kind, body, info = solve_job({"problem": problem, "request_id": "free"})
+    assert (kind, info["status"]) == ("ok", "optimal")
+    kind, body, info = solve_job({"problem": problem, "request_id": "late", "deadline_at": time.monotonic()})
+    assert (kind, info["status"]) == ("ok", "timeout")
+    assert decode_reply(body, "json").status is Status.TIMEOUT
+
+
+@pytest.mark.parametrize("max_horizon, refused", [(0.999, True), (1.0, False), (None, False)])
+def test_a_motion_longer_than_the_service_horizon_is_too_large_naming_the_limits(max_horizon, refused):
+    """The 1 s motion against a 0.999 s limit is TOO_LARGE (not retryable, naming ``limits``: the
+    retimed duration comes from the limits); at exactly 1 s, or with no limit, it is the answer.
+    Rules out ``>=`` for ``>`` and a check that is never made."""
+    kind, body, info = solve_job({"problem": parse_problem(POINT_MASS), "request_id": "h",
+                                  "max_horizon": max_horizon})
+    if refused:
+        err = ServiceError.from_bytes(body)
+        assert (kind, err.code, err.field, err.retryable, err.request_id) == ("error", "TOO_LARGE", "limits", False, "h")
+        assert "lasts 1 s, above this service's limit of 0.999 s" in err.reason
+    else:
+        assert (kind, info["status"]) == ("ok", "optimal")
+
+
+@pytest.mark.parametrize("capped, code", [(True, "TOO_LARGE"), (False, "BAD_REQUEST")])
+def test_too_many_samples_is_too_large_only_when_the_service_capped_them(capped, code):
+    """1 s at dt = 1 ms with ``max_samples = 100``: the request's own cap is its BAD_REQUEST; a cap
+    the service imposed is TOO_LARGE naming the service's limit.  Rules out blaming the caller for
+    the service's cap and the reverse."""
+    problem = parse_problem({**POINT_MASS, "output": {"dt": 0.001, "max_samples": 100}})
+    kind, body, _ = solve_job({"problem": problem, "request_id": "s", "samples_capped": capped})
+    err = ServiceError.from_bytes(body)
+    assert (kind, err.code, err.field, err.retryable) == ("error", code, "output.dt", False)
+    assert ("the service's limit of returned samples" in err.reason) is capped
+
+
+def test_out_of_memory_is_a_memory_error_or_a_cpp_bad_alloc_only():
+    """Rules out taking every RuntimeError for an allocation failure (a non-retryable TOO_LARGE
+    and a worker restart for an ordinary bug)."""
+    assert out_of_memory(MemoryError()) and out_of_memory(RuntimeError("std::bad_alloc"))
+    assert not out_of_memory(RuntimeError("Error in Function::call")) and not out_of_memory(ValueError("x"))
+
+
+class _Conn:
+    def __init__(self, messages) -> None:
+        self.messages = list(messages)
+
+    def poll(self):
+        return bool(self.messages)
+
+    def recv(self):
+        return self.messages.pop(0)
+
+
+def _pool_worker(messages):
+    pool = WorkerPool(1)
+    worker = _Worker(index=0, process=None, conn=_Conn(messages), state="idle", pid=42, ready=True)
+    pool._workers[0] = worker
+    return pool, worker
+
+
+@pytest.mark.parametrize("exiting, state", [(False, "idle"), (True, "retiring")])
+def test_a_result_clears_the_workers_hard_deadline_and_a_stale_one_is_ignored(exiting, state):
+    """``assign`` arms the hard deadline; a ``done`` for another task (a late result of a task
+    the scheduler gave up on) leaves it armed and reports nothing; the task's own ``done`` clears
+    it and frees the worker (``retiring`` when the worker said it exits next).  Rules out a stale
+    result freeing a busy worker, and a hard deadline left armed after the answer (a later kill
+    of an idle worker)."""
+    info = {"elapsed": 0.1, "exiting": True} if exiting else {"elapsed": 0.1}
+    pool, worker = _pool_worker([])
+    sent = []
+    worker.conn.send = sent.append
+    pool.assign(worker, 7, {"x": 1}, request_id="r7", hard_deadline=123.0)
+    assert (worker.state, worker.task_id, worker.request_id, worker.hard_deadline) == ("busy", 7, "r7", 123.0)
+    assert sent == [(7, {"x": 1})]
+    worker.conn.messages = [("done", 6, "ok", b"stale", {})]
+    assert pool._drain(worker) == [] and worker.state == "busy" and worker.hard_deadline == 123.0
+    worker.conn.messages = [("done", 7, "ok", b"mine", info)]
+    (event,) = pool._drain(worker)
+    assert (event.kind, event.task_id, event.body, event.pid) == ("done", 7, b"mine", 42)
+    assert (worker.state, worker.task_id, worker.hard_deadline, worker.tasks_done) == (state, None, None, 1)
+
+
+def test_kill_forgets_the_task_so_its_death_is_not_reported_twice():
+    """The scheduler answers a killed worker's task itself; the pool's ``died`` event must then
+    carry no task.  Rules out a second (INTERNAL) answer to a request already answered TIMEOUT."""
+    killed = []
+    pool, worker = _pool_worker([])
+    worker.process = SimpleNamespace(kill=lambda: killed.append(True))
+    worker.state, worker.task_id = "busy", 9
+    pool.kill(worker)
+    assert (worker.state, worker.task_id, killed) == ("killed", None, [True])
