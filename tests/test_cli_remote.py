@@ -1,55 +1,22 @@
 """``collocate batch --remote`` against a real service instance on a loopback port."""
 
 import json
-import os
-import subprocess
-import sys
 import uuid
 
 import pytest
 
-from tests.cli_support import FAST_PROBLEM_TOML, REPO, run_cli
-
-SERVER = """\
-import signal, sys, threading
-from service.config import ServiceConfig, zenoh_config
-from service.server import PlannerServer
-
-if __name__ == "__main__":
-    port, prefix = sys.argv[1], sys.argv[2]
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    config = ServiceConfig(workers=1, prefix=prefix, instance="clitest")
-    with PlannerServer(config, zenoh_config(role="server", listen=[f"tcp/127.0.0.1:{port}"])):
-        print("ready", flush=True)
-        stop.wait()
-"""
-
+from tests.cli_support import FAST_PROBLEM_TOML, run_cli
+from tests.test_service import ServiceProcess
 
 @pytest.fixture
-def service(tmp_path):
-    from service.config import pick_free_port
-
-    port = pick_free_port()
+def service():
+    """One instance (the service tests' :class:`ServiceProcess`) under a prefix of its own."""
     prefix = f"collocate/clitest{uuid.uuid4().hex[:8]}"
-    script = tmp_path / "server.py"
-    script.write_text(SERVER)
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, str(script), str(port), prefix], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    svc = ServiceProcess("clitest", workers=1, extra=("--prefix", prefix)).wait_ready()
     try:
-        line = proc.stdout.readline()
-        if line.strip() != "ready":
-            proc.kill()
-            pytest.fail(f"the service did not start: {line}{proc.stderr.read()}")
-        yield f"tcp/127.0.0.1:{port}", prefix
+        yield svc.endpoint, prefix
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        svc.stop()
 
 
 def test_batch_remote_solves_on_the_service_and_reports_bad_requests(tmp_path, service):
