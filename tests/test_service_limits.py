@@ -138,3 +138,77 @@ def test_an_integer_of_hundreds_of_digits_is_refused_naming_its_field(target, fi
     err = _refusal(text.replace(target, f"{key}: {digits}", 1))
     assert (err.code, err.field) == (code, fieldname)
     assert len(str(err)) < 200  # the number is described, not echoed
+
+
+def _problem(**changes):
+    return parse_problem(_with(**changes))
+
+
+# (limits, the problem at the limit, the problem one step over it, the field, the message's start)
+AT_AND_OVER = {
+    "knots": (dict(max_knots=40), dict(transcription__method="hermite_simpson", transcription__N=20),
+              dict(transcription__method="hermite_simpson", transcription__N=21), "transcription.N",
+              "21 intervals x 2 points = 42 collocation points exceed this service's limit of 40"),
+    "horizon.T": (dict(max_horizon=2.0), dict(horizon__T=2.0), dict(horizon__T=2.001), "horizon.T",
+                  "2.001 s exceeds this service's limit of 2 s"),
+    "samples": (dict(max_samples=100), dict(output__dt=0.01), dict(output__dt=0.0099), "output.dt",
+                "a 1 s trajectory sampled every 0.0099 s has 101 samples, above this service's limit of 100"),
+    "dof": (dict(max_dof=3), dict(model__params={"masses": [1.0] * 3}), dict(model__params={"masses": [1.0] * 4}),
+            "model.params.masses", "4 entries exceed this service's limit of 3"),
+    "wall time": (dict(max_solve_time=5.0), dict(solver__max_wall_time=5.0), dict(solver__max_wall_time=5.5),
+                  "solver.max_wall_time", "5.5 s exceeds this service's limit of 5 s"),
+}
+
+
+@pytest.mark.parametrize("name", AT_AND_OVER)
+def test_each_limit_admits_its_own_value_and_refuses_the_next_naming_the_field(name):
+    """At the limit a problem is admitted; just over it, TOO_LARGE naming the field with both
+    numbers.  Rules out ``>=`` for ``>`` (refusing what the limit allows), a check that is never
+    made, and a message naming the wrong field or figure."""
+    limits, at, over, fieldname, message = AT_AND_OVER[name]
+    limits = RequestLimits(**limits)
+    check_limits(_problem(**at), limits)
+    with pytest.raises(ServiceError) as info:
+        check_limits(_problem(**over), limits)
+    assert (info.value.code, info.value.field, info.value.retryable) == ("TOO_LARGE", fieldname, False)
+    assert info.value.reason == message
+
+
+def test_the_free_final_time_bound_is_the_horizon_checked():
+    """A minimum-time problem's horizon is ``T_max``: refused naming ``horizon.T_max`` above the
+    limit.  Rules out checking only a fixed ``T``."""
+    data = _with()
+    data["horizon"] = {"T_min": 0.5, "T_max": 3.0}
+    data["cost"] = {"time": 1.0}
+    check_limits(parse_problem(data), RequestLimits(max_horizon=3.0))
+    with pytest.raises(ServiceError) as info:
+        check_limits(parse_problem(data), RequestLimits(max_horizon=2.5))
+    assert (info.value.field, info.value.reason) == ("horizon.T_max", "3 s exceeds this service's limit of 2.5 s")
+
+
+def test_a_sweep_is_refused_as_a_bad_request_not_too_large():
+    """Rules out a service that solves a whole sweep in one query (or calls it too large)."""
+    with pytest.raises(ServiceError) as info:
+        check_limits(parse_problem({**POINT_MASS, "sweep": {"transcription.N": [10, 20]}}), RequestLimits())
+    assert (info.value.code, info.value.field, info.value.retryable) == ("BAD_REQUEST", "sweep", False)
+
+
+def test_the_memory_estimate_of_a_collocation_problem_is_its_documented_formula():
+    """Point mass (1 joint), trapezoidal N = 20, 1 s at dt = 0.01: 21 points x (4 variables)^2 x
+    2 kB, plus 102 samples x 5 values x 32 B, plus the worker's 0.5 GiB base.  Rules out a
+    miscounted grid (the +1 end point), variables per point, or samples."""
+    size, fieldname, how = estimate_memory(parse_problem(POINT_MASS))
+    assert size == GiB // 2 + 2000 * 21 * 4 ** 2 + 32 * 102 * 5
+    assert fieldname == "transcription.N" and how == "21 collocation points x 4 variables per point (1 joints)"
+
+
+def test_the_memory_estimate_of_a_retiming_is_its_samples():
+    """A toppra retiming builds no NLP: the estimate is the base and the samples, named by
+    ``output.dt``.  Rules out charging a retiming the collocation grid."""
+    data = _with()
+    data["method"], data["limits"] = "toppra", {"qd_max": [1.0], "qdd_max": [1.0]}
+    data["horizon"] = None
+    data.pop("cost")
+    problem = parse_problem({k: v for k, v in data.items() if v is not None})
+    size, fieldname, how = estimate_memory(problem)
+    assert (size, fieldname) == (GiB // 2, "output.dt")
