@@ -47,11 +47,12 @@ def test_strings_and_booleans_are_never_taken_for_numbers(changes, fieldname):
     assert parse_problem(_with(transcription__N=20)).transcription.N == 20
 
 
-@pytest.mark.parametrize("n", [2001, 3000, 5000, 5001, 10 ** 9])
+@pytest.mark.parametrize("n", [2001, 3000, 5000, 5001, 10 ** 9, 10 ** 15])
 def test_one_limit_on_N_with_one_code(n):
     err = _refusal(_with(transcription__N=n))
     assert (err.code, err.field) == ("TOO_LARGE", "transcription.N")
-    assert "limit of 2000" in str(err)
+    shown = f"a {len(str(n))}-digit number" if n >= 10 ** 15 else f"{n:g}"  # huge ints are described
+    assert err.reason == f"{shown} exceeds this service's limit of 2000"
 
 
 def test_a_service_limit_above_the_schemas_bound_is_refused_at_start_up():

@@ -232,6 +232,9 @@ def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout_retrya
     assert s._timer(11.0) == pytest.approx(MEMORY_SAMPLE_PERIOD)  # a busy worker: sample its memory soon
     s.pool._workers[0].state = "idle"
     assert s._timer(11.8) == pytest.approx(0.2)  # the deadline is the next thing due
+    s.pool.respawn_at = 11.85
+    assert s._timer(11.8) == pytest.approx(0.05)  # a worker replacement due first
+    s.pool.respawn_at = None
     s._expire(12.0)
     err = reply.error
     assert (err.code, err.field, err.retryable, err.request_id) == ("TIMEOUT", "deadline", True, "r")
