@@ -19,7 +19,8 @@ the score of that sample and its survivors.
 
 Options: ``--jobs J`` (mutmut's ``--max-children``, default 1), ``--every K`` (overrides the
 target's sample), ``--keep`` (reuse an existing scratch copy and its results: only the
-unchecked mutants of the sample run), ``--ref REF`` (mutate the files of commit ``REF`` with
+sampled mutants without a result run, e.g. after an interrupted run or with a larger ``--every``
+whose sample is a subset), ``--ref REF`` (mutate the files of commit ``REF`` with
 its own tests, in ``mutants/<name>@<REF>/``: the "before" of a session's new tests; the targets
 are still this tree's), ``--list`` (print the targets and stop).
 """
@@ -145,6 +146,14 @@ def sample(names: list[str], every: int, functions: list[str] | None = None) -> 
     return out
 
 
+def judged(workdir: Path) -> set[str]:
+    """The mutants of a scratch copy that already have a result (anything but "not checked")."""
+    out = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=workdir, env=_env(),
+                         capture_output=True, text=True).stdout
+    return {name.strip() for name, _, status in (line.rpartition(":") for line in out.splitlines())
+            if name.strip() and status.strip() != "not checked"}
+
+
 def _env() -> dict:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(COLLOCATE_COLD_CACHES="1", CI="true")
@@ -164,8 +173,9 @@ def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int |
     chosen = sample(all_mutants(workdir), every or int(target.get("every", 1)), target.get("functions"))
     (workdir / "sample.txt").write_text("".join(n + "\n" for n in chosen))
     print(f"== {name}: {len(chosen)} mutants sampled of {', '.join(target['files'])}", flush=True)
-    if chosen:
-        subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *chosen],
+    todo = [n for n in chosen if n not in judged(workdir)] if keep else chosen
+    if todo:
+        subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *todo],
                        cwd=workdir, env=_env())
     report = subprocess.run([sys.executable, str(ROOT / "tests" / "mutation_report.py"), "sample.txt"],
                             cwd=workdir, env=_env())
