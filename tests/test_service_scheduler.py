@@ -303,6 +303,7 @@ def test_a_result_in_time_is_the_answer_with_its_times():
     assert meta["request_id"] == "in-time" and meta["queued_s"] == 0.25 and meta["solve_s"] == 0.5
     assert meta["worker"] == 1000 and meta["extra"]["status"] == "optimal"
     assert meta["extra"]["load"] == {"in_flight": 0, "capacity": 2, "workers": 1}
+    assert s.snapshot()["counts"] == {"solved": 1}  # what health reports
 
 
 @pytest.mark.parametrize("fraction, code, retryable", [(OOM_FRACTION, "TOO_LARGE", False),
