@@ -22,7 +22,9 @@ target's sample), ``--keep`` (reuse an existing scratch copy and its results: on
 sampled mutants without a result run, e.g. after an interrupted run or with a larger ``--every``
 whose sample is a subset), ``--ref REF`` (mutate the files of commit ``REF`` with
 its own tests, in ``mutants/<name>@<REF>/``: the "before" of a session's new tests; the targets
-are still this tree's), ``--list`` (print the targets and stop).
+are still this tree's), ``--names FILE`` (only the sampled mutants listed in FILE, e.g. the
+survivors of a "before" run: tests added cannot un-kill a mutant of unchanged code, so the
+"after" score is the before's kills plus these), ``--list`` (print the targets and stop).
 """
 
 from __future__ import annotations
@@ -161,7 +163,7 @@ def _env() -> dict:
 
 
 def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int | None, keep: bool,
-               ref: str | None = None) -> int:
+               ref: str | None = None, names: set[str] | None = None) -> int:
     workdir = ROOT / "mutants" / (name if ref is None else f"{name}@{ref}")
     if workdir.exists() and not keep:
         shutil.rmtree(workdir)
@@ -171,6 +173,8 @@ def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int |
         text = (workdir / "pyproject.toml").read_text("utf-8")
         (workdir / "pyproject.toml").write_text(replace_mutmut_section(text, mutmut_section(shared, target, workdir)))
     chosen = sample(all_mutants(workdir), every or int(target.get("every", 1)), target.get("functions"))
+    if names is not None:
+        chosen = [n for n in chosen if n in names]
     (workdir / "sample.txt").write_text("".join(n + "\n" for n in chosen))
     print(f"== {name}: {len(chosen)} mutants sampled of {', '.join(target['files'])}", flush=True)
     todo = [n for n in chosen if n not in judged(workdir)] if keep else chosen
@@ -188,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--every", type=int, default=None)
     parser.add_argument("--keep", action="store_true")
+    parser.add_argument("--names", type=Path, default=None,
+                        help="a file of mutant names: run only the sampled ones listed (e.g. a before run's survivors)")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--ref", default=None, help="mutate this commit's tree with its tests (a 'before' run)")
     args = parser.parse_args(argv)
@@ -202,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     for name in args.targets:
         status |= run_target(name, shared, targets[name], jobs=args.jobs, every=args.every, keep=args.keep,
-                             ref=args.ref)
+                             ref=args.ref, names=set(args.names.read_text().split()) if args.names else None)
     return status
 
 
