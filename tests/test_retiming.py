@@ -419,6 +419,8 @@ def test_collocation_then_toppra_retimes_the_same_path_faster():
     assert sol.status == Status.OPTIMAL and sol.verification.passed and sol.method == "collocation+toppra"
     T_coll, T_top = sol.extra["collocation_duration"], sol.extra["toppra_duration"]
     assert T_coll == pytest.approx(1.5) and T_top == sol.final_time and T_top < T_coll
+    stage = sol.extra["collocation"]  # the first stage's own outcome, reported with the answer
+    assert stage["status"] == "optimal" and stage["final_time"] == T_coll and stage["verification_passed"]
     mintime = planner.solve(planner.load_problem(REPO / "problems" / "arm2_p2p_mintime.toml")).final_time
     assert T_top >= mintime  # the same motion, a fixed path: cannot beat the free-path optimum
     # the retimed motion stays on the collocation path

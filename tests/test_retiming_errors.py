@@ -1,0 +1,76 @@
+"""What a retiming says when it cannot answer: the field, the reason, the elapsed time.
+
+Each test says which wrong answer it rules out; the figures are exact (a message built from the
+problem's own numbers), so a garbled or misattributed message fails.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+import planner
+from planner.errors import ProblemError
+from planner.problem import bind
+from planner.retiming.common import Budget
+from planner.retiming.ruckig_adapter import MAX_DURATION, _field_of, _too_long
+from planner.solution import Status
+from tests.cli_support import REPO
+
+
+@pytest.mark.parametrize("message, field", [
+    ("ruckig: current velocity of DoF 1 exceeds its limit", "initial.qd[1]"),
+    ("ruckig: target velocity of DoF 0 exceeds its limit", "final.qd[0]"),
+    ("ruckig: current position of DoF 2 is not finite", "initial.q[2]"),
+    ("ruckig: target position of DoF 1 is not finite", "final.q[1]"),
+    ("ruckig: velocity limit of DoF 0 is negative", "limits.qd_max[0]"),
+    ("ruckig: acceleration limit of DoF 3 is negative", "limits.qdd_max[3]"),
+    ("ruckig: jerk limit of DoF 1 is zero", "limits.jerk_max[1]"),
+    ("ruckig: minimum duration of DoF 1 exceeds the given duration", "horizon"),
+    ("ruckig: something else", "limits"),
+])
+def test_each_ruckig_input_error_names_its_problem_field(message, field):
+    """ruckig names a DoF and a quantity; the error names the problem field holding it (a duration
+    is the horizon, not one joint's).  Rules out a quantity mapped to the wrong field, or to none."""
+    assert _field_of(message) == field
+
+
+def test_a_motion_no_single_limit_makes_too_long_names_the_limits_together():
+    """The arm's shipped ruckig problem: every limit alone allows a motion of well under
+    ``MAX_DURATION``, so when ruckig still reports -101 no single limit is to blame: the error
+    names ``limits`` as a whole.  Rules out blaming one limit (or no field)."""
+    bound = bind(planner.load_problem(REPO / "problems" / "arm2_ruckig.toml"))
+    with pytest.raises(ProblemError) as info:
+        _too_long(bound)
+    assert info.value.field == "limits"
+    assert f"longer than the {MAX_DURATION:g} s ruckig supports" in info.value.reason
+
+
+def test_a_velocity_limit_too_small_for_ruckig_is_named_with_the_duration_it_implies():
+    """qd_max = 1e-4 rad/s over joint 1's pi/2 rad: that joint alone needs 15708 s, above the
+    7600 s ruckig supports.  Rules out naming another joint or limit, or the wrong duration."""
+    data = planner.load_problem(REPO / "problems" / "arm2_ruckig.toml").to_data()
+    data["limits"]["qd_max"] = [6.0, 1e-4]
+    with pytest.raises(ProblemError) as info:
+        _too_long(bind(data))
+    assert info.value.field == "limits.qd_max[1]"
+    assert info.value.reason.startswith("0.0001 is too small for this motion: joint 1 alone needs at least 1.571e+04 s")
+
+
+def test_a_timeout_message_says_which_limit_ran_out_during_what_and_after_how_long():
+    """Rules out a garbled elapsed time (e.g. the start instant added instead of subtracted)."""
+    budget = Budget(started=time.monotonic() - 2.0, deadline=0.0, reason="solver.max_wall_time = 2 s")
+    assert budget.timeout_message("the second toppra pass") == (
+        "solver.max_wall_time = 2 s ran out during the second toppra pass, after 2 s; give more time or a smaller "
+        "problem")
+
+
+def test_an_infeasible_retiming_fails_verification_with_its_reason():
+    """Torque limits gravity alone breaks: INFEASIBLE, no trajectory, and a verification that did
+    not pass and says why.  Rules out a failed retiming reported as verified."""
+    data = planner.load_problem(REPO / "problems" / "arm2_toppra.toml").to_data()
+    data["limits"]["tau_max"] = [10.0, 10.0]  # holding link 1 against gravity needs more
+    sol = planner.solve(data)
+    assert sol.status is Status.INFEASIBLE and sol.trajectory is None
+    assert sol.verification.passed is False and sol.verification.notes == [sol.message]
