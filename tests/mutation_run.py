@@ -177,7 +177,8 @@ def run_target(name: str, shared: dict, target: dict, *, jobs: int, every: int |
         chosen = [n for n in chosen if n in names]
     (workdir / "sample.txt").write_text("".join(n + "\n" for n in chosen))
     print(f"== {name}: {len(chosen)} mutants sampled of {', '.join(target['files'])}", flush=True)
-    todo = [n for n in chosen if n not in judged(workdir)] if keep else chosen
+    done = judged(workdir) if keep else set()
+    todo = [n for n in chosen if n not in done]
     if todo:
         subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *todo],
                        cwd=workdir, env=_env())
