@@ -173,21 +173,25 @@ class Chain:
             poss.append(p)
             axes.append(z)
             omega, domega, acc = omega_i, domega_i, acc_i
-        # Backward recursion: force f_i and moment n_i that joint i applies to link i; (f_next,
-        # n_next) is what link i + 1 applies through joint i + 1, in link i's frame (none at the tip).
+        # Backward recursion: force f_i and moment n_i that joint i applies to link i.
         tau = ca.SX.zeros(n, 1)
-        f_next = ca.SX.zeros(3, 1)
-        n_next = ca.SX.zeros(3, 1)
+        f_child = ca.SX.zeros(3, 1)
+        n_child = ca.SX.zeros(3, 1)
         for i in reversed(range(n)):
             c = _vec(self.links[i].com)
+            if i + 1 < n:
+                f_next = rots[i + 1] @ f_child
+                n_next = rots[i + 1] @ n_child + ca.cross(poss[i + 1], f_next)
+            else:
+                f_next = ca.SX.zeros(3, 1)
+                n_next = ca.SX.zeros(3, 1)
             f_i = forces[i] + f_next
             n_i = moments[i] + n_next + ca.cross(c, forces[i])
             if self.joints[i].type == "revolute":
                 tau[i] = ca.dot(axes[i], n_i)
             else:
                 tau[i] = ca.dot(axes[i], f_i)
-            f_next = rots[i] @ f_i
-            n_next = rots[i] @ n_i + ca.cross(poss[i], f_next)
+            f_child, n_child = f_i, n_i
         return tau
 
     def damping(self) -> ca.SX:
