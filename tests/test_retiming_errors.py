@@ -7,13 +7,17 @@ problem's own numbers), so a garbled or misattributed message fails.
 from __future__ import annotations
 
 import time
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 import planner
+from planner.collocation import solve_collocation, trajectory_from_knots
 from planner.errors import ProblemError
 from planner.problem import bind
 from planner.retiming.common import Budget
+from planner.retiming.path import JointPath
 from planner.retiming.ruckig_adapter import MAX_DURATION, _field_of, _too_long
 from planner.solution import Status
 from tests.cli_support import REPO
@@ -74,3 +78,45 @@ def test_an_infeasible_retiming_fails_verification_with_its_reason():
     sol = planner.solve(data)
     assert sol.status is Status.INFEASIBLE and sol.trajectory is None
     assert sol.verification.passed is False and sol.verification.notes == [sol.message]
+
+
+def _collocation_toppra(**changes) -> dict:
+    data = planner.load_problem(REPO / "problems" / "arm2_collocation_toppra.toml").to_data()
+    for section, values in changes.items():
+        data[section] = {**data[section], **values}
+    return data
+
+
+def test_a_start_faster_than_the_controllable_speed_is_infeasible_naming_that_speed():
+    """collocation+toppra from initial.qd = (0.5, -0.3) rad/s: the collocation path starts at the
+    path speed qd0 . p'(0) / |p'(0)|^2 (computed here from the fitted path), above the range
+    toppra can control from there; the message names that speed.  Rules out a start speed taken
+    from the wrong point of the path (e.g. its position at s = 1), and a crash in the diagnosis."""
+    data = _collocation_toppra(initial={"qd": [0.5, -0.3]})
+    bound = bind(data)
+    path = JointPath.from_time_function(trajectory_from_knots(bound, solve_collocation(bound).knots))
+    tangent = path(0.0, 1)
+    sd0 = float(np.dot([0.5, -0.3], tangent) / np.dot(tangent, tangent))
+    sol = planner.solve(data)
+    assert sol.status is Status.INFEASIBLE and sol.trajectory is None
+    assert sol.message.startswith(f"not controllable: the initial path speed {sd0:.4g} is outside the "
+                                  "controllable range [0, ")
+
+
+def test_a_path_with_no_speed_profile_between_its_end_speeds_says_so():
+    """collocation+toppra back to its own start (final.q = initial.q): toppra finds no profile;
+    the reason is the documented one.  Rules out a garbled or missing diagnosis."""
+    data = _collocation_toppra(final={"q": [-1.5707963267948966, 0.0]})
+    sol = planner.solve(data)
+    assert sol.status is Status.INFEASIBLE and sol.message == (
+        "not controllable: no path velocity profile from the initial to the final path speed satisfies the "
+        "limits (toppra)")
+
+
+def test_a_trajectory_that_stands_still_has_no_path():
+    """Twenty samples of one configuration: the path fit refuses it.  Rules out a zero-length
+    path handed to toppra (``or`` weakened to ``and`` in the check)."""
+    still = SimpleNamespace(breakpoints=np.linspace(0.0, 1.0, 3), final_time=1.0,
+                            evaluate=lambda t: (np.tile([0.3, -0.2], (len(t), 1)),))
+    with pytest.raises(ValueError, match="^the trajectory does not move: there is no path to retime$"):
+        JointPath.from_time_function(still)
