@@ -120,3 +120,16 @@ def test_a_trajectory_that_stands_still_has_no_path():
                             evaluate=lambda t: (np.tile([0.3, -0.2], (len(t), 1)),))
     with pytest.raises(ValueError, match="^the trajectory does not move: there is no path to retime$"):
         JointPath.from_time_function(still)
+
+
+def test_collocation_then_toppra_of_a_motion_that_stays_put_is_an_error_saying_which_stage():
+    """block_move back to its own start: the effort-optimal collocation stands still, so there is
+    no path to retime; the answer is an ERROR naming the collocation stage and why.  Rules out a
+    missing message and a zero-length path handed to toppra."""
+    data = planner.load_problem(REPO / "problems" / "block_move.toml").to_data()
+    data["method"], data["final"]["q"] = "collocation+toppra", data["initial"]["q"]
+    data["limits"] = {**data.get("limits", {}), "qd_max": [1.0], "qdd_max": [1.0]}
+    sol = planner.solve(data)
+    assert sol.status is Status.ERROR and sol.trajectory is None
+    assert sol.message == "collocation stage: the trajectory does not move: there is no path to retime"
+    assert sol.extra["collocation"]["status"] == "optimal"
