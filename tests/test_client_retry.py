@@ -254,3 +254,44 @@ def test_close_closes_the_session_once_and_a_closed_client_refuses_to_plan():
     assert session.closed and c._session is None
     with pytest.raises(RuntimeError):
         PlannerClient._query(c, PLAN.format("a"), b"{}", 1.0)
+
+
+def test_instances_that_answer_nothing_exhaust_max_attempts_with_unavailable():
+    """Two instances whose reply sets are empty.  With ``max_attempts = 2`` the second's
+    UNAVAILABLE ("answered nothing") is raised; with more attempts than instances, the client
+    asks each once, then the any-instance key once, and says which instances it tried.  Rules
+    out an error without a code, a retry loop until the timeout, and a message that does not
+    name the instances."""
+    script = {PLAN.format(n): [("empty", None)] for n in "ab"}
+    script[f"{DEFAULT_PREFIX}/plan"] = [("empty", None)]
+    c = Scripted(("a", "b"), script, max_attempts=2)
+    with pytest.raises(ServiceError) as info:
+        c.plan(POINT_MASS, 10)
+    second = c.keys_asked[1].split("/")[-2]
+    assert (info.value.code, info.value.reason) == ("UNAVAILABLE", f"instance {second} answered nothing")
+    c = Scripted(("a", "b"), script, max_attempts=5)
+    with pytest.raises(ServiceError) as info:
+        c.plan(POINT_MASS, 10)
+    assert sorted(c.keys_asked[:2]) == [PLAN.format("a"), PLAN.format("b")]
+    assert c.keys_asked[2:] == [f"{DEFAULT_PREFIX}/plan"]
+    assert info.value.code == "UNAVAILABLE" and info.value.reason.startswith(
+        "no planning-service instance answered (tried: a, b); last: ")
+
+
+def test_a_finished_request_releases_its_count_and_reports_a_round_trip_within_its_timeout():
+    """After a request (one failed attempt, one answer) the client counts nothing outstanding,
+    and the round trip it reports lies between 0 and the request's timeout.  Rules out leaking
+    an instance's count (the client would avoid it forever) and a garbled round-trip time."""
+    c = Scripted(("a", "b"), {PLAN.format("a"): [("empty", None)], PLAN.format("b"): [_solved("b")]})
+    c.note_load("b", {"in_flight": 3, "workers": 1})
+    result = c.plan_detailed(POINT_MASS, 30)
+    assert result.attempts == 2 and not c._outstanding
+    assert 0.0 <= result.round_trip_s <= 30.0
+
+
+def test_a_malformed_reply_error_carries_the_request_id():
+    """Rules out an error the caller cannot match to its request."""
+    c = Scripted(("a",), {PLAN.format("a"): [("ok", (b"not a solution", None))]})
+    with pytest.raises(ServiceError) as info:
+        c.plan(POINT_MASS, 10, request_id="m-1")
+    assert (info.value.code, info.value.request_id, info.value.instance) == ("INTERNAL", "m-1", "a")
