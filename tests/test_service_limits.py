@@ -213,3 +213,16 @@ def test_the_memory_estimate_of_a_retiming_is_its_samples():
     problem = parse_problem({k: v for k, v in data.items() if v is not None})
     size, fieldname, how = estimate_memory(problem)
     assert (size, fieldname) == (GiB // 2, "output.dt")
+
+
+def test_toppra_grid_points_above_the_limit_are_too_large_naming_the_field():
+    """Rules out the grid-point limit refused with another code (or admitted) at 51 of 50."""
+    data = {k: v for k, v in _with().items() if k not in ("cost", "horizon", "transcription")}
+    data["method"], data["limits"] = "toppra", {"qd_max": [1.0], "qdd_max": [1.0]}
+    data["path"] = {"grid_points": 50}
+    check_limits(parse_problem(data), RequestLimits(max_grid_points=50))
+    data["path"] = {"grid_points": 51}
+    with pytest.raises(ServiceError) as info:
+        check_limits(parse_problem(data), RequestLimits(max_grid_points=50))
+    assert (info.value.code, info.value.field, info.value.reason) == (
+        "TOO_LARGE", "path.grid_points", "51 exceeds this service's limit of 50")
