@@ -133,3 +133,16 @@ def test_collocation_then_toppra_of_a_motion_that_stays_put_is_an_error_saying_w
     assert sol.status is Status.ERROR and sol.trajectory is None
     assert sol.message == "collocation stage: the trajectory does not move: there is no path to retime"
     assert sol.extra["collocation"]["status"] == "optimal"
+
+
+@pytest.mark.parametrize("end, q, field", [("initial", [-1.5707963267948966, "free"], "path.waypoints[0]"),
+                                           ("final", ["free", 1.5707963267948966], "path.waypoints[0]")])
+def test_a_waypoint_at_a_partly_given_end_must_agree_with_its_given_entries(end, q, field):
+    """An end with one joint free: the path's end waypoint (-1.1, 1.0) is taken as that end, so
+    its given entry must match; here it does not.  Rules out a silently moved end point and an
+    error without its reason."""
+    data = planner.load_problem(REPO / "problems" / "arm2_toppra.toml").to_data()
+    data[end]["q"] = q
+    with pytest.raises(ProblemError) as info:
+        planner.solve(data)
+    assert (info.value.field, info.value.reason) == (field, f"disagrees with the given entries of {end}.q")
