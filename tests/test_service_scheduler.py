@@ -21,7 +21,7 @@ from planner.solution import Status
 from service.config import ServiceConfig
 from service.limits import RequestLimits, estimate_memory
 from service.pool import WorkerEvent, WorkerPool, _Worker
-from service.protocol import ServiceError, decode_reply
+from service.protocol import ErrorCode, ServiceError, decode_reply
 from service.worker import out_of_memory, solve_job
 from service.scheduler import (ANSWER_SLACK, ANSWER_SLACK_FRACTION, MEMORY_SAMPLE_PERIOD, OOM_FRACTION,
                                PACKAGING_RESERVE_MAX, Scheduler)
@@ -150,6 +150,7 @@ def test_a_urdf_path_and_an_unknown_model_are_refused_before_queueing():
     urdf = _admitted(s, _payload(request_id="u1", model__urdf="/etc/passwd"), 0.0)
     unknown = _admitted(s, _payload(request_id="u2", model__name="warp_drive"), 0.0)
     assert (urdf.error.code, urdf.error.field, urdf.error.request_id) == ("BAD_REQUEST", "model.urdf", "u1")
+    assert urdf.error.retryable is False and urdf.error.reason.startswith("the service reads no files: send the URDF")
     assert (unknown.error.code, unknown.error.field, unknown.error.request_id) == ("UNKNOWN_MODEL", "model.name", "u2")
     assert "point_mass" in unknown.error.reason and unknown.error.instance == "unit"
     assert not s._pending and not pool.assigned
@@ -242,7 +243,7 @@ def test_a_request_whose_deadline_passes_in_the_queue_is_answered_timeout_retrya
     assert not s._pending and s.load()["in_flight"] == 0
 
 
-def test_a_solve_that_overruns_is_answered_timeout_then_its_worker_is_killed_at_the_grace():
+def test_a_solve_that_overruns_is_answered_timeout_then_its_worker_is_killed_at_the_grace(caplog):
     """Budget 5 s (the request's wall time) from t = 0: no answer before ``answer_by``; at
     ``answer_by`` TIMEOUT naming ``solver.max_wall_time``, not retryable (the same request would
     overrun anywhere); at the hard deadline (5 + 3 s) the worker is killed, once.  The worker's late
@@ -267,8 +268,11 @@ def test_a_solve_that_overruns_is_answered_timeout_then_its_worker_is_killed_at_
     assert pool.killed == [1000]
     s._expire(9.0)
     assert pool.killed == [1000]
-    s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"late"))
+    with caplog.at_level("INFO", logger="service.scheduler"):
+        s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"late",
+                                info={"status": "timeout", "elapsed": 5.25}))
     assert len(reply.replies) == 1
+    assert "task 1: late result from worker 1000 dropped (result=ok status=timeout solve_s=5.250)" in caplog.text
 
 
 def test_a_killed_worker_whose_task_is_still_running_answers_that_task_timeout():
@@ -285,7 +289,8 @@ def test_a_killed_worker_whose_task_is_still_running_answers_that_task_timeout()
     s._expire(102.0)
     err = reply.error
     assert (err.code, err.field, err.retryable) == ("TIMEOUT", "solver.max_wall_time", False)
-    assert "still running 2 s after" in err.reason and pool.killed == [1000]
+    assert err.reason == ("the solve was still running 2 s after its time budget ran out; its worker was killed "
+                          "and is being replaced") and pool.killed == [1000]
 
 
 def test_a_result_in_time_is_the_answer_with_its_times():
@@ -301,6 +306,7 @@ def test_a_result_in_time_is_the_answer_with_its_times():
     meta = json.loads(attachment)
     assert (kind, payload, encoding) == ("ok", b"solution", "application/json")
     assert meta["request_id"] == "in-time" and meta["queued_s"] == 0.25 and meta["solve_s"] == 0.5
+    assert meta["instance"] == "unit"
     assert meta["worker"] == 1000 and meta["extra"]["status"] == "optimal"
     assert meta["extra"]["load"] == {"in_flight": 0, "capacity": 2, "workers": 1}
     assert s.snapshot()["counts"] == {"solved": 1}  # what health reports
@@ -319,6 +325,27 @@ def test_a_worker_death_is_out_of_memory_from_90_percent_of_its_limit(fraction, 
     err = reply.error
     assert (err.code, err.retryable) == (code, retryable)
     assert err.field == ("transcription.N" if code == "TOO_LARGE" else None)
+    if code == "TOO_LARGE":
+        assert err.reason.startswith("worker process 1000 was killed by SIGKILL at 1.80 GiB of its 2.00 GiB memory limit")
+
+
+def test_a_job_error_is_the_answer_and_its_traceback_is_logged(caplog):
+    """An INTERNAL error from the job: the querier gets that error body; the traceback goes to the
+    log, not to the querier.  A worker that could not start is logged with its reason.  Rules out
+    losing the error, or crashing the scheduler on the traceback."""
+    s, _ = _scheduler()
+    reply = _admitted(s, _payload(request_id="bug"), received=0.0)
+    s._dispatch(0.0)
+    body = ServiceError(ErrorCode.INTERNAL, None, "internal error: ZeroDivisionError", retryable=False).to_bytes()
+    with caplog.at_level("INFO", logger="service.scheduler"):
+        s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="error", body=body,
+                                info={"traceback": "Traceback: the frames"}))
+        s._on_event(WorkerEvent("fatal", 0, pid=1000, message="ImportError: no plugin"))
+    err = reply.error
+    assert (err.code, err.reason, err.request_id, err.instance) == ("INTERNAL", "internal error: ZeroDivisionError",
+                                                                    "bug", "unit")
+    assert "request bug failed in worker 1000:\nTraceback: the frames" in caplog.text
+    assert "worker 0 could not start: ImportError: no plugin" in caplog.text
 
 
 def test_the_drain_answers_the_queue_busy_and_running_solves_internal_when_it_ends():
@@ -424,7 +451,7 @@ def test_a_result_clears_the_workers_hard_deadline_and_a_stale_one_is_ignored(ex
     assert pool._drain(worker) == [] and worker.state == "busy" and worker.hard_deadline == 123.0
     worker.conn.messages = [("done", 7, "ok", b"mine", info)]
     (event,) = pool._drain(worker)
-    assert (event.kind, event.task_id, event.body, event.pid) == ("done", 7, b"mine", 42)
+    assert (event.kind, event.task_id, event.body, event.pid, event.info) == ("done", 7, b"mine", 42, info)
     assert (worker.state, worker.task_id, worker.hard_deadline, worker.tasks_done) == (state, None, None, 1)
 
 
@@ -437,3 +464,17 @@ def test_kill_forgets_the_task_so_its_death_is_not_reported_twice():
     worker.state, worker.task_id = "busy", 9
     pool.kill(worker)
     assert (worker.state, worker.task_id, killed) == ("killed", None, [True])
+
+
+def test_a_broken_pipe_of_an_exited_worker_marks_it_dead():
+    """Rules out a worker whose pipe broke (it exited) left in a state that is neither dead nor
+    busy: it would never be buried and replaced."""
+    class Broken(_Conn):
+        def recv(self):
+            raise EOFError
+
+    pool, worker = _pool_worker([])
+    worker.conn = Broken(["anything"])
+    worker.state = "busy"
+    worker.process = SimpleNamespace(join=lambda timeout: None, is_alive=lambda: False)
+    assert pool._drain(worker) == [] and worker.state == "dead"
