@@ -478,3 +478,14 @@ def test_a_broken_pipe_of_an_exited_worker_marks_it_dead():
     worker.state = "busy"
     worker.process = SimpleNamespace(join=lambda timeout: None, is_alive=lambda: False)
     assert pool._drain(worker) == [] and worker.state == "dead"
+
+
+def test_the_worker_job_encodes_the_answer_as_the_request_asked():
+    """A binary request gets the binary encoding (not JSON), decoding to the same answer.  Rules
+    out a job that ignores the request's encoding."""
+    problem = parse_problem(POINT_MASS)
+    _, as_json, _ = solve_job({"problem": problem, "request_id": "j", "encoding": "json"})
+    _, as_binary, _ = solve_job({"problem": problem, "request_id": "b", "encoding": "binary"})
+    assert as_binary != as_json and not as_binary.startswith(b"{")
+    assert decode_reply(as_binary, "binary").objective == pytest.approx(decode_reply(as_json, "json").objective,
+                                                                         rel=1e-9)
