@@ -1,8 +1,9 @@
-"""Mutation score per module and the surviving mutants, from mutmut's results (run by ``make mutate``).
+"""Mutation score per module and the surviving mutants, from mutmut's results in the current directory
+(run by ``tests/mutation_run.py`` in each target's scratch copy, ``mutants/<target>/``).
 
 Score = killed / (killed + survived + timed out + no tests): a mutant no selected test reaches
 survives too.  ``python tests/mutation_report.py NAMES_FILE`` restricts the report to the mutants
-listed in that file (one name a line), e.g. a sample run with ``mutmut run $(cat NAMES_FILE)``.
+listed in that file (one name a line): the driver passes its ``sample.txt``.
 """
 
 from __future__ import annotations
