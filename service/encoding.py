@@ -3,7 +3,7 @@ form, or a ROS 2 ``JointTrajectory``-shaped JSON object.
 
 JSON of 10k samples costs ~170 ms to encode and decode; the binary form carries the arrays as raw
 little-endian float64 after a small JSON header, which costs ~0.5 ms.  The ROS form
-(:func:`planner.output.to_ros`, as ``collocate solve --format ros``) is one-way: it carries the
+(:func:`planner.output.to_ros`, serialized by :func:`planner.output.ros_json`, as ``collocate solve --format ros``) is one-way: it carries the
 trajectory (``joint_names``, ``points``) but not the status or the verification, which travel in
 the reply's attachment (:class:`~service.protocol.ReplyMeta`, ``extra["status"]``).
 """
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
-from planner.output import to_ros
+from planner.output import ros_json
 from planner.solution import Solution
 
 ENCODINGS = ("json", "binary", "ros")
@@ -67,7 +67,7 @@ def encode_solution(solution: Solution, encoding: str = "json") -> bytes:
     if encoding == "json":
         return solution.to_json().encode()
     if encoding == "ros":
-        return json.dumps(to_ros(solution), allow_nan=True).encode()
+        return ros_json(solution)
     if encoding != "binary":
         raise ValueError(f"unknown encoding {encoding!r}")
     arrays: list[tuple[tuple[str, ...], np.ndarray]] = []

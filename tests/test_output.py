@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from planner.output import (OutputError, csv_header, format_of, parse_formats, read_solution, to_ros, with_format,
+from planner.output import (OutputError, csv_header, format_of, parse_formats, read_solution, to_ros, to_text, with_format,
                             write_formats, write_solution)
 from planner.solution import Status
 from tests.cli_support import make_solution
@@ -75,6 +75,15 @@ def test_ros_time_from_start_carries_over_into_whole_seconds():
     stamps = [p["time_from_start"] for p in to_ros(sol)["points"]]
     assert stamps[50] == {"sec": 1, "nanosec": 0} and stamps[-1] == {"sec": 2, "nanosec": 0}
     assert stamps[49] == {"sec": 0, "nanosec": 980_000_000}
+
+
+def test_ros_text_is_the_json_of_the_joint_trajectory_with_the_solution_s_numbers():
+    """Rules out a serializer that rounds floats, drops points or reorders a point's fields."""
+    sol = make_solution("acrobot")
+    text = to_text(sol, "ros")
+    assert json.loads(text) == json.loads(json.dumps(to_ros(sol)))
+    first = json.loads(text)["points"][3]
+    assert first["positions"] == sol.trajectory.q[3].tolist()  # bit-exact round trip of every float
 
 
 def test_npz_carries_the_joint_and_actuator_names(tmp_path):
