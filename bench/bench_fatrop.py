@@ -51,6 +51,8 @@ import casadi as ca
 import numpy as np
 
 from bench.bench_drake import problems as drake_problems
+from planner.collocation.setup import make_setup
+from planner.collocation.start import linear_guess
 from planner.nlp import CACHE
 from planner.problem import Bound, Problem, bind
 from planner.solve import solve
@@ -253,7 +255,11 @@ def make_solver(kind: str, sn: StageNLP, tol: float, max_iter: int) -> ca.Functi
 
 
 def run_solver(kind: str, sn: StageNLP, tol: float, max_iter: int, repeats: int) -> dict:
-    """Build one solver and solve ``repeats`` times from the same start (the fastest solve counts)."""
+    """Build one solver and solve ``repeats`` times from the same start (the least CPU time counts).
+
+    Times per iteration are CPU seconds of this process (the solvers run on one thread; on a shared
+    machine the wall clock mostly measures the other processes); the wall time is kept too.
+    """
     t = time.perf_counter()
     try:
         solver = make_solver(kind, sn, tol, max_iter)
@@ -262,35 +268,36 @@ def run_solver(kind: str, sn: StageNLP, tol: float, max_iter: int, repeats: int)
     build = time.perf_counter() - t
     best = None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             res = solver(x0=sn.x0, lbx=sn.lbx, ubx=sn.ubx, lbg=sn.lbg, ubg=sn.ubg)
         except RuntimeError as exc:
             return {"ok": False, "error": str(exc).splitlines()[-1][:200], "build": build}
-        wall = time.perf_counter() - t
-        if best is None or wall < best["wall"]:
-            st = solver.stats()
-            best = {"wall": wall, "res": res, "stats": st}
+        cpu, wall = time.process_time() - c, time.perf_counter() - t
+        if best is None or cpu < best["cpu"]:
+            best = {"cpu": cpu, "wall": wall, "res": res, "stats": solver.stats()}
     st, res = best["stats"], best["res"]
-    iters = int(st.get("iter_count", 0) or 0)
+    iters = max(1, int(st.get("iter_count", 0) or 0))
     out = {"ok": bool(st.get("success", False)), "status": str(st.get("return_status", "?")), "build": build,
-           "wall": best["wall"], "iterations": iters, "ms_per_iteration": 1e3 * best["wall"] / max(1, iters),
+           "cpu": best["cpu"], "wall": best["wall"], "iterations": iters,
+           "ms_per_iteration": 1e3 * best["cpu"] / iters, "wall_ms_per_iteration": 1e3 * best["wall"] / iters,
+           "hess_ms_per_iteration": 1e3 * float(st.get("t_proc_nlp_hess_l", float("nan"))) / iters,
            "objective": float(res["f"]),
            "T": float(res["x"][sn.T_index]) if sn.T_index is not None else sn.T_fixed}
     if kind == "fatrop":
-        fs = st.get("fatrop", {})
         out["structure"] = {"N": int(st.get("N", -1)), "nx": sorted(set(st.get("nx", []))),
                             "nu": sorted(set(st.get("nu", []))), "ng": sorted(set(st.get("ng", [])))}
         out["detected"] = out["structure"]["N"] == sn.N
-        out["hess_ms_per_iteration"] = 1e3 * float(fs.get("eval_hess_time", float("nan"))) / max(1, iters)
-        out["sd_ms_per_iteration"] = 1e3 * float(fs.get("compute_sd_time", float("nan"))) / max(1, iters)
-    if kind == "ipopt":
-        out["hess_ms_per_iteration"] = 1e3 * float(st.get("t_wall_nlp_hess_l", float("nan"))) / max(1, iters)
     return out
 
 
 def run_collocate(data: dict, dynamics: str, repeats: int) -> dict:
-    """collocate's own IPOPT solve (in-memory SX build, coarse start off): the fastest of the repeats after a build."""
+    """collocate's own IPOPT solve (in-memory SX build, coarse start off).
+
+    ``planner.solve`` gives the status, objective, iterations and IPOPT's wall time (the fastest
+    of ``repeats`` after the build); the CPU time per iteration is that of collocate's compiled
+    solver called directly from the straight-line start (what the first attempt of a solve runs).
+    """
     d = json.loads(json.dumps(data))
     d["transcription"]["coarse_start"] = "off"
     d["transcription"]["dynamics"] = dynamics
@@ -299,9 +306,19 @@ def run_collocate(data: dict, dynamics: str, repeats: int) -> dict:
     sols = [solve(problem) for _ in range(1 + repeats)]  # the first one builds the structure
     best = min(sols[1:], key=lambda s: s.stats.solve_time)
     it = max(1, best.stats.iterations or 1)
+    bound = bind(problem)
+    setup = make_setup(bound)
+    w0 = np.clip(linear_guess(bound, setup.nlp, problem.horizon.guess()), setup.lo, setup.hi)
+    cpus = []
+    for _ in range(repeats):
+        c = time.process_time()
+        setup.nlp.solver(x0=w0, lbx=setup.lo, ubx=setup.hi, lbg=setup.lbg, ubg=setup.ubg, p=setup.params)
+        cpus.append(time.process_time() - c)
+    direct_it = max(1, int(setup.nlp.solver.stats()["iter_count"]))
     return {"ok": best.status.value in ("optimal", "acceptable"), "status": best.status.value,
             "build": sols[0].stats.build_time, "wall": best.stats.solve_time, "iterations": it,
-            "ms_per_iteration": 1e3 * best.stats.solve_time / it, "objective": best.objective, "T": best.final_time}
+            "wall_ms_per_iteration": 1e3 * best.stats.solve_time / it, "cpu": min(cpus), "direct_iterations": direct_it,
+            "ms_per_iteration": 1e3 * min(cpus) / direct_it, "objective": best.objective, "T": best.final_time}
 
 
 SQP_EXTRA: dict = {}
@@ -318,6 +335,7 @@ def main() -> None:
                     help="sqp_hpipm is off by default: it did not converge here (see docs/performance.md)")
     ap.add_argument("--repeats", type=int, default=2, help="solves per solver (the fastest counts)")
     ap.add_argument("--max-iter", type=int, default=3000)
+    ap.add_argument("--chain-explicit", action="store_true", help="also the 7-joint chain in the explicit form")
     args = ap.parse_args()
     os.environ["COLLOCATE_COMPILE"] = "off"  # collocate's reference: the in-memory SX build, like the NLP here
     missing = [s for s, ok in (("fatrop", ca.has_nlpsol("fatrop")), ("ipopt", ca.has_nlpsol("ipopt")),
@@ -330,6 +348,10 @@ def main() -> None:
     for name in args.problems:
         data, label = catalogue[name]
         for form in args.dynamics:
+            if name == "chain7" and form == "explicit" and not args.chain_explicit:
+                print("chain7 explicit skipped (its symbolic 7x7 mass-matrix solve took minutes to build and ~1 s "
+                      "per iteration in a trial; --chain-explicit runs it)")
+                continue
             CACHE.clear()
             bound = bind(Problem.model_validate(data))
             t = time.perf_counter()
@@ -351,11 +373,12 @@ def main() -> None:
 
 def _cell(r: dict | None) -> str:
     if r is None:
-        return "- | - | - | -"
+        return "- | - | - | - | -"
     if "iterations" not in r:
-        return f"failed: {r.get('error', '?')} | - | - | -"
+        return f"failed: {r.get('error', '?')} | - | - | - | -"
     flag = "" if r["ok"] else f" ({r['status']})"
-    return f"{r['iterations']}{flag} | {r['wall'] * 1e3:.1f} | {r['ms_per_iteration']:.2f} | {r['objective']:.6g}"
+    return (f"{r['iterations']}{flag} | {r['wall'] * 1e3:.1f} | {r['ms_per_iteration']:.2f} | "
+            f"{r['wall_ms_per_iteration']:.2f} | {r['objective']:.6g}")
 
 
 def report(results: dict, N: int, solvers: list[str]) -> str:
@@ -363,32 +386,35 @@ def report(results: dict, N: int, solvers: list[str]) -> str:
     cols = [*solvers, "collocate"]
     out = [f"# Structure-exploiting solvers on a stage-wise Hermite–Simpson NLP (N = {N}, tol 1e-8)", "",
            f"casadi {ca.__version__}; load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())} "
-           "(2 cores). Times are wall ms; each solver's fastest of its repeats.", "",
-           "| problem | solver | iterations | solve ms | ms / iteration | objective |", "|---|---|---|---|---|---|"]
-    for name, row in results.items():
+           "(2 cores). Per iteration: CPU ms of this process (the least of the repeats), and wall ms. "
+           "collocate: planner.solve's iterations, wall and objective; its CPU per iteration from its "
+           "compiled solver called directly from the straight-line start.", "",
+           "| problem | solver | iterations | solve wall ms | CPU ms / iteration | wall ms / iteration | objective |",
+           "|---|---|---|---|---|---|---|"]
+    for row in results.values():
         for c in cols:
             if c in row:
                 out.append(f"| {row['label']} | {c} | {_cell(row[c])} |")
-    out += ["", "Per-iteration ratios (same run): fatrop / IPOPT on the same NLP, SQP+HPIPM / IPOPT, and "
-            "collocate's own IPOPT solve (same dynamics form) / IPOPT on the stage-wise NLP; fatrop's detected structure:", "",
+    out += ["", "Per-iteration CPU ratios (same run): fatrop / IPOPT on the same NLP, SQP+HPIPM / IPOPT, and "
+            "collocate's own IPOPT (same dynamics form) / IPOPT on the stage-wise NLP; whole solves; fatrop's "
+            "detected structure:", "",
             "| problem | variables, constraints | fatrop / IPOPT per iteration | SQP+HPIPM / IPOPT | "
-            "collocate / stage-wise IPOPT | fatrop solve / collocate solve | fatrop structure | "
-            "Hessian eval ms / iteration (fatrop; IPOPT) |", "|---|---|---|---|---|---|---|---|"]
-    for name, row in results.items():
-        ip = row.get("ipopt", {})
-        ipm = ip.get("ms_per_iteration")
+            "collocate / stage-wise IPOPT | fatrop / IPOPT whole solve (CPU) | fatrop / collocate whole solve (CPU) | "
+            "fatrop structure | Hessian eval CPU ms / iteration (fatrop; IPOPT) |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in results.values():
+        ip = row.get("ipopt") or {}
 
-        def ratio(r, base):
-            return f"{r['ms_per_iteration'] / base:.2f}" if r and "ms_per_iteration" in r and base else "-"
+        def ratio(r, base, key="ms_per_iteration"):
+            return f"{r[key] / base[key]:.2f}" if r and base and key in r and key in base else "-"
 
         fa, sq, col = row.get("fatrop"), row.get("sqp_hpipm"), row.get("collocate")
-        whole = f"{fa['wall'] / col['wall']:.2f}" if fa and "wall" in fa and col else "-"
         struct = (f"N={fa['structure']['N']} nx={fa['structure']['nx']} nu={fa['structure']['nu']} "
                   f"ng={fa['structure']['ng']}{'' if fa['detected'] else ' NOT stage-wise'}") if fa and "structure" in fa else "-"
         hess = (f"{fa.get('hess_ms_per_iteration', float('nan')):.2f}; {ip.get('hess_ms_per_iteration', float('nan')):.2f}"
                 if fa and "iterations" in fa else "-")
-        out.append(f"| {row['label']} | {row['n_w']}, {row['n_g']} | {ratio(fa, ipm)} | {ratio(sq, ipm)} | "
-                   f"{ratio(col, ipm)} | {whole} | {struct} | {hess} |")
+        col_cpu = dict(col, cpu=col["ms_per_iteration"] * col["iterations"] / 1e3) if col else None  # planner.solve's iterations
+        out.append(f"| {row['label']} | {row['n_w']}, {row['n_g']} | {ratio(fa, ip)} | {ratio(sq, ip)} | "
+                   f"{ratio(col, ip)} | {ratio(fa, ip, 'cpu')} | {ratio(fa, col_cpu, 'cpu')} | {struct} | {hess} |")
     return "\n".join(out) + "\n"
 
 

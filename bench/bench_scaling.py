@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.bench_drake import problems
+from planner.cache import COMPILER, compiler_available
 from planner.collocation import prebuild
 from planner.nlp import CACHE
 from planner.problem import Problem, bind
@@ -115,7 +116,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="solves per N (the fastest counts)")
     ap.add_argument("--no-memory", action="store_true", help="skip the in-memory (SX) build column")
     args = ap.parse_args()
-    out = [f"# Build and iteration cost against N (Hermite–Simpson, coarse start off)", "",
+    if not compiler_available():
+        print(f"no C compiler ({COMPILER!r}, set $COLLOCATE_CC): the first-ever build column is the in-memory build")
+    out = ["# Build and iteration cost against N (Hermite–Simpson, coarse start off)", "",
            f"load average at the start: {', '.join(f'{v:.1f}' for v in os.getloadavg())} (2 cores)", ""]
     summary = []
     for name in args.problems:
