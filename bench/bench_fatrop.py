@@ -288,6 +288,7 @@ def run_solver(kind: str, sn: StageNLP, tol: float, max_iter: int, repeats: int)
         out["structure"] = {"N": int(st.get("N", -1)), "nx": sorted(set(st.get("nx", []))),
                             "nu": sorted(set(st.get("nu", []))), "ng": sorted(set(st.get("ng", [])))}
         out["detected"] = out["structure"]["N"] == sn.N
+        out["sd_ms_per_iteration"] = 1e3 * float(st.get("fatrop", {}).get("compute_sd_time", float("nan"))) / iters
     return out
 
 
@@ -400,7 +401,8 @@ def report(results: dict, N: int, solvers: list[str]) -> str:
             "detected structure:", "",
             "| problem | variables, constraints | fatrop / IPOPT per iteration | SQP+HPIPM / IPOPT | "
             "collocate / stage-wise IPOPT | fatrop / IPOPT whole solve (CPU) | fatrop / collocate whole solve (CPU) | "
-            "fatrop structure | Hessian eval CPU ms / iteration (fatrop; IPOPT) |", "|---|---|---|---|---|---|---|---|---|"]
+            "fatrop structure | Hessian eval CPU ms / iteration (fatrop; IPOPT) | fatrop search direction ms / iteration |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for row in results.values():
         ip = row.get("ipopt") or {}
 
@@ -412,9 +414,10 @@ def report(results: dict, N: int, solvers: list[str]) -> str:
                   f"ng={fa['structure']['ng']}{'' if fa['detected'] else ' NOT stage-wise'}") if fa and "structure" in fa else "-"
         hess = (f"{fa.get('hess_ms_per_iteration', float('nan')):.2f}; {ip.get('hess_ms_per_iteration', float('nan')):.2f}"
                 if fa and "iterations" in fa else "-")
+        sd = f"{fa['sd_ms_per_iteration']:.2f}" if fa and "sd_ms_per_iteration" in fa else "-"
         col_cpu = dict(col, cpu=col["ms_per_iteration"] * col["iterations"] / 1e3) if col else None  # planner.solve's iterations
         out.append(f"| {row['label']} | {row['n_w']}, {row['n_g']} | {ratio(fa, ip)} | {ratio(sq, ip)} | "
-                   f"{ratio(col, ip)} | {ratio(fa, ip, 'cpu')} | {ratio(fa, col_cpu, 'cpu')} | {struct} | {hess} |")
+                   f"{ratio(col, ip)} | {ratio(fa, ip, 'cpu')} | {ratio(fa, col_cpu, 'cpu')} | {struct} | {hess} | {sd} |")
     return "\n".join(out) + "\n"
 
 
