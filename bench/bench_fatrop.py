@@ -127,15 +127,16 @@ def _fill(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.nan_to_num(np.where(np.isnan(a), b, a))
 
 
-def stagewise_nlp(bound: Bound, dynamics: str = "implicit", gap_sign: float = 1.0) -> StageNLP:
+def stagewise_nlp(bound: Bound, dynamics: str = "implicit") -> StageNLP:
     """The problem as the stage-wise Hermite–Simpson NLP described in the module docstring.
 
     Args:
         dynamics: ``implicit`` (accelerations ``a`` are variables at every point and
             ``ID(q, qd, a) = B u`` a path constraint, collocate's default) or ``explicit``
             (``x' = f_ode(x, u)``, a symbolic mass-matrix solve).
-        gap_sign: +1 writes the gap-closing rows as ``x_{k+1} - F(x_k, u_k)`` (fatrop's form), -1 as
-            ``F(x_k, u_k) - x_{k+1}`` (HPIPM's ``A x + B u - I x_{k+1}``); the same NLP either way.
+
+    The gap-closing rows read ``x_{k+1} - F(x_k, u_k)``: fatrop refuses the other sign; HPIPM (whose
+    documentation writes ``A x + B u - I x_{k+1}``) iterated identically with either sign here.
     """
     pr, model = bound.problem, bound.model
     N, nx, nu, nq = pr.transcription.N, model.nx, model.nu, model.nq
@@ -200,7 +201,7 @@ def stagewise_nlp(bound: Bound, dynamics: str = "implicit", gap_sign: float = 1.
         xk, xm, xe = pk[:nx], pm[:nx], pe[:nx]
         x_next = xk + h / 6 * (fk + 4 * fm + fe)  # Hermite-Simpson's end state
         gap = ca.vertcat(*([s1[0] - T] if free_T else []), s1[nT:nT + nx] - x_next, s1[nT + nx:] - pe[nx:])
-        rows = [gap_sign * gap,  # gap-closing first: every row x_{k+1} - F(x_k, u_k)
+        rows = [gap,  # gap-closing first: every row x_{k+1} - F(x_k, u_k)
                 xm - (xk + xe) / 2 - h / 8 * (fk - fe),
                 xe - x_next]
         if na:
@@ -250,7 +251,7 @@ def make_solver(kind: str, sn: StageNLP, tol: float, max_iter: int) -> ca.Functi
         return ca.nlpsol("sqp", "sqpmethod", sn.nlp, {
             "qpsol": "hpipm", "qpsol_options": qp, "convexify_strategy": "regularize", "tol_pr": tol,
             "tol_du": tol, "max_iter": max_iter, "print_header": False, "print_iteration": False,
-            "print_status": False, "print_time": False, "error_on_fail": False, **SQP_EXTRA})
+            "print_status": False, "print_time": False, "error_on_fail": False})
     raise ValueError(kind)
 
 
@@ -322,7 +323,6 @@ def run_collocate(data: dict, dynamics: str, repeats: int) -> dict:
             "ms_per_iteration": 1e3 * min(cpus) / direct_it, "objective": best.objective, "T": best.final_time}
 
 
-SQP_EXTRA: dict = {}
 SOLVERS = ("fatrop", "ipopt", "sqp_hpipm")
 
 
@@ -337,6 +337,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="solves per solver (the fastest counts)")
     ap.add_argument("--max-iter", type=int, default=3000)
     ap.add_argument("--chain-explicit", action="store_true", help="also the 7-joint chain in the explicit form")
+    ap.add_argument("--out", default="fatrop.md", help="the results file in bench/results/")
     args = ap.parse_args()
     os.environ["COLLOCATE_COMPILE"] = "off"  # collocate's reference: the in-memory SX build, like the NLP here
     missing = [s for s, ok in (("fatrop", ca.has_nlpsol("fatrop")), ("ipopt", ca.has_nlpsol("ipopt")),
@@ -368,8 +369,8 @@ def main() -> None:
     text = report(results, args.N, solvers)
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "fatrop.md").write_text(text)
-    print(f"written to {RESULTS / 'fatrop.md'}")
+    (RESULTS / args.out).write_text(text)
+    print(f"written to {RESULTS / args.out}")
 
 
 def _cell(r: dict | None) -> str:
