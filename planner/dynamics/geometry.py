@@ -1,11 +1,16 @@
-"""Collision geometry of a URDF robot: link capsules and their signed distance to spheres (symbolic).
+"""Collision geometry of a URDF robot: link capsules and their signed distance to spheres and boxes.
 
 Each link of the chain is approximated by capsules (a segment swept by a ball): from the URDF's
 ``<collision>`` geometry where it is a primitive (``cylinder``, ``sphere``, ``box``, or the
 non-standard ``capsule``), else from the link's length (its joint origin to the next joint's
 origin, or to the tip for the last link) with a default radius.  The signed distance between a
 capsule and a sphere is ``|c - closest point of the segment| - r_capsule - r_sphere`` (negative
-when they overlap), written in CasADi SX so it can constrain an NLP at collocation points.
+when they overlap), written in CasADi SX so it can constrain an NLP at collocation points.  A box
+(centre, rotation, half sizes) has the signed distance of a point ``|max(d, 0)| + min(max_i d_i, 0)``
+with ``d = |R^T (p - c)| - half``; a capsule's distance to it is the least over its segment, which
+:func:`segment_box_distance` finds exactly (the point's distance to a convex set is convex along the
+segment, so a golden-section search converges to it).  The NumPy functions here are the checks'
+(verification on the dense grid); the SX ones are the NLP's.
 """
 
 from __future__ import annotations
@@ -93,26 +98,36 @@ def robot_capsules(robot, text: str, radius: float = DEFAULT_RADIUS, field: str 
         name = link.get("name")
         if name not in robot.frames:
             continue
-        frame: FramePlacement = robot.frames[name]
-        found = False
-        for col in link.findall("collision"):
-            geometry = col.find("geometry")
-            prim = _primitive(geometry) if geometry is not None else None
-            if prim is None:
-                continue
-            half, r, axis = prim
-            origin = col.find("origin")
-            xyz = _floats(origin.get("xyz") if origin is not None else None, 3)
-            rot = _rpy(_floats(origin.get("rpy") if origin is not None else None, 3))
-            direction = rot[:, axis] * half
-            ends = [xyz - direction, xyz + direction]
-            a, b = (frame.rotation @ e + frame.translation for e in ends)
-            out.append(Capsule(name, frame.joint, a, b, r, "collision"))
-            found = True
-        if not found and frame.joint >= 0 and np.allclose(frame.rotation, np.eye(3)) \
-                and np.allclose(frame.translation, 0.0):
-            out.append(_length_capsule(robot, name, frame.joint, radius))
+        try:
+            out.extend(_link_capsules(robot, link, name, radius))
+        except (TypeError, ValueError) as exc:
+            raise ModelError(field, f"link {name!r}: malformed <collision> geometry ({exc})") from None
     return tuple(out)
+
+
+def _link_capsules(robot, link: ET.Element, name: str, radius: float) -> list[Capsule]:
+    """The capsules of one URDF link (its primitives, else its length)."""
+    out: list[Capsule] = []
+    frame: FramePlacement = robot.frames[name]
+    found = False
+    for col in link.findall("collision"):
+        geometry = col.find("geometry")
+        prim = _primitive(geometry) if geometry is not None else None
+        if prim is None:
+            continue
+        half, r, axis = prim
+        origin = col.find("origin")
+        xyz = _floats(origin.get("xyz") if origin is not None else None, 3)
+        rot = _rpy(_floats(origin.get("rpy") if origin is not None else None, 3))
+        direction = rot[:, axis] * half
+        ends = [xyz - direction, xyz + direction]
+        a, b = (frame.rotation @ e + frame.translation for e in ends)
+        out.append(Capsule(name, frame.joint, a, b, r, "collision"))
+        found = True
+    if not found and frame.joint >= 0 and np.allclose(frame.rotation, np.eye(3)) \
+            and np.allclose(frame.translation, 0.0):
+        out.append(_length_capsule(robot, name, frame.joint, radius))
+    return out
 
 
 def _length_capsule(robot, name: str, k: int, radius: float) -> Capsule:
@@ -164,3 +179,54 @@ def sphere_distances(chain, q: ca.SX, capsules, spheres) -> ca.SX:
             c = ca.DM(np.asarray(center, dtype=float).reshape(3, 1))
             out.append(segment_point_distance(a, b, c) - cap.radius - float(r_sphere))
     return ca.vertcat(*out) if out else ca.SX.zeros(0, 1)
+
+
+def box_point_distance(p, center, rotation, half):
+    """Signed distance from point ``p`` to a box (all SX or MX): negative inside, m.
+
+    Args:
+        p, center: (3, 1); rotation: (3, 3) base->box; half: half edge lengths (3, 1).
+    """
+    d = ca.fabs(rotation.T @ (p - center)) - half
+    outside = ca.sqrt(ca.sumsqr(ca.fmax(d, 0)) + 1e-18)
+    return outside + ca.fmin(ca.mmax(d), 0)
+
+
+# --- NumPy: the checks' exact distances ------------------------------------------------------------
+
+def segment_point_distance_np(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance from points ``c`` to segments ``[a, b]``, row by row: each (m, 3) (or broadcast), m."""
+    d = b - a
+    dd = np.sum(d * d, axis=-1)
+    t = np.clip(np.sum((c - a) * d, axis=-1) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    return np.linalg.norm(c - (a + t[..., None] * d), axis=-1)
+
+
+def box_point_distance_np(p: np.ndarray, center: np.ndarray, rotation: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Signed distance from points ``p`` (..., 3) to one box (centre (3,), rotation (3, 3), half (3,)), m."""
+    d = np.abs((p - center) @ rotation) - half
+    return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(np.max(d, axis=-1), 0.0)
+
+
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def segment_box_distance(a: np.ndarray, b: np.ndarray, center: np.ndarray, rotation: np.ndarray,
+                         half: np.ndarray, iterations: int = 80) -> np.ndarray:
+    """Least signed distance to a box over each segment ``[a, b]`` (rows of (m, 3)), m.
+
+    The signed distance to a convex set is a convex function of the point, hence of the segment
+    parameter: golden-section search on [0, 1] brackets the minimum to ``0.618^iterations``.
+    """
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
+
+    def f(s):
+        return box_point_distance_np(a + s[:, None] * (b - a), center, rotation, half)
+
+    for _ in range(iterations):
+        m1, m2 = hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo)
+        left = f(m1) <= f(m2)
+        hi = np.where(left, m2, hi)
+        lo = np.where(left, lo, m1)
+    s = 0.5 * (lo + hi)
+    return np.minimum(f(s), np.minimum(f(np.zeros(len(a))), f(np.ones(len(a)))))

@@ -142,6 +142,7 @@ class Model:
     chain: Chain | None = field(default=None, repr=False)
     joint_names: tuple[str, ...] = ()
     actuator_names: tuple[str, ...] = ()
+    robot: object = field(default=None, repr=False)  # a URDF model's planner.dynamics.urdf.Robot (frames, capsules)
 
     @property
     def joint_units(self) -> tuple[str, ...]:
@@ -461,7 +462,7 @@ def add_catalog_source(source: Callable[[], dict[str, dict]]) -> None:
 
 
 def chain_model(family: Family, params: Mapping | None, compiled: tuple[dict, Chain, np.ndarray],
-                structure: tuple, joint_names: Sequence[str]) -> Model:
+                structure: tuple, joint_names: Sequence[str], robot: object = None) -> Model:
     """A mechanical :class:`Model` from functions compiled outside the registry (URDF robots).
 
     Args:
@@ -471,6 +472,7 @@ def chain_model(family: Family, params: Mapping | None, compiled: tuple[dict, Ch
         compiled: ``(functions, chain, B)`` from :func:`compile_chain`.
         structure: hashable key of the compiled structure.
         joint_names: one name per joint, base to tip; each actuator takes its joint's name.
+        robot: what the model came from (a URDF :class:`~planner.dynamics.urdf.Robot`), kept as ``model.robot``.
     """
     names, values, _ = _flatten(family, params or {})
     fn, chain, B = compiled
@@ -480,7 +482,7 @@ def chain_model(family: Family, params: Mapping | None, compiled: tuple[dict, Ch
                  param_names=tuple(names), param_values=np.array(values, dtype=float),
                  structure=structure, B=B, joint_types=tuple(j.type for j in chain.joints),
                  state_names=tuple(f"q{k + 1}" for k in range(n)), input_names=tuple(f"u{k + 1}" for k in range(nu)),
-                 functions=fn, chain=chain, joint_names=joints,
+                 functions=fn, chain=chain, joint_names=joints, robot=robot,
                  actuator_names=tuple(joints[int(k)] for k in np.argmax(np.abs(B), axis=0)))
 
 

@@ -23,7 +23,7 @@ import tempfile
 import threading
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -31,6 +31,7 @@ import numpy as np
 
 from planner.dynamics.chain import Chain, Joint, Link
 from planner.dynamics.compiled import compile_chain
+from planner.dynamics.geometry import robot_capsules
 from planner.dynamics.kinematics import FramePlacement
 from planner.dynamics.models import Family, Model, Param, add_catalog_source, chain_model
 from planner.errors import ModelError, UnknownModelError
@@ -87,6 +88,8 @@ class Robot:
         continuous: per joint, True for a ``continuous`` joint.
         q_min, q_max, qd_max, tau_max: URDF limits, shape (n,); +-inf where the URDF has none.
         frames: every link of the tree that rides on the chain, by URDF link name.
+        capsules: the links approximated by capsules (:func:`planner.dynamics.geometry.robot_capsules`,
+            default radius for the link-length ones).
     """
 
     digest: str
@@ -100,6 +103,7 @@ class Robot:
     qd_max: np.ndarray
     tau_max: np.ndarray
     frames: dict[str, FramePlacement]
+    capsules: tuple = ()
 
     @property
     def n(self) -> int:
@@ -316,9 +320,10 @@ def _parse(text: str, digest: str, base: str | None, tip: str | None, field: str
             rot, pos = _snap(base_rot.T @ rot), _snap(base_rot.T @ (pos - base_pos))
         frames[name] = FramePlacement(parent - 1, rot, pos)
     chain = Chain(tuple(joints), tuple(link_data), (0.0, 0.0, -9.81))
-    return Robot(digest=digest, base=base, tip=tip, joint_names=tuple(names), chain=chain,
-                 continuous=tuple(continuous), q_min=q_min, q_max=q_max, qd_max=qd_max, tau_max=tau_max,
-                 frames=frames)
+    robot = Robot(digest=digest, base=base, tip=tip, joint_names=tuple(names), chain=chain,
+                  continuous=tuple(continuous), q_min=q_min, q_max=q_max, qd_max=qd_max, tau_max=tau_max,
+                  frames=frames)
+    return replace(robot, capsules=robot_capsules(robot, text, field=field))
 
 
 # --- compiling, cached by content ----------------------------------------------------------------
@@ -392,7 +397,8 @@ def robot_model(text: str, name: str, params=None, base: str | None = None, tip:
     """
     robot, compiled = compiled_robot(text, base, tip, field)
     family = Family(name, "URDF robot", PARAMS, "mechanical", _not_buildable)
-    model = chain_model(family, params, compiled, ("urdf", robot.digest, robot.base, robot.tip), robot.joint_names)
+    model = chain_model(family, params, compiled, ("urdf", robot.digest, robot.base, robot.tip), robot.joint_names,
+                        robot)
     return model, robot
 
 
