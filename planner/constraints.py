@@ -5,7 +5,13 @@ Each :class:`ConstraintBlock` knows its name and three things:
 * ``structure(bound, scheme)``: the hashable part of the problem that shapes its rows (``None``
   when the problem does not use it); it goes into the NLP's cache key;
 * ``rows(totals, value)``: its rows as one SX column (and ``variables``: decision blocks it adds);
-* ``bounds(bound, value, n_rows)``: ``(lower, upper)`` of those rows, in the same order.
+* ``bounds(bound, value, n_rows)``: ``(lower, upper)`` of those rows, in the same order;
+* optionally ``check(problem, model)``: refuse bad input when the problem is bound (every method),
+  and ``dense_check(bound, t, q)``: what verification measures on its dense grid.
+
+Numbers that are not bounds (a target orientation, an obstacle's centre) can enter as a decision
+block fixed by equal bounds (``variables``/``variable_bounds``): IPOPT removes fixed variables
+(``fixed_variable_treatment = make_parameter``), so a new value needs no recompilation.
 
 The blocks:
 
@@ -74,7 +80,10 @@ class ConstraintBlock:
         rows: ``rows(totals, value) -> SX column``.
         bounds: ``bounds(bound, value, n_rows) -> (lower, upper)``, each shape (n_rows,).
         variables: ``variables(layout, value, model, Mf) -> [block names]`` it adds, or ``None``.
-        variable_bounds: ``variable_bounds(layout, value) -> {block: (lower, upper)}`` of those blocks.
+        variable_bounds: ``variable_bounds(layout, value, bound) -> {block: (lower, upper)}`` of those blocks.
+        check: ``check(problem, model)``, raising ProblemError/ModelError naming the field, or ``None``.
+        dense_check: ``dense_check(bound, t, q) -> [DenseCheck]`` on verification's dense grid
+            (``t`` (m,), ``q`` (m, nq)), or ``None``.
     """
 
     name: str
@@ -84,6 +93,23 @@ class ConstraintBlock:
     bounds: Callable[[Any, Any, int], tuple[np.ndarray, np.ndarray]]
     variables: Callable | None = None
     variable_bounds: Callable | None = None
+    check: Callable | None = None
+    dense_check: Callable | None = None
+
+
+@dataclass(frozen=True)
+class DenseCheck:
+    """One measurement of a constraint block on verification's dense grid.
+
+    Attributes:
+        name: its key in ``verification.limit_violations`` (e.g. ``obstacles``, ``goals[0].position``).
+        violation: how far it is exceeded (0 when it holds), in the constraint's unit (m, rad).
+        note: a sentence for ``verification.notes`` (which obstacle, which link, the distance), or ``None``.
+    """
+
+    name: str
+    violation: float
+    note: str | None = None
 
 
 _BLOCKS: dict[str, ConstraintBlock] = {}
@@ -337,7 +363,7 @@ def _l1_variables(layout, value, model, Mf) -> list[str]:
     return ["S"]
 
 
-def _l1_variable_bounds(layout, value) -> dict:
+def _l1_variable_bounds(layout, value, bound) -> dict:
     start, (r, c) = layout.blocks["S"]
     return {"S": (np.zeros(r * c), np.full(r * c, np.inf))}
 
@@ -464,18 +490,38 @@ def fill_bounds(bound, nlp, lo: np.ndarray, hi: np.ndarray, lbg: np.ndarray, ubg
     g_blocks, extras = nlp.g_blocks, nlp.key.extras
     for name, value in extras:
         if _BLOCKS[name].variable_bounds is not None:
-            for var, (low, high) in _BLOCKS[name].variable_bounds(nlp.layout, value).items():
+            for var, (low, high) in _BLOCKS[name].variable_bounds(nlp.layout, value, bound).items():
                 start, (r, c) = nlp.layout.blocks[var]
                 lo[start:start + r * c] = low
                 hi[start:start + r * c] = high
         sl = g_blocks[name]
-        lo, hi = _BLOCKS[name].bounds(bound, value, sl.stop - sl.start)
-        if sl.stop - sl.start != len(lo):
-            raise RuntimeError(f"constraint block {name}: {sl.stop - sl.start} rows but {len(lo)} bounds")
-        lbg[sl] = lo
-        ubg[sl] = hi
+        row_lo, row_hi = _BLOCKS[name].bounds(bound, value, sl.stop - sl.start)
+        if sl.stop - sl.start != len(row_lo):
+            raise RuntimeError(f"constraint block {name}: {sl.stop - sl.start} rows but {len(row_lo)} bounds")
+        lbg[sl] = row_lo
+        ubg[sl] = row_hi
 
 
-__all__ = ["ConstraintBlock", "Waypoint", "PathConstraint", "register_block", "register_path_constraint",
+def check_blocks(problem, model) -> None:
+    """Run every block's ``check`` (task-space goals, obstacles) on a problem and its model.
+
+    Raises:
+        ProblemError / ModelError: naming the field.
+    """
+    for block in _BLOCKS.values():
+        if block.check is not None:
+            block.check(problem, model)
+
+
+def dense_checks(bound, t: np.ndarray, q: np.ndarray) -> list[DenseCheck]:
+    """Every block's measurements on verification's dense grid (``t`` (m,), ``q`` (m, nq))."""
+    out: list[DenseCheck] = []
+    for block in _BLOCKS.values():
+        if block.dense_check is not None:
+            out.extend(block.dense_check(bound, t, q))
+    return out
+
+
+__all__ = ["ConstraintBlock", "DenseCheck", "check_blocks", "dense_checks", "Waypoint", "PathConstraint", "register_block", "register_path_constraint",
            "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement",
            "waypoint_times", "jerk_bernstein", "structure_extras", "add_variables", "constraint_rows", "fill_bounds"]

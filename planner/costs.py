@@ -121,6 +121,9 @@ class CostTerm:
         always: the term is in the compiled graph whatever its weight (so a zero weight can become
             nonzero without a rebuild); other terms are compiled only when weighted, and which of
             them are is part of the NLP's structure (:func:`compiled_terms`).
+        structure: ``structure(entry, model) -> hashable``: the part of a weighted entry that shapes
+            the graph (a task-space term's frame); it joins the NLP's key, and the term's callables
+            receive it: ``integrand(point, model, structure)``, ``total(totals, structure)``.
     """
 
     name: str
@@ -134,6 +137,7 @@ class CostTerm:
     size: Callable[[Model], int] | None = None
     coefficients: Callable[[Any, Model], np.ndarray] | None = None
     always: bool = False
+    structure: Callable[[Any, Model], Any] | None = None
 
     def __post_init__(self) -> None:
         if (self.integrand is None) == (self.total is None):
@@ -389,21 +393,37 @@ def weights(cost, model: Model) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def compiled_terms(cost, model: Model) -> tuple[str, ...]:
-    """The terms a problem's NLP contains: the ``always`` ones and the weighted others."""
+def compiled_terms(cost, model: Model) -> tuple:
+    """The terms a problem's NLP contains: the ``always`` ones and the weighted others, by name, or
+    ``(name, structure)`` for a term with a ``structure``."""
     weighted = weights(cost, model)
-    return tuple(name for name, sl in parameter_slices(model).items()
-                 if _TERMS.get(name).always or np.any(weighted[sl] != 0))
+    out = []
+    for name, sl in parameter_slices(model).items():
+        term = _TERMS.get(name)
+        if term.always or np.any(weighted[sl] != 0):
+            out.append(name if term.structure is None else (name, term.structure(getattr(cost, name), model)))
+    return tuple(out)
+
+
+def _compiled(names: tuple) -> dict:
+    """``{term name: its structure (None for a plain term)}`` of :func:`compiled_terms`' tuple."""
+    return dict((n, None) if isinstance(n, str) else n for n in names)
 
 
 def running_features(pt: Point, kind: str, model: Model, names: tuple[str, ...]) -> ca.SX:
     """The running features of the compiled terms ``names`` at one point, stacked in registry
     order (zeros where the term is not defined for the model kind; its weight is refused)."""
     parts = []
+    compiled = _compiled(names)
     for term in _TERMS:
-        if term.integrand is not None and term.name in names:
+        if term.integrand is not None and term.name in compiled:
             n = term.n_features(model)
-            parts.append(term.integrand(pt) if kind in term.models else ca.SX.zeros(n, 1))
+            if kind not in term.models:
+                parts.append(ca.SX.zeros(n, 1))
+            elif term.structure is not None:
+                parts.append(term.integrand(pt, model, compiled[term.name]))
+            else:
+                parts.append(term.integrand(pt))
     return ca.vertcat(*parts)
 
 
@@ -420,19 +440,21 @@ def objective(p_cost: ca.SX, model: Model, names: tuple[str, ...], running: ca.S
         totals: the whole-trajectory quantities.
     """
     slices = parameter_slices(model)
+    compiled = _compiled(names)
     row, total, r = 0, 0, 0
     kind = model.kind
     for term in _TERMS:
         sl = slices[term.name]
         n = sl.stop - sl.start
-        if n == 0 or term.name not in names:
+        if n == 0 or term.name not in compiled:
             continue
         c = p_cost[sl]
         if term.integrand is not None:
             row = row + c.T @ running[r:r + n, :]
             r += n
         elif kind in term.models:
-            total = total + c.T @ term.total(totals)
+            features = term.total(totals) if term.structure is None else term.total(totals, compiled[term.name])
+            total = total + c.T @ features
     return row, total
 
 
@@ -446,6 +468,8 @@ def check_cost_table(model: Model, cost) -> None:
         entry = getattr(cost, term.name)
         if term.spec is not None and entry is not None:
             term.coefficient_values(entry, model)
+            if term.structure is not None and model.kind in term.models:
+                term.structure(entry, model)
 
 
 def check_terms(model: Model, cost, retiming_method: str | None = None) -> None:

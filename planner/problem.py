@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 from pydantic import ValidationError
 
-from planner.constraints import check_boundary_acceleration, check_waypoints
+from planner.constraints import check_blocks, check_boundary_acceleration, check_waypoints
 from planner.costs import check_cost_table
 from planner.dynamics import Model, build_model
 from planner.dynamics.urdf import read_urdf_file, robot_model, shipped_model
@@ -336,6 +336,7 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
     check_cost_table(model, problem.cost)
     check_waypoints(problem, model)
     check_boundary_acceleration(problem, model)
+    check_blocks(problem, model)  # the blocks' own checks: task-space goals, obstacles
     return Bound(problem=problem, model=model, x0=x0, xf=xf, tau_min=tau_min, tau_max=tau_max,
                  q_min=q_min, q_max=q_max, xf_tol=_goal_tolerance(problem, model, joints, nqd), **rates)
 

@@ -1,9 +1,9 @@
 """The problem schema: one pydantic model for TOML files, JSON queries and Python callers.
 
 The sections of a problem (``model``, ``initial``/``final``, ``horizon``, ``limits``, ``cost``,
-``transcription``, ``solver``, ``initial_guess``, ``path``, ``waypoints``, ``output``) check their
-own types and ranges here; :mod:`planner.problem` reads files, names every error's field and binds
-a problem to its model.
+``transcription``, ``solver``, ``initial_guess``, ``path``, ``waypoints``, ``goals``, ``obstacles``,
+``output``) check their own types and ranges here; :mod:`planner.problem` reads files, names every
+error's field and binds a problem to its model.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from planner.costs import cost_fields
 from planner.dynamics.urdf import URDF_TEXT_LIMIT
 from planner.errors import ProblemError
 from planner.methods import get_method
+from planner.task_space import Obstacles, PoseGoal  # registers the task-space blocks and cost terms
 
 SCHEMA_VERSION = 1
 FREE = "free"
@@ -252,6 +253,12 @@ class Problem(_Strict):
     waypoints: list[Waypoint] | None = Field(
         default=None, description="collocation via-points, in order: {t = 1.2, q = [...]} or "
                                   "{t = \"free\", q = [...], tol = 1e-3} (planner.constraints)")
+    goals: list[PoseGoal] | None = Field(
+        default=None, description="task-space pose of named frames at t = T, exact or within tolerances "
+                                  "(URDF robots, collocation; planner.task_space)")
+    obstacles: Obstacles | None = Field(
+        default=None, description="spheres and boxes the link capsules keep a margin away from "
+                                  "(URDF robots, collocation; planner.task_space)")
     output: Output = Field(default_factory=Output)
     sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
     # MoveIt's MotionPlanRequest names and meanings (docs/problems.md)

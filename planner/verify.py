@@ -27,6 +27,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from planner.constraints import dense_checks
 from planner.problem import Bound
 from planner.solution import Verification
 from planner.trajectory import TimeFunction
@@ -175,6 +176,10 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
     notes: list[str] = []
     dense, (q, qd, qdd, tau) = _dense(bound, fn)
     viol = limit_violations(bound, q, qd, qdd, tau)
+    for check in dense_checks(bound, dense.t, q):  # the constraint blocks' own (task-space goals, obstacles)
+        viol[check.name] = check.violation
+        if check.note:
+            notes.append(check.note)
     jerk = polynomial_jerk(fn)
     if jerk is not None and np.isfinite(bound.jerk_max).any():
         excess = jerk - bound.jerk_max - LIMIT_RTOL * np.maximum(1.0, bound.jerk_max)
