@@ -48,8 +48,9 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 from pydantic import BaseModel, ConfigDict, Field
 
-from planner.costs import Totals, model_costs, param_table
+from planner.costs import Totals, model_costs
 from planner.errors import ProblemError
+from planner.path_constraints import PathConstraint, path_constraints, path_function, register_path_constraint
 from planner.transcription import get_scheme
 from planner.transcription.base import bernstein_from_monomial
 
@@ -379,49 +380,6 @@ def _l1_bounds(bound, value, n: int):
 
 # --- custom path constraints -------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class PathConstraint:
-    """``g(t, x, u, p) <= 0`` at every collocation point of a model's problems (SX vector of any length)."""
-
-    name: str
-    g: Callable
-
-
-_PATH: dict[str, dict[str, PathConstraint]] = {}
-
-
-def register_path_constraint(model_name: str, name: str, g: Callable) -> PathConstraint:
-    """Impose ``g(t, x, u, p) <= 0`` (elementwise) in every collocation problem of a model.
-
-    Args:
-        model_name: the registered model (``model.name``).
-        name: the constraint's name.
-        g: ``g(t, x, u, p) -> SX (k, 1)`` with ``t`` SX scalar (s), ``x`` (nx, 1), ``u`` (nu, 1) and
-            ``p`` the model parameters by name (dict of SX).  Held at the collocation points (not
-            between them).
-    """
-    items = _PATH.setdefault(model_name, {})
-    if name in items:
-        raise ValueError(f"model {model_name!r} already has a path constraint named {name!r}")
-    items[name] = PathConstraint(name, g)
-    return items[name]
-
-
-def path_constraints(model_name: str) -> tuple[PathConstraint, ...]:
-    """The path constraints registered on a model."""
-    return tuple(_PATH.get(model_name, {}).values())
-
-
-def path_function(model) -> ca.Function | None:
-    """``g(t, x, u, p) -> (k, 1)``: every registered path constraint of a model stacked (None without)."""
-    items = path_constraints(model.name)
-    if not items:
-        return None
-    t, x, u = ca.SX.sym("t"), ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu)
-    p, table = param_table(model)
-    return ca.Function("path", [t, x, u, p], [ca.vertcat(*[ca.vec(c.g(t, x, u, table)) for c in items])])
-
-
 def _path_structure(bound, scheme):
     names = tuple(c.name for c in path_constraints(bound.model.name))
     costs = tuple(c.name for c in model_costs(bound.model.name))
@@ -522,6 +480,6 @@ def dense_checks(bound, t: np.ndarray, q: np.ndarray) -> list[DenseCheck]:
     return out
 
 
-__all__ = ["ConstraintBlock", "DenseCheck", "check_blocks", "dense_checks", "Waypoint", "PathConstraint", "register_block", "register_path_constraint",
-           "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement",
+__all__ = ["ConstraintBlock", "DenseCheck", "check_blocks", "dense_checks", "Waypoint", "PathConstraint",
+           "register_block", "register_path_constraint", "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement",
            "waypoint_times", "jerk_bernstein", "structure_extras", "add_variables", "constraint_rows", "fill_bounds"]
