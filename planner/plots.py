@@ -3,7 +3,8 @@
 * :func:`plot_solution`: joint positions, velocities and actuator efforts against time, the
   limits of the problem (``solution.spec["limits"]``) as dashed lines, the knots as dots.
 * :func:`animate_solution`: the mechanism moving (a GIF through matplotlib's ``PillowWriter``),
-  from the model's forward kinematics.
+  from the model's forward kinematics: planar models in their plane, URDF robots as a 3-D stick
+  figure (base, joint origins, tip) with the problem's obstacles (spheres and boxes).
 
 Neither touches pyplot or the global backend: figures are built on an Agg canvas directly, so
 calling them from a notebook or a GUI program changes nothing there.
@@ -19,10 +20,12 @@ from typing import Sequence
 
 import numpy as np
 
-from planner.dynamics import Model, build_model
+from planner.dynamics import Model
+from planner.dynamics.kinematics import stick_points_function
 from planner.errors import CollocateError
-from planner.problem import bind
+from planner.problem import bind, model_from_spec
 from planner.solution import Solution
+from planner.task_space import rpy_matrix
 
 _log = logging.getLogger(__name__)
 
@@ -235,11 +238,13 @@ def _last_link_length(name: str, params: dict[str, float]) -> float:
 
 
 def _model_of(solution: Solution) -> Model:
-    spec_model = (solution.spec or {}).get("model") or {}
-    name = spec_model.get("name") or solution.model
-    if not name:
-        raise PlotError("spec.model", "the solution names no model, so it cannot be animated")
-    model = build_model(name, spec_model.get("params") or {})
+    spec_model = dict((solution.spec or {}).get("model") or {})
+    if not spec_model.get("name") and not any(spec_model.get(k) for k in ("urdf", "urdf_text", "robot")):
+        if not solution.model:
+            raise PlotError("spec.model", "the solution names no model, so it cannot be animated")
+        spec_model["name"] = solution.model
+    model = model_from_spec(spec_model)
+    name = model.name
     if model.kind != "mechanical":
         raise PlotError("model.name", f"model {name!r} is an explicit ODE without kinematics; it cannot be animated")
     return model
@@ -299,6 +304,8 @@ def animate_solution(solution: Solution, out: str | Path, *, fps: float = 20.0, 
         raise PlotError("trajectory.q", f"has {q.shape[1]} columns but model {model.name} has {model.nq} joints")
     times = _frame_times(t, fps, max_frames)
     q_frames = np.column_stack([np.interp(times, t, q[:, k]) for k in range(model.nq)])
+    if model.robot is not None:
+        return _animate_3d(solution, model, t, q, times, q_frames, Path(out), fps, size)
     frames = np.array([mechanism_points(model, qk) for qk in q_frames])  # (F, nq + 1, 2)
     dense = np.unique(np.linspace(0, t.shape[0] - 1, min(t.shape[0], 2000)).astype(int))
     trail_t = t[dense]
@@ -360,5 +367,91 @@ def animate_solution(solution: Solution, out: str | Path, *, fps: float = 20.0, 
     return out
 
 
-__all__ = ["PlotError", "Limits", "limits_from_spec", "Panel", "panels", "plot_solution", "animate_solution", "mechanism_points",
+# --- 3-D chains -------------------------------------------------------------------------------
+
+def stick_figure(model: Model, q: np.ndarray) -> np.ndarray:
+    """Points of a URDF robot's stick figure at each row of ``q`` (m, nq): (m, n + 2, 3), m.
+
+    Base origin, the origin of every joint (as the URDF places it), then the tip frame's origin.
+    """
+    f = stick_points_function(model.robot)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    pts = np.array(f.map(len(q))(q.T), dtype=float)  # (3, (n + 2) * m)
+    return pts.T.reshape(len(q), -1, 3)
+
+
+def _obstacle_extent(obstacles: dict) -> list[np.ndarray]:
+    """Points that bound the obstacles (for the axes limits)."""
+    out = []
+    for s in obstacles.get("spheres") or []:
+        c, r = np.asarray(s["center"], dtype=float), float(s["radius"])
+        out += [c - r, c + r]
+    for b in obstacles.get("boxes") or []:
+        c, half = np.asarray(b["center"], dtype=float), 0.5 * float(np.linalg.norm(b["size"]))
+        out += [c - half, c + half]
+    return out
+
+
+def _draw_obstacles(ax, obstacles: dict) -> None:
+    """Spheres as wireframes, boxes as their twelve edges (rotated by their rpy)."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+    for s in obstacles.get("spheres") or []:
+        c, r = np.asarray(s["center"], dtype=float), float(s["radius"])
+        ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v),
+                          color="C3", lw=0.6, alpha=0.7)
+    for b in obstacles.get("boxes") or []:
+        c, half = np.asarray(b["center"], dtype=float), 0.5 * np.asarray(b["size"], dtype=float)
+        rot = rpy_matrix(b["rpy"]) if b.get("rpy") else np.eye(3)
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        world = corners @ rot.T + c
+        for i in range(8):
+            for j in range(i + 1, 8):
+                if np.count_nonzero(corners[i] != corners[j]) == 1:
+                    ax.plot(*world[[i, j]].T, color="C3", lw=1.0)
+
+
+def _animate_3d(solution: Solution, model: Model, t, q, times, q_frames, out: Path, fps: float, size) -> Path:
+    """The 3-D stick figure of a URDF robot moving, with the problem's obstacles, into a GIF."""
+    from matplotlib.animation import PillowWriter
+
+    frames = stick_figure(model, q_frames)  # (F, n + 2, 3)
+    dense = np.unique(np.linspace(0, t.shape[0] - 1, min(t.shape[0], 2000)).astype(int))
+    trail_t = t[dense]
+    trail = stick_figure(model, q[dense])[:, -1, :]
+    obstacles = (solution.spec or {}).get("obstacles") or {}
+    everything = np.vstack([frames.reshape(-1, 3), trail, *(p[None, :] for p in _obstacle_extent(obstacles))])
+    centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
+    half = 0.55 * max(float(np.max(everything.max(axis=0) - everything.min(axis=0))), 0.2)
+
+    fig = _new_figure(size)
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    for k, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+        setter(centre[k] - half, centre[k] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x  [m]")
+    ax.set_ylabel("y  [m]")
+    ax.set_zlabel("z  [m]")
+    ax.plot([0.0], [0.0], [0.0], "s", color="0.3", ms=6)  # the base
+    _draw_obstacles(ax, obstacles)
+    tip_path, = ax.plot([], [], [], "-", color="C1", lw=0.8, alpha=0.6)
+    links, = ax.plot([], [], [], "-o", color="C0", lw=3.0, ms=4, mfc="white", mec="C0")
+    label = ax.set_title("")
+    name = solution.problem or model.name
+    writer = PillowWriter(fps=max(1.0, min(fps, (len(times) - 1) / max(float(t[-1] - t[0]), 1e-9))))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with writer.saving(fig, str(out), dpi=_DPI):
+            for f, pts in enumerate(frames):
+                links.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+                upto = trail_t <= times[f] + 1e-12
+                path = np.vstack([trail[upto], pts[-1][None, :]])
+                tip_path.set_data_3d(path[:, 0], path[:, 1], path[:, 2])
+                label.set_text(f"{name}   t = {times[f]:.2f} s")
+                writer.grab_frame()
+    except OSError as exc:
+        raise PlotError(str(out), f"cannot write: {exc.strerror or exc}") from None
+    return out
+
+
+__all__ = ["PlotError", "stick_figure", "Limits", "limits_from_spec", "Panel", "panels", "plot_solution", "animate_solution", "mechanism_points",
            "DEFAULT_PLOT_SIZE", "DEFAULT_ANIMATION_SIZE"]

@@ -125,3 +125,52 @@ def test_importing_plots_does_not_import_matplotlib():
     code = "import sys, planner.plots, planner.output, collocate.cli, collocate.batch; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.strip() == "False"
+
+
+# --- 3-D chains -------------------------------------------------------------------------------
+
+def _pendulum_around_a_ball():
+    import planner
+    return planner.solve({
+        "name": "dp_ball", "model": {"robot": "double_pendulum"}, "initial": {"q": [0.0, 0.0], "qd": [0.0, 0.0]},
+        "final": {"q": [1.0, -0.5], "qd": [0.0, 0.0]}, "horizon": {"T": 1.0}, "transcription": {"N": 12},
+        "cost": {"effort": 1.0},
+        "obstacles": {"spheres": [{"center": [0.3, 0.3, 0.3], "radius": 0.05}],
+                      "boxes": [{"center": [-0.3, 0.0, 0.0], "size": [0.1, 0.2, 0.1], "rpy": [0.0, 0.0, 0.5]}]}})
+
+
+def test_a_urdf_robot_is_animated_in_3d_with_its_obstacles(tmp_path):
+    sol = _pendulum_around_a_ball()
+    assert sol.status.value == "optimal", sol.message
+    path = animate_solution(sol, tmp_path / "dp.gif", fps=10, max_frames=8, size=(320, 240))
+    with Image.open(path) as gif:
+        assert gif.format == "GIF" and gif.size == (320, 240) and gif.n_frames > 1
+        gif.seek(0)
+        first = gif.convert("RGB")
+        _not_blank(first)
+        gif.seek(gif.n_frames - 1)
+        assert ImageChops.difference(first, gif.convert("RGB")).getbbox() is not None, "the robot does not move"
+    red = np.asarray(first, dtype=int)
+    c3 = np.array([214, 39, 40])  # matplotlib's C3, the obstacles' colour
+    assert np.sum(np.all(np.abs(red - c3) < 40, axis=-1)) > 20, "no obstacle drawn"
+
+
+def test_the_stick_figure_joins_pins_joint_origins_and_ends_at_the_tip():
+    import pinocchio as pin
+
+    from planner.dynamics import shipped_model
+    from planner.dynamics.urdf import SHIPPED, robots_dir
+    from planner.plots import stick_figure
+
+    model, robot = shipped_model("ur5")
+    pm = pin.buildModelFromUrdf(str(robots_dir() / SHIPPED["ur5"].path))
+    data = pm.createData()
+    q = np.random.default_rng(3).uniform(-2, 2, size=(4, 6))
+    pts = stick_figure(model, q)
+    assert pts.shape == (4, 8, 3)
+    for k in range(4):
+        pin.framesForwardKinematics(pm, data, q[k])
+        np.testing.assert_allclose(pts[k, 0], 0.0, atol=1e-15)
+        for j in range(6):
+            np.testing.assert_allclose(pts[k, j + 1], data.oMi[j + 1].translation, atol=1e-12)
+        np.testing.assert_allclose(pts[k, 7], data.oMf[pm.getFrameId("tool0")].translation, atol=1e-12)

@@ -75,6 +75,19 @@ def frame_pose_function(robot, name: str, field: str = "frame") -> ca.Function:
     return _pose_function((robot.digest, robot.base, robot.tip, name), robot.chain, frame)
 
 
+@lru_cache(maxsize=64)
+def _stick_function(key: tuple, chain: Chain, tip: FramePlacement) -> ca.Function:
+    q = ca.SX.sym("q", chain.n)
+    points = [ca.SX.zeros(3, 1)] + [pos for _, pos in chain.link_poses(q)] + [frame_pose(chain, q, tip)[1]]
+    return ca.Function("stick", [q], [ca.horzcat(*points)], ["q"], ["points"])
+
+
+def stick_points_function(robot) -> ca.Function:
+    """``points = f(q)``, shape (3, n + 2): the base origin, every joint origin, then the tip frame's
+    origin, in the base frame (m): the stick figure of a robot's chain."""
+    return _stick_function((robot.digest, robot.base, robot.tip), robot.chain, robot.frames[robot.tip])
+
+
 def rotation_angle(r_actual: ca.SX, r_target) -> ca.SX:
     """A smooth measure of the rotation between two orientations: ``(3 - trace(R_t^T R)) / 2``.
 
