@@ -336,7 +336,22 @@ def cmd_models(args: argparse.Namespace) -> int:
                                       "joints they drive)", "dim"))
         if fam["kind"] == "ode":
             console.print(render.text(f"  state {fam['nx']}, inputs {fam['nu']}", "dim"))
+        if fam["kind"] == "robot":
+            console.print(render.text(_robot_line(fam["robot"]), "dim"))
     return EXIT_OK
+
+
+def _robot_line(robot: dict) -> str:
+    """Where a shipped robot comes from and its URDF limits (``[model] robot = NAME``)."""
+    where = f"  URDF {robot['urdf']} ({robot['source']})"
+    if not robot.get("installed"):
+        return where + ": not installed (pip install 'collocate[robots]')"
+
+    def values(key: str) -> str:
+        return ", ".join("-" if v is None else f"{v:g}" for v in robot[key])
+
+    return (where + f", chain {robot['base']} -> {robot['tip']}; URDF tau_max {values('tau_max')} (N m or N), "
+            f"qd_max {values('qd_max')}")
 
 
 __all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED", "flat_formats",

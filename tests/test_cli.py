@@ -299,6 +299,15 @@ def test_models_lists_parameters_with_defaults_and_docs():
     assert proc.returncode == 2 and "unknown model 'cartpol'" in proc.stderr
 
 
+def test_models_lists_the_shipped_robots_with_their_chain_and_urdf_limits():
+    proc = run_cli("models", "ur5", "panda")
+    assert proc.returncode == 0, proc.stderr
+    text = " ".join(proc.stdout.split())  # rich wraps long lines
+    assert "ur5 (robot)" in text and "panda (robot)" in text
+    assert "chain world -> tool0; URDF tau_max 150, 150, 150, 28, 28, 28" in text
+    assert "chain panda_link0 -> panda_hand_tcp" in text and "shoulder_pan_joint" in text
+
+
 def test_the_console_script_runs_the_same_program():
     import shutil
     import subprocess
