@@ -102,12 +102,12 @@ def _features_of(term, model, qs):
 # --- geometry -------------------------------------------------------------------------------------
 
 def _box_distance_by_clipping(p, center, R, half):
-    """Signed distance to a box through its closest point (outside) and its nearest face (inside)."""
-    local = R.T @ (p - center)
-    closest = np.clip(local, -half, half)
-    if np.any(np.abs(local) > half):
-        return float(np.linalg.norm(local - closest))
-    return -float(np.min(half - np.abs(local)))
+    """Signed distance of points p (..., 3) to a box through the closest point (outside) and the
+    nearest face (inside)."""
+    local = (np.asarray(p) - center) @ R
+    outside = np.linalg.norm(local - np.clip(local, -half, half), axis=-1)
+    inside = -np.min(half - np.abs(local), axis=-1)
+    return np.where(np.any(np.abs(local) > half, axis=-1), outside, inside)
 
 
 def test_capsule_box_and_sphere_distances_equal_dense_sampling_of_the_segment():
@@ -118,11 +118,11 @@ def test_capsule_box_and_sphere_distances_equal_dense_sampling_of_the_segment():
         R = pin.exp3(RNG.normal(size=3))
         half = RNG.uniform(0.05, 0.4, size=3)
         pts = a[None, :] + s[:, None] * (b - a)[None, :]
-        brute_box = min(_box_distance_by_clipping(p, center, R, half) for p in pts[::20])  # 1001 points
+        brute_box = float(np.min(_box_distance_by_clipping(pts, center, R, half)))
         fine = np.min(box_point_distance_np(pts, center, R, half))
         exact = float(segment_box_distance(a[None], b[None], center, R, half)[0])
-        assert exact <= brute_box + 1e-12 and abs(exact - fine) < 1e-4 * np.linalg.norm(b - a) + 1e-12
-        assert abs(exact - brute_box) < 2e-3 * np.linalg.norm(b - a) + 1e-12
+        assert exact <= brute_box + 1e-12 and abs(exact - brute_box) < 1e-4 * np.linalg.norm(b - a) + 1e-12
+        assert abs(exact - fine) < 1e-4 * np.linalg.norm(b - a) + 1e-12
         c = RNG.normal(size=3)
         exact_sphere = float(segment_point_distance_np(a, b, c))
         assert abs(exact_sphere - np.min(np.linalg.norm(pts - c, axis=1))) < 1e-4 * np.linalg.norm(b - a) + 1e-12
@@ -131,7 +131,7 @@ def test_capsule_box_and_sphere_distances_equal_dense_sampling_of_the_segment():
     for _ in range(20):
         p, center = RNG.normal(scale=0.4, size=(2, 3))
         R, half = pin.exp3(RNG.normal(size=3)), RNG.uniform(0.05, 0.4, size=3)
-        assert abs(float(f(p, center, R, half)) - _box_distance_by_clipping(p, center, R, half)) < 1e-8
+        assert abs(float(f(p, center, R, half)) - float(_box_distance_by_clipping(p, center, R, half))) < 1e-8
 
 
 # --- the UR5 reach around a ball -----------------------------------------------------------------
@@ -176,7 +176,7 @@ def test_ur5_reach_ends_within_its_pose_tolerance_by_pins_kinematics(ur5_reach):
 
 def test_ur5_reach_keeps_the_margin_on_the_dense_grid_where_the_straight_line_does_not(ur5_reach):
     problem, sol = ur5_reach
-    t = np.linspace(0.0, sol.final_time, 4001)
+    t = np.linspace(0.0, sol.final_time, 2001)  # 1 ms apart over the 2 s motion
     q = np.asarray(sol.at(t).q)
     margin = problem.obstacles.margin
     assert _pin_clearance(problem, q) >= margin - 1e-6
@@ -217,11 +217,28 @@ def test_a_box_in_the_way_is_measured_exactly_on_the_dense_grid(ur5_reach):
                 pl = pdata.oMi[cap.joint + 1]
                 a, b = (pl.rotation @ e + pl.translation for e in (cap.a, cap.b))
                 pts = a[None, :] + s[:, None] * (b - a)[None, :]
-                d = min(_box_distance_by_clipping(p, np.array([0.36, 0.21, 0.28]), np.eye(3), np.full(3, 0.05))
-                        for p in pts[::4])
-                least = min(least, d - cap.radius)
+                d = np.min(_box_distance_by_clipping(pts, np.array([0.36, 0.21, 0.28]), np.eye(3), np.full(3, 0.05)))
+                least = min(least, float(d) - cap.radius)
     reported = float(check.note.split("least signed distance ")[1].split(" m")[0])
-    assert abs(reported - least) < 2e-3  # 4-significant-digit note, 101 points per segment in the brute force
+    assert abs(reported - least) < 1e-4 * max(1.0, abs(least))  # the note has 4 significant digits
+
+
+def test_a_moved_ball_and_goal_are_honoured_by_the_same_compiled_nlp(ur5_reach):
+    """The fixed blocks carry the new numbers: no stale target or centre from the cached solve."""
+    problem, first = ur5_reach
+    data = problem.to_data()
+    data["goals"][0]["position"] = [0.43, -0.08, 0.27]
+    data["obstacles"]["spheres"][0]["center"] = [0.35, 0.18, 0.30]
+    moved = parse_problem(data)
+    old = np.asarray(first.at(np.linspace(0.0, first.final_time, 1001)).q)
+    assert _pin_clearance(moved, old) < moved.obstacles.margin  # the first motion cuts through the moved ball
+    sol = planner.solve(moved)
+    assert sol.stats.cache_hit and sol.status.value == "optimal" and sol.verification.passed, sol.message
+    pm, pdata = _pin("ur5")
+    pin.framesForwardKinematics(pm, pdata, np.asarray(sol.trajectory.q)[-1])
+    assert np.linalg.norm(pdata.oMf[pm.getFrameId("tool0")].translation - [0.43, -0.08, 0.27]) <= 1e-3 + 1e-6
+    q = np.asarray(sol.at(np.linspace(0.0, sol.final_time, 2001)).q)
+    assert _pin_clearance(moved, q) >= moved.obstacles.margin - 1e-6
 
 
 def test_a_new_goal_or_a_moved_obstacle_reuses_the_compiled_structure():
