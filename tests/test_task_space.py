@@ -241,6 +241,40 @@ def test_a_moved_ball_and_goal_are_honoured_by_the_same_compiled_nlp(ur5_reach):
     assert _pin_clearance(moved, q) >= moved.obstacles.margin - 1e-6
 
 
+def _pin_box_clearance(box, links, q_rows):
+    """Least capsule-box distance of the named links, capsules placed by pin, sampled along each segment."""
+    _, robot = shipped_model("ur5")
+    pm, data = _pin("ur5")
+    center, R, half = np.asarray(box["center"]), rpy_matrix(box["rpy"]), 0.5 * np.asarray(box["size"])
+    s = np.linspace(0.0, 1.0, 201)
+    least = np.inf
+    for q in q_rows:
+        pin.framesForwardKinematics(pm, data, q)
+        for cap in robot.capsules:
+            if cap.link in links:
+                pl = data.oMi[cap.joint + 1]
+                a, b = (pl.rotation @ e + pl.translation for e in (cap.a, cap.b))
+                pts = a[None, :] + s[:, None] * (b - a)[None, :]
+                least = min(least, float(np.min(_box_distance_by_clipping(pts, center, R, half))) - cap.radius)
+    return least
+
+
+def test_ur5_reach_keeps_a_turned_box_in_the_way_at_the_margin(ur5_reach):
+    """The box rows (samples along each capsule) keep the exact clearance on the dense grid."""
+    problem, _ = ur5_reach
+    data = problem.to_data()
+    links = ["wrist_1_link", "wrist_2_link", "wrist_3_link", "ee_link"]
+    box = {"name": "crate", "center": [0.36, 0.21, 0.26], "size": [0.1, 0.1, 0.12], "rpy": [0.0, 0.0, 0.4]}
+    data["obstacles"] = {"margin": 0.02, "buffer": 0.002, "links": links, "boxes": [box]}
+    sol = planner.solve(data)
+    assert sol.status.value == "optimal" and sol.verification.passed, sol.message
+    q = np.asarray(sol.at(np.linspace(0.0, sol.final_time, 1001)).q)
+    assert _pin_box_clearance(box, links, q) >= 0.02 - 1e-6
+    guess = np.asarray(problem.initial_guess.q)
+    line = guess[0] + np.linspace(0.0, 1.0, 101)[:, None] * (guess[1] - guess[0])
+    assert _pin_box_clearance(box, links, line) < 0.0  # the straight line runs through the box
+
+
 def test_a_new_goal_or_a_moved_obstacle_reuses_the_compiled_structure():
     base = load_problem(UR5_PROBLEM).to_data()
     moved = load_problem(UR5_PROBLEM).to_data()
