@@ -395,7 +395,7 @@ def _check_obstacles(problem, model) -> None:
     indices = _checked(robot, obs)
     if not indices:
         raise ProblemError("obstacles.links", "none of these links moves: nothing to keep clear")
-    fixed = tuple(k for k, c in enumerate(robot.capsules) if c.joint < 0)
+    fixed = tuple(k for k, c in enumerate(robot.capsules) if c.joint < 0 and (obs.links is None or c.link in obs.links))
     if fixed:  # a link that never moves and touches an obstacle: no motion can help
         names = _obstacle_names(obs)
         d = _base_clearances(robot, obs, fixed)

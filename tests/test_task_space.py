@@ -349,6 +349,8 @@ def test_an_obstacle_on_a_link_that_never_moves_names_the_obstacle():
     with pytest.raises(CollocateError) as err:
         bind(data)
     assert err.value.field == "obstacles.spheres[1]" and "does not move" in err.value.reason
+    data["obstacles"]["links"] = ["arm"]  # the base left out of the check: the post may touch it
+    assert bind(data).model.robot.capsules[0].link == "base"
 
 
 def test_task_space_terms_on_a_model_without_a_urdf_name_the_field():
