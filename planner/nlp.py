@@ -69,6 +69,7 @@ class StructureKey:
     compressed: bool = False  # Hermite–Simpson with the midpoint states eliminated
     extras: tuple = ()  # the constraint blocks used (planner.constraints.structure_extras)
     cost_terms: tuple = ()  # the cost terms compiled into the graph (planner.costs.compiled_terms)
+    mesh: bool = False  # the interval fractions are NLP parameters (a refinable, non-uniform mesh)
 
     def digest(self) -> str:
         """A short stable name of the structure (and of the code that writes its graph)."""
@@ -145,6 +146,19 @@ class Grid:
         grid_s = (np.arange(N)[:, None] + np.asarray(scheme.state_points)[None, :-1]).ravel()
         grid_s = np.append(grid_s, N)
         return cls(M, f_grid, state_idx, f_idx, grid_s)
+
+    def times(self, fractions: np.ndarray | None = None) -> np.ndarray:
+        """Every grid point's time as a fraction of T, shape (M,): uniform, or on a mesh of
+        interval ``fractions`` (shape (N,), summing to 1)."""
+        N = self.state_idx.shape[0]
+        if fractions is None:
+            return self.grid_s / N
+        frac = np.asarray(fractions, dtype=float)
+        starts = np.concatenate([[0.0], np.cumsum(frac)[:-1]])
+        k = np.minimum(np.floor(self.grid_s).astype(int), N - 1)
+        out = starts[k] + (self.grid_s - k) * frac[k]
+        out[-1] = 1.0
+        return out
 
 
 class DeadlineCallback(ca.Callback):
@@ -311,16 +325,28 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
     w = Sym.sym("w", layout.size)
     p_model = Sym.sym("p_model", len(model.param_values))
     p_cost = Sym.sym("p_cost", max(sl.stop for sl in parameter_slices(model).values()))
-    p = ca.vertcat(p_model, p_cost)
+    p_mesh = Sym.sym("p_mesh", N if key.mesh else 0)
+    p = ca.vertcat(p_model, p_cost, p_mesh)
     X, U, T = layout.view(w, "X"), layout.view(w, "U"), layout.view(w, "T")
-    h = T / N
+    h = T / N  # the mean interval (the interval of a uniform mesh)
+    h_row = T * p_mesh.T if key.mesh else None  # (1, N): each interval's length
+
+    def times_h(block):
+        """``h_k * block[:, k]`` for a (rows, N) block (one column per interval)."""
+        if h_row is None:
+            return h * block
+        return block * ca.repmat(h_row, int(block.shape[0]), 1)
+
+    def integral(row):
+        """The scheme's quadrature over [0, T] of a (rows, N) block of per-interval weighted sums."""
+        return h * ca.sum2(row) if h_row is None else ca.sum2(times_h(row))
 
     point = point_function(key, model)
     Zarg = layout.view(w, "Z") if nz else Sym(0, Mf)
     if compressed:
         # midpoint states from the knots: x_m = (x_k + x_k+1) / 2 + h / 8 (f_k - f_k+1)
         Fk, pk, ck, ak = point.map(N + 1)(X, U[:, ::2], Zarg[:, ::2], p_model)
-        Xm = 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (Fk[:, :-1] - Fk[:, 1:])
+        Xm = 0.5 * (X[:, :-1] + X[:, 1:]) + times_h(Fk[:, :-1] - Fk[:, 1:]) / 8
         Fm, pm, cm, am = point.map(N)(Xm, U[:, 1::2], Zarg[:, 1::2], p_model)
         X = _interleave(X, Xm)
         F, path, costs, acc = (_interleave(a, b) for a, b in ((Fk, Fm), (pk, pm), (ck, cm), (ak, am)))
@@ -358,7 +384,7 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
 
     X0 = X[:, xcol[0]]
     rows_defect = [ns - 1] if compressed else range(1, ns)  # compressed: the midpoint row is the definition
-    add_g("defects", [X[:, xcol[i]] - X0 - h * combo(F, A[i - 1]) for i in rows_defect])
+    add_g("defects", [X[:, xcol[i]] - X0 - times_h(combo(F, A[i - 1])) for i in rows_defect])
 
     # limits between points: Bernstein coefficients of the scheme's polynomials
     bern_u = scheme.bernstein_of_values()
@@ -371,7 +397,8 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
     limited_x = list(key.q_limited) + (list(key.qd_limited) if mech else [])
     comps = [i for i, flag in enumerate(limited_x) if flag]
     if comps and rows_x:
-        add_g("state_between", [float(e_state[r]) * X0[comps, :] + h * combo(F, D_state[r], comps) for r in rows_x])
+        add_g("state_between", [float(e_state[r]) * X0[comps, :] + times_h(combo(F, D_state[r], comps))
+                                for r in rows_x])
     if mech and any(key.qdd_limited):
         comps_a = [i for i, flag in enumerate(key.qdd_limited) if flag]
         rows_a = _bern_rows(bern_u, skip_units=implicit)
@@ -380,10 +407,10 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
     # objective: the scheme's quadrature of the running terms, plus the whole-trajectory terms
     totals = Totals(T=T, U=U, f_times=grid.grid_s[grid.f_grid], h=h, X=X, F=F, acc=acc, p_model=p_model,
                     fcol=tuple(fcol), state_idx=grid.state_idx, f_idx=grid.f_idx, model=model, scheme=scheme,
-                    quadrature=lambda row: h * ca.sum2(combo(row, scheme.quadrature_weights)),
+                    quadrature=lambda row: integral(combo(row, scheme.quadrature_weights)),
                     blocks={name: layout.view(w, name) for name in added})
     running, J_totals = objective(p_cost, model, key.cost_terms, costs, totals)
-    J = h * ca.sum2(combo(running, scheme.quadrature_weights)) + J_totals
+    J = integral(combo(running, scheme.quadrature_weights)) + J_totals
     for name, rows in constraint_rows(totals, key.extras):  # planner.constraints: jerk, waypoints, ...
         add_g(name, [rows])
 

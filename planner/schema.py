@@ -189,6 +189,14 @@ class Transcription(_Strict):
         default="implicit",
         description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "
                     "explicit: qdd = FD(q, qd, tau)")
+    tol: Number | None = Field(
+        default=None, gt=0, lt=1,
+        description="mesh refinement: refine until the largest dynamics defect between collocation points, "
+                    "relative to the effort scale, is at most tol (e.g. 1e-4); null: the fixed mesh of N "
+                    "intervals (verified against 1e-3)")
+    max_intervals: int = Field(default=1000, ge=2, le=5000,
+                               description="mesh refinement: the most intervals a refined mesh may have")
+    max_rounds: int = Field(default=8, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
 
 
 class Solver(_Strict):
@@ -199,6 +207,10 @@ class Solver(_Strict):
     max_iter: int = Field(default=3000, ge=1, le=100000)
     max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")
     print_level: int = Field(default=0, ge=0, le=12)
+    starts: int = Field(default=1, ge=1, le=64,
+                        description="solve from this many diverse starts (final-time guesses across the horizon, "
+                                    "perturbed and energy-shaped guesses, the coarse start) and return the best "
+                                    "verified answer; the others' objectives are listed in stats.starts")
 
 
 class InitialGuess(_Strict):

@@ -247,8 +247,43 @@ class Verification(BaseModel):
         return "; ".join(parts)
 
 
+class Round(BaseModel):
+    """One solve of a mesh refinement (``transcription.tol``).
+
+    Attributes:
+        intervals: mesh intervals of this round.
+        max_defect: its largest relative dynamics defect (the verification's error estimate).
+        iterations: IPOPT iterations; time: build + solve + verify of the round, s.
+        status: the round's solve status; objective, final_time: its answer (s);
+        switches: effort switching times bracketed by mesh points for this round, s.
+    """
+
+    intervals: int
+    max_defect: float | None = None
+    objective: float | None = None
+    final_time: float | None = None
+    iterations: int = 0
+    time: float = 0.0
+    status: str = ""
+    switches: list[float] = Field(default_factory=list)
+
+
+class StartResult(BaseModel):
+    """One start of ``solver.starts``: its label, status, objective and verification verdict."""
+
+    label: str
+    status: str
+    objective: float | None = None
+    passed: bool = False
+    chosen: bool = False
+
+
 class Stats(BaseModel):
-    """Solver statistics and timings (wall seconds)."""
+    """Solver statistics and timings (wall seconds).
+
+    ``rounds``: the mesh refinement's solves, first to last (empty on a fixed mesh); ``starts``:
+    every start of ``solver.starts`` > 1 and what it gave (the chosen one is marked).
+    """
 
     solver: str = ""
     iterations: int | None = None
@@ -260,6 +295,8 @@ class Stats(BaseModel):
     return_status: str = ""
     n_variables: int | None = None
     n_constraints: int | None = None
+    rounds: list[Round] = Field(default_factory=list)
+    starts: list[StartResult] = Field(default_factory=list)
 
 
 class Solution(_Arrays):

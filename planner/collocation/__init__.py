@@ -4,12 +4,16 @@ The pipeline, one module a step: :mod:`~planner.collocation.setup` (the compiled
 problem's structure and its bounds), :mod:`~planner.collocation.start` (where the solve starts),
 :mod:`~planner.collocation.attempts` (IPOPT runs and the multi-start),
 :mod:`~planner.collocation.readout` (knots and the scheme's polynomials) and
-:mod:`~planner.collocation.solver` (the three put together).
+:mod:`~planner.collocation.solver` (the three put together: one solve on one mesh),
+:mod:`~planner.collocation.explore` (``solver.starts``: the best of K diverse starts),
+:mod:`~planner.collocation.refine` (``transcription.tol``: mesh refinement) and
+:mod:`~planner.collocation.pipeline` (the method's entry).
 """
 
 from planner.collocation.readout import trajectory_from_knots
 from planner.collocation.setup import COARSE_MIN_N, structure_key
-from planner.collocation.solver import prebuild, rebuild_collocation, solve_collocation
+from planner.collocation.pipeline import solve_collocation
+from planner.collocation.solver import prebuild, rebuild_collocation
 from planner.methods import Method, register_method
 
 register_method(Method("collocation", "direct collocation of the optimal-control problem (CasADi + IPOPT)",

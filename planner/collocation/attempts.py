@@ -9,7 +9,7 @@ from typing import Iterator
 import numpy as np
 
 from planner.collocation.setup import WARM_OPTIONS, Setup, block_mask
-from planner.collocation.start import linear_guess
+from planner.collocation.start import linear_guess, shaped_guess
 from planner.costs import parameter_slices
 from planner.solution import Status
 
@@ -95,19 +95,44 @@ def multistart(setup: Setup, first: np.ndarray, duals=None) -> Iterator[Attempt]
     T0 = float(nlp.layout.view(first, "T")[0, 0])
     yield Attempt("primal-dual warm start" if duals is not None else "initial guess", first, T_bounds, weights,
                   duals=duals)
-    passive = linear_guess(bound, nlp, T0)
+    passive = linear_guess(bound, nlp, T0, setup.mesh)
     passive[block_mask(nlp.layout, "U")] = 0.0
     yield Attempt("passive efforts", passive, T_bounds, weights)
     if T_lo < T_hi:
         for T in (T_hi, 0.5 * (T_lo + T_hi)):
             if abs(T - T0) > 1e-9 * T_hi:
-                yield Attempt(f"straight line over T = {T:.4g} s", linear_guess(bound, nlp, T), T_bounds, weights)
+                yield Attempt(f"straight line over T = {T:.4g} s", linear_guess(bound, nlp, T, setup.mesh), T_bounds, weights)
     else:
         relaxed = weights.copy()
         i_time = parameter_slices(bound.model)["time"].start
         relaxed[i_time] = max(relaxed[i_time], 1.0)
-        yield Attempt("time relaxation", linear_guess(bound, nlp, T_lo), (0.5 * T_lo, 2.0 * T_lo), relaxed,
+        yield Attempt("time relaxation", linear_guess(bound, nlp, T_lo, setup.mesh), (0.5 * T_lo, 2.0 * T_lo), relaxed,
                       then_fix=True)
+
+
+def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
+    """``count - 1`` labelled start points besides the usual first start (``solver.starts``).
+
+    Final-time guesses spread across the horizon (free T), each with the straight line and
+    swing-shaped guesses of growing amplitude and alternating direction (one and two half-waves),
+    in an order that varies both from the first start on.
+    """
+    bound, nlp = setup.bound, setup.nlp
+    T_lo, T_hi = setup.T_bounds
+    n_T = 1 if T_lo == T_hi else max(2, min(4, count - 1))
+    Ts = [T_lo] if T_lo == T_hi else [T_lo + (T_hi - T_lo) * (i + 0.5) / n_T for i in range(n_T)]
+    shapes = [(0.0, 1), (0.5 * np.pi, 1), (-0.5 * np.pi, 1), (np.pi, 2), (-np.pi, 1), (0.5 * np.pi, 2),
+              (-np.pi, 2), (np.pi, 1)]
+    out = []
+    for i in range(count - 1):
+        T = Ts[i % len(Ts)]
+        amp, waves = shapes[(i // len(Ts) + i) % len(shapes)]
+        if amp == 0.0:
+            out.append((f"straight line over T = {T:.4g} s", linear_guess(bound, nlp, T, setup.mesh)))
+        else:
+            out.append((f"swing {amp:+.2f} rad x {waves} over T = {T:.4g} s",
+                        shaped_guess(bound, nlp, T, amp, waves, setup.mesh)))
+    return out
 
 
 def run_attempts(setup: Setup, w0: np.ndarray, *, retry: bool = True, outcome: Outcome | None = None,
@@ -138,4 +163,4 @@ def run_attempts(setup: Setup, w0: np.ndarray, *, retry: bool = True, outcome: O
     return out
 
 
-__all__ = ["Attempt", "Outcome", "multistart", "run_attempts", "status_of"]
+__all__ = ["Attempt", "Outcome", "multistart", "diverse_starts", "run_attempts", "status_of"]

@@ -32,12 +32,18 @@ def unpack(bound: Bound, nlp: CompiledNLP, w: np.ndarray, p: np.ndarray):
     return X, U, F, T
 
 
-def time_function(bound: Bound, scheme: Scheme, N: int, X: np.ndarray, U: np.ndarray, F: np.ndarray,
-                  T: float) -> CollocationTrajectory:
-    """The scheme's interpolation of a solution: states integrate the derivative polynomial."""
+def time_function(bound: Bound, scheme: Scheme, breaks: np.ndarray, X: np.ndarray, U: np.ndarray,
+                  F: np.ndarray) -> CollocationTrajectory:
+    """The scheme's interpolation of a solution: states integrate the derivative polynomial.
+
+    Args:
+        breaks: the mesh points in seconds, shape (N + 1,), from 0 to T.
+    """
+    breaks = np.asarray(breaks, dtype=float)
+    N = len(breaks) - 1
+    T = float(breaks[-1])
     grid = Grid.make(scheme, N)
-    h = T / N
-    breaks = np.linspace(0.0, T, N + 1)
+    h = np.diff(breaks)[:, None, None]
     fvals = np.stack([F[:, grid.f_idx[k]].T for k in range(N)])  # (N, s, nx)
     uvals = np.stack([U[:, grid.f_idx[k]].T for k in range(N)])  # (N, s, nu)
     xc = polynomial_from_basis(scheme.integrated_basis, fvals) * h  # (N, s+1, nx)
@@ -53,9 +59,10 @@ def time_function(bound: Bound, scheme: Scheme, N: int, X: np.ndarray, U: np.nda
                                  second_order=mech)
 
 
-def knots_of(bound: Bound, scheme: Scheme, grid: Grid, X, U, F, T, fn: CollocationTrajectory) -> Knots:
-    """The solution's values at every grid point."""
-    t = grid.grid_s / grid.grid_s[-1] * T
+def knots_of(bound: Bound, scheme: Scheme, grid: Grid, X, U, F, T, fn: CollocationTrajectory,
+             mesh: np.ndarray | None = None) -> Knots:
+    """The solution's values at every grid point (``mesh``: the interval fractions, default uniform)."""
+    t = grid.times(mesh) * T
     model = bound.model
     nq = model.nq
     M = grid.M
@@ -95,7 +102,8 @@ def trajectory_from_knots(bound: Bound, knots: Knots) -> CollocationTrajectory:
         X = q.T
         F = qd.T[:, grid.f_grid]
     U = tau.T[:, grid.f_grid]
-    return time_function(bound, scheme, N, X, U, F, float(knots.t[-1]))
+    breaks = np.asarray(knots.t, dtype=float)[np.asarray(knots.interval_starts, dtype=int)]
+    return time_function(bound, scheme, breaks, X, U, F)
 
 
 __all__ = ["unpack", "time_function", "knots_of", "trajectory_from_knots"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from planner.cache import load_or_build, refreshed
 from planner.constraints import fill_bounds, structure_extras
-from planner.costs import check_terms, compiled_terms, weights
+from planner.costs import check_terms, compiled_terms, parameter_slices, weights
 from planner.errors import ProblemError
 from planner.nlp import CACHE, CompiledNLP, StructureKey
 from planner.problem import Bound, Problem, bind
@@ -53,8 +53,30 @@ def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
         tau_limited=bool(np.isfinite(bound.tau_max).any() or np.isfinite(bound.tau_min).any()),
         solver=solver, options=opts_key,
         compressed=scheme.name == "hermite_simpson" and pr.transcription.variant == "compressed",
-        extras=structure_extras(bound, scheme), cost_terms=compiled_terms(pr.cost, model))
+        extras=structure_extras(bound, scheme), cost_terms=compiled_terms(pr.cost, model),
+        mesh=pr.transcription.tol is not None and uniform_only(bound) is None)
     return key, opts
+
+
+# terms written for a uniform mesh (they use the interval length T / N, see planner.costs.Totals.h)
+_UNIFORM_TERMS = ("torque_rate", "jerk", "custom")
+
+
+def uniform_only(bound: Bound) -> str | None:
+    """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
+
+    The constraint blocks other than the L1 slacks and the torque-rate, jerk and custom cost terms
+    are written in the uniform interval ``T / N``; their problems refine by raising N uniformly.
+    """
+    model = bound.model
+    for name, _ in structure_extras(bound, scheme_of(bound)):
+        if name != "l1_slack":
+            return f"the {name} constraint block assumes a uniform mesh"
+    w = weights(bound.problem.cost, model)
+    for name, sl in parameter_slices(model).items():
+        if name in _UNIFORM_TERMS and np.any(w[sl] != 0):
+            return f"the {name} cost term assumes a uniform mesh"
+    return None
 
 
 def scheme_of(bound: Bound) -> Scheme:
@@ -145,6 +167,7 @@ class Setup:
         weights: cost weights in registry order (planner.costs).
         lo, hi, lbg, ubg: variable and constraint bounds.
         deadline: the ``time.monotonic()`` instant the solve must end by (the build counted).
+        mesh: the interval fractions, shape (N,), summing to 1 (``None``: uniform, no mesh parameters).
     """
 
     bound: Bound
@@ -158,15 +181,27 @@ class Setup:
     lbg: np.ndarray
     ubg: np.ndarray
     deadline: float
+    mesh: np.ndarray | None = None
 
     @property
     def params(self) -> np.ndarray:
-        """The NLP parameter vector: model parameters, then cost weights."""
-        return np.concatenate([self.bound.model.param_values, self.weights])
+        """The NLP parameter vector: model parameters, cost weights, then the mesh fractions."""
+        return self.params_with(self.weights)
 
     def params_with(self, weights: np.ndarray) -> np.ndarray:
         """The parameter vector with other cost weights (a relaxation)."""
-        return np.concatenate([self.bound.model.param_values, weights])
+        mesh = self.mesh if self.mesh is not None else np.zeros(0)
+        return np.concatenate([self.bound.model.param_values, weights, mesh])
+
+    @property
+    def breaks(self) -> np.ndarray:
+        """The mesh points as fractions of the final time, shape (N + 1,), from 0 to 1."""
+        N = self.nlp.key.N
+        if self.mesh is None:
+            return np.linspace(0.0, 1.0, N + 1)
+        out = np.concatenate([[0.0], np.cumsum(self.mesh)])
+        out[-1] = 1.0
+        return out
 
     def bounds_for(self, T_bounds: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds with other final-time bounds."""
@@ -176,13 +211,15 @@ class Setup:
         return lo, hi
 
 
-def make_setup(bound: Bound, deadline_at: float | None = None) -> Setup:
+def make_setup(bound: Bound, deadline_at: float | None = None, mesh: np.ndarray | None = None) -> Setup:
     """Check the problem, get its compiled NLP and fill its bounds.
 
     Args:
         bound: the problem bound to its model.
         deadline_at: a ``time.monotonic()`` instant (in addition to ``solver.max_wall_time``, which
             counts from now, so the build counts too).
+        mesh: interval fractions, shape (transcription.N,), summing to 1, for a structure with mesh
+            parameters (default: uniform).
     """
     started_at = time.monotonic()
     pr = bound.problem
@@ -196,8 +233,18 @@ def make_setup(bound: Bound, deadline_at: float | None = None) -> Setup:
     if deadline_at is not None:
         deadline = min(deadline, deadline_at)
     lo, hi, lbg, ubg = variable_bounds(bound, nlp, T_bounds)
+    N = pr.transcription.N
+    if nlp.key.mesh:
+        mesh = np.full(N, 1.0 / N) if mesh is None else np.asarray(mesh, dtype=float)
+        if mesh.shape != (N,) or np.any(mesh <= 0) or abs(mesh.sum() - 1.0) > 1e-9:
+            raise ValueError(f"a mesh of {N} intervals needs {N} positive fractions summing to 1")
+    elif mesh is not None and not np.allclose(mesh, 1.0 / N, rtol=1e-12, atol=1e-15):
+        raise ValueError("this structure has a uniform mesh (transcription.tol is not set)")
+    else:
+        mesh = None
     return Setup(bound=bound, scheme=nlp.scheme, nlp=nlp, cache_hit=hit, T_bounds=T_bounds,
-                 weights=weights(pr.cost, bound.model), lo=lo, hi=hi, lbg=lbg, ubg=ubg, deadline=deadline)
+                 weights=weights(pr.cost, bound.model), lo=lo, hi=hi, lbg=lbg, ubg=ubg, deadline=deadline,
+                 mesh=mesh)
 
 
 def state_box(bound: Bound) -> tuple[np.ndarray, np.ndarray]:
@@ -254,5 +301,5 @@ def variable_bounds(bound: Bound, nlp: CompiledNLP, T_bounds: tuple[float, float
     return lo, hi, lbg, ubg
 
 
-__all__ = ["Setup", "make_setup", "structure_key", "solver_options", "scheme_of", "compiled_nlp", "coarse_bound",
-           "uses_coarse_start", "variable_bounds", "state_box", "block_mask", "COARSE_MIN_N", "WARM_OPTIONS"]
+__all__ = ["Setup", "make_setup", "structure_key", "uniform_only", "solver_options", "scheme_of", "compiled_nlp",
+           "coarse_bound", "uses_coarse_start", "variable_bounds", "state_box", "block_mask", "COARSE_MIN_N", "WARM_OPTIONS"]

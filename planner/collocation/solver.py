@@ -1,8 +1,9 @@
-"""A collocation solve as a pipeline: start point -> solve attempts -> the packaged Solution."""
+"""One collocation solve on one mesh: start point -> solve attempts -> the packaged Solution."""
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -71,7 +72,7 @@ def _start_point(setup: Setup, warm_start: Solution | None, outcome: Outcome):
     if warm_start is not None and warm_start.model not in (None, bound.model.name):
         raise ProblemError("warm_start", f"a solution of model {warm_start.model!r} cannot start a problem of model "
                                          f"{bound.model.name!r}")
-    w0 = guess_from_problem(bound, setup.nlp)
+    w0 = guess_from_problem(bound, setup.nlp, setup.mesh)
     if w0 is None:
         warm = _duals_of(setup, warm_start)
         if warm is not None:
@@ -86,7 +87,7 @@ def _start_point(setup: Setup, warm_start: Solution | None, outcome: Outcome):
     if w0 is None and uses_coarse_start(bound.problem):
         w0, build = _coarse_start(setup, outcome)
     if w0 is None:
-        w0 = linear_guess(bound, setup.nlp, bound.problem.horizon.guess())
+        w0 = linear_guess(bound, setup.nlp, bound.problem.horizon.guess(), setup.mesh)
     return w0, build, None
 
 
@@ -94,12 +95,13 @@ def _read(setup: Setup, outcome: Outcome):
     """The time function and knots of an outcome's result."""
     w = np.array(outcome.result["x"]).ravel()
     X, U, F, T = unpack(setup.bound, setup.nlp, w, setup.params)
-    fn = time_function(setup.bound, setup.scheme, setup.bound.problem.transcription.N, X, U, F, T)
-    return fn, knots_of(setup.bound, setup.scheme, setup.nlp.grid, X, U, F, T, fn)
+    fn = time_function(setup.bound, setup.scheme, setup.breaks * T, X, U, F)
+    return fn, knots_of(setup.bound, setup.scheme, setup.nlp.grid, X, U, F, T, fn, setup.mesh)
 
 
-def _package(setup: Setup, outcome: Outcome, extra_build: float) -> Solution:
-    """The Solution of the chosen attempt: trajectory at ``output.dt``, knots, verification, stats."""
+def _package(setup: Setup, outcome: Outcome, extra_build: float) -> tuple[Solution, CollocationTrajectory | None]:
+    """The Solution of the chosen attempt (trajectory at ``output.dt``, knots, verification, stats)
+    and its time function (``None`` for a failure without one)."""
     bound, nlp = setup.bound, setup.nlp
     pr = bound.problem
     message = outcome.message
@@ -112,7 +114,8 @@ def _package(setup: Setup, outcome: Outcome, extra_build: float) -> Solution:
                       cache_hit=setup.cache_hit, return_status="not started", n_variables=nlp.layout.size,
                       n_constraints=nlp.n_g)
         return Solution.failure(Status.TIMEOUT, f"solver.max_wall_time ({pr.solver.max_wall_time} s) ran out before "
-                                f"the solve started (NLP build took {nlp.build_time:.3g} s)", stats=stats, **common)
+                                f"the solve started (NLP build took {nlp.build_time:.3g} s)", stats=stats,
+                                **common), None
     stats = Stats(solver=nlp.key.solver, iterations=outcome.iterations, build_time=build,
                   solve_time=outcome.solve_time, cache_hit=setup.cache_hit,
                   return_status=str(outcome.solver_stats.get("return_status", "")), n_variables=nlp.layout.size,
@@ -120,7 +123,7 @@ def _package(setup: Setup, outcome: Outcome, extra_build: float) -> Solution:
     w = np.array(outcome.result["x"]).ravel()
     objective = float(outcome.result["f"])
     if not np.all(np.isfinite(w)) or not math.isfinite(objective):
-        return Solution.failure(Status.ERROR, "the solver returned non-finite values", stats=stats, **common)
+        return Solution.failure(Status.ERROR, "the solver returned non-finite values", stats=stats, **common), None
     fn, knots = _read(setup, outcome)
     traj, verification, stats.verify_time = sampled_and_verified(bound, fn, outcome.status.ok)
     res = outcome.result
@@ -128,25 +131,30 @@ def _package(setup: Setup, outcome: Outcome, extra_build: float) -> Solution:
                               lam_g=np.array(res["lam_g"]).ravel())
     return Solution(status=outcome.status, message=message, objective=objective, final_time=fn.final_time,
                     trajectory=traj, knots=knots, multipliers=multipliers, verification=verification, stats=stats,
-                    **common)
+                    **common), fn
 
 
-def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None) -> Solution:
-    """Transcribe, solve and verify a collocation problem.
+def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None,
+               mesh: np.ndarray | None = None, start: Callable[[Setup], np.ndarray] | None = None,
+               retry: bool = True) -> tuple[Solution, CollocationTrajectory | None]:
+    """One solve on one mesh: ``(solution, its time function or None)``.
 
-    The NLP is taken from the per-process cache when its structure was built before.  Without a
-    guess or warm start, a problem with N >= ``COARSE_MIN_N`` is first solved on N / 4 intervals
-    (``transcription.coarse_start``).  A solve that fails from its first start is restarted from
-    other initializations (:func:`planner.collocation.attempts.multistart`) while
-    ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
-
-    Returns:
-        A :class:`Solution`; a failed solve carries its status and message.
+    Args:
+        bound: the problem bound to its model.
+        warm_start: a previous solution (see :func:`planner.collocation.solve_collocation`).
+        deadline_at: a ``time.monotonic()`` instant the solve must end by.
+        mesh: interval fractions, shape (N,) (default: uniform).
+        start: ``start(setup) -> w0``, the start point (a refinement round, one of K starts)
+            instead of the problem's guess, the warm start or the coarse start.
+        retry: when the first start fails, try the other starts of the multi-start.
     """
-    setup = make_setup(bound, deadline_at)
+    setup = make_setup(bound, deadline_at, mesh)
     outcome = Outcome()
-    w0, coarse_build, duals = _start_point(setup, warm_start, outcome)
-    run_attempts(setup, w0, outcome=outcome, duals=duals)
+    if start is not None:
+        w0, coarse_build, duals = start(setup), 0.0, None
+    else:
+        w0, coarse_build, duals = _start_point(setup, warm_start, outcome)
+    run_attempts(setup, w0, outcome=outcome, duals=duals, retry=retry)
     return _package(setup, outcome, coarse_build)
 
 
@@ -167,4 +175,4 @@ def rebuild_collocation(bound: Bound, solution: Solution) -> CollocationTrajecto
     return trajectory_from_knots(bound, solution.knots) if solution.knots is not None else None
 
 
-__all__ = ["solve_collocation", "prebuild", "rebuild_collocation"]
+__all__ = ["solve_once", "prebuild", "rebuild_collocation"]

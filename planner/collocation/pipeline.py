@@ -1,0 +1,43 @@
+"""The collocation method's entry: one solve, or K starts, then mesh refinement to a tolerance."""
+
+from __future__ import annotations
+
+import time
+
+from planner.collocation.explore import best_of_starts
+from planner.collocation.refine import refine
+from planner.collocation.solver import solve_once
+from planner.problem import Bound
+from planner.solution import Solution
+
+
+def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None) -> Solution:
+    """Transcribe, solve and verify a collocation problem.
+
+    The NLP is taken from the per-process cache when its structure was built before.  Without a
+    guess or warm start, a problem with N >= ``COARSE_MIN_N`` is first solved on N / 4 intervals
+    (``transcription.coarse_start``).  A solve that fails from its first start is restarted from
+    other initializations (:func:`planner.collocation.attempts.multistart`) while
+    ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
+    ``solver.starts = K > 1`` solves from K diverse starts and keeps the best verified answer
+    (:func:`planner.collocation.explore.best_of_starts`); ``transcription.tol`` then refines its
+    mesh (:func:`planner.collocation.refine.refine`).
+
+    Returns:
+        A :class:`Solution`; a failed solve carries its status and message.
+    """
+    pr = bound.problem
+    if pr.solver.max_wall_time is not None:  # one budget for every start and round
+        budget_end = time.monotonic() + pr.solver.max_wall_time
+        deadline_at = budget_end if deadline_at is None else min(deadline_at, budget_end)
+    started = time.perf_counter()
+    if pr.solver.starts > 1:
+        sol, fn = best_of_starts(bound, warm_start, deadline_at)
+    else:
+        sol, fn = solve_once(bound, warm_start, deadline_at)
+    if pr.transcription.tol is not None:
+        sol = refine(bound, sol, fn, deadline_at, started)
+    return sol
+
+
+__all__ = ["solve_collocation"]
