@@ -1,0 +1,160 @@
+"""Mesh refinement (transcription.tol) and solver.starts: claims against independent truth.
+
+- the double integrator's minimum time is 2 (analytic), its switch between knots (odd N);
+- the Drake-benchmark pendulum swing-up (free T, cost int u^2 + T) converges to the local optimum
+  28.20394 at T = 5.40304 of the benchmark's high-order reference;
+- a bang-bang minimum-time arm motion against a shooting solution of its switching structure
+  (CVODES-free: scipy's DOP853 on the model's forward dynamics, switch times and T by Newton);
+- ``passed`` means the defect is within tolerance: it fails on a coarse fixed mesh and passes once
+  refined.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
+
+from planner import bind, load_problem, parse_problem, solve
+from planner.collocation.refine import next_mesh
+from planner.errors import CollocateError
+
+PI = math.pi
+
+
+def _double_integrator(method: str, N: int, tol: float | None) -> dict:
+    return dict(name="di", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
+                final={"q": [1.0], "qd": [0.0]}, horizon={"T_min": 0.5, "T_max": 10.0, "T_guess": 3.0},
+                limits={"tau_max": [1.0]}, cost={"time": 1.0},
+                transcription={"method": method, "N": N, "tol": tol, "max_rounds": 10},
+                solver={"tol": 1e-10}, output={"dt": 0.01})
+
+
+@pytest.mark.parametrize("method", ["hermite_simpson", "trapezoidal", "radau"])
+def test_double_integrator_minimum_time_is_2_to_1e6_with_refinement(method):
+    fixed = solve(_double_integrator(method, 21, None))
+    assert abs(fixed.final_time - 2.0) > 1e-4  # the switch (t = 1) falls inside an interval
+    sol = solve(_double_integrator(method, 21, 1e-4))
+    assert sol.ok and sol.verification.passed
+    assert abs(sol.final_time - 2.0) < 1e-6
+    rounds = sol.stats.rounds
+    assert len(rounds) > 1 and rounds[0].intervals == 21
+    assert all(r.intervals == 21 for r in rounds)  # moving points only: one compiled NLP for every round
+    assert any(abs(s - 1.0) < 1e-3 for s in rounds[-1].switches)  # the switch at T / 2 was found
+
+
+def test_pendulum_swingup_converges_to_the_benchmark_reference():
+    pr = load_problem("problems/pendulum_mintime.toml")  # Drake's benchmark: m = l = 1, b = 0.1, |u| <= 3
+    pr.transcription.N = 50
+    pr.transcription.tol = None
+    pr.solver.tol = 1e-10
+    coarse = solve(pr)
+    assert coarse.ok and not coarse.verification.passed  # N = 50 is too coarse: defect > 1e-3
+    assert coarse.verification.max_relative_defect > 1e-3
+    assert any("refine the mesh" in n for n in coarse.verification.notes)
+    pr.transcription.tol = 1e-5
+    sol = solve(pr)
+    assert sol.ok and sol.verification.passed
+    assert sol.verification.max_relative_defect <= 1e-5
+    assert len(sol.stats.rounds) >= 2
+    # the reference (28.20394 at T = 5.40304) is given to 7 digits; the coarse mesh is 2.4e-3 off
+    assert abs(sol.objective - 28.20394) < 2e-5
+    assert abs(sol.final_time - 5.40304) < 1e-4
+    assert abs(coarse.objective - 28.20394) > 100 * abs(sol.objective - 28.20394)
+
+
+def _arm(method: str, N: int, tol: float | None) -> dict:
+    return dict(name="arm_bang_bang", model={"name": "arm2"}, initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]},
+                final={"q": [0.0, PI / 2], "qd": [0.0, 0.0]}, horizon={"T_min": 0.1, "T_max": 5.0, "T_guess": 0.6},
+                limits={"tau_max": [40.0, 40.0]}, cost={"time": 1.0},
+                transcription={"method": method, "N": N, "tol": tol}, solver={"tol": 1e-10}, output={"dt": 0.01})
+
+
+def _shooting_minimum_time(data: dict, guess: np.ndarray) -> np.ndarray:
+    """The bang-bang arm's exact minimum time by shooting: ``tau_1 = +40`` until ``t_2`` then -40;
+    ``tau_2 = +40`` until ``t_1``, -40 until ``t_3``, +40 to T; unknowns ``(t_1, t_2, t_3, T)`` such
+    that the rest state at the goal is reached (4 equations).  Returns the solved unknowns."""
+    bound = bind(parse_problem(data))
+    model = bound.model
+    x0 = np.concatenate([bound.x0])
+    xf = bound.xf
+
+    def rhs(_, x, u):
+        return np.asarray(model.f_ode(x, u, model.param_values), dtype=float).ravel()
+
+    def final_state(z):
+        t1, t2, t3, T = z
+        times = sorted({0.0, t1, t2, t3, T})
+        x = x0.copy()
+        for a, b in zip(times[:-1], times[1:]):
+            mid = 0.5 * (a + b)
+            u = np.array([40.0 if mid < t2 else -40.0, 40.0 if (mid < t1 or mid > t3) else -40.0])
+            x = solve_ivp(rhs, (a, b), x, args=(u,), method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        return x - xf
+
+    z, info, ok, msg = fsolve(final_state, guess, full_output=True, xtol=1e-13)
+    assert ok == 1, msg
+    assert np.max(np.abs(final_state(z))) < 1e-9
+    return z
+
+
+def test_bang_bang_arm_minimum_time_error_is_10x_below_the_uniform_mesh_of_equal_size():
+    sol = solve(_arm("hermite_simpson", 30, 1e-4))
+    assert sol.ok and sol.verification.passed
+    switches = sorted(sol.stats.rounds[-1].switches)
+    assert len(switches) == 3
+    z = _shooting_minimum_time(_arm("hermite_simpson", 30, None), np.array([*switches, sol.final_time]))
+    T_exact = float(z[3])
+    assert np.allclose(z[:3], switches, atol=1e-3)  # the refinement found the shooting's switching times
+    N_final = sol.stats.rounds[-1].intervals
+    uniform = solve(_arm("hermite_simpson", N_final, None))
+    assert uniform.ok
+    err_refined = abs(sol.final_time - T_exact)
+    err_uniform = abs(uniform.final_time - T_exact)
+    assert err_refined * 10 < err_uniform, (err_refined, err_uniform, T_exact)
+
+
+def test_refined_mesh_equidistributes_the_defect_and_keeps_n_when_it_suffices():
+    br = np.linspace(0.0, 1.0, 11)
+    d = np.full(10, 1e-6)
+    d[3] = 1e-2  # one bad interval: its part of the mesh gets more points, the rest gives them
+    tol, rate = 1e-3, 3
+    mesh = next_mesh(br, d, tol, rate, N0=10)
+    assert abs(mesh.sum() - 1.0) < 1e-12 and np.all(mesh > 0)
+    knots = np.concatenate([[0.0], np.cumsum(mesh)])
+    inside = np.sum((knots > br[3]) & (knots < br[4]))
+    assert inside >= 2  # the bad interval is split (predicted: (1e-2 / 5e-4)^(1/3) = 2.7 parts)
+    assert len(mesh) == 10  # the predicted need fits in the current N: same structure
+    d[3] = 10.0  # far too coarse: N grows (to a multiple of 10)
+    assert len(next_mesh(br, d, tol, rate, N0=10)) % 10 == 0 and len(next_mesh(br, d, tol, rate, N0=10)) > 10
+
+
+def test_starts_return_the_best_verified_answer_and_list_the_others():
+    data = dict(name="pendulum", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
+                initial={"q": [-PI / 2], "qd": [0.0]}, final={"q": [PI / 2], "qd": [0.0]},
+                horizon={"T_min": 1.0, "T_max": 10.0, "T_guess": 5.0}, limits={"tau_max": [3.0]},
+                cost={"effort": 1.0, "time": 1.0}, transcription={"N": 40}, solver={"starts": 4}, output={"dt": 0.01})
+    sol = solve(data)
+    starts = sol.stats.starts
+    assert len(starts) == 4 and sum(s.chosen for s in starts) == 1
+    chosen = next(s for s in starts if s.chosen)
+    assert chosen.objective == pytest.approx(sol.objective)
+    verified = [s.objective for s in starts if s.passed]
+    if verified:
+        assert chosen.passed and chosen.objective == pytest.approx(min(verified))
+    one = solve(dict(data, solver={"starts": 1}))
+    assert one.stats.starts == []
+    assert sol.objective <= one.objective + 1e-9 or not one.verification.passed
+
+
+def test_bad_refinement_fields_name_the_field():
+    data = _double_integrator("radau", 20, 0.0)
+    with pytest.raises(CollocateError, match="transcription.tol"):
+        solve(data)
+    data = _double_integrator("radau", 20, None)
+    data["solver"]["starts"] = 0
+    with pytest.raises(CollocateError, match="solver.starts"):
+        solve(data)
