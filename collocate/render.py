@@ -79,7 +79,9 @@ def solution_summary(result: Result, console: "Console", outputs: Sequence[str] 
     tr = spec.get("transcription") or {}
     how = sol.method
     if sol.method.startswith("collocation") and tr:
-        how += f" ({tr.get('method', '?')}, N = {tr.get('N', '?')})"
+        rounds = sol.stats.rounds
+        refined = f" -> {rounds[-1].intervals} (refined to tol {tr.get('tol'):.0e})" if rounds and tr.get("tol") else ""
+        how += f" ({tr.get('method', '?')}, N = {tr.get('N', '?')}{refined})"
     grid.add_row("message", text(sol.message or "-"))
     grid.add_row("method", text(f"{how}, model {sol.model or (spec.get('model') or {}).get('name', '?')}"))
     grid.add_row("objective", num(sol.objective, ".8g"))
@@ -87,6 +89,15 @@ def solution_summary(result: Result, console: "Console", outputs: Sequence[str] 
     grid.add_row("iterations", num(sol.stats.iterations, "d"))
     grid.add_row("build / solve", f"{sol.stats.build_time:.3f} s / {sol.stats.solve_time:.3f} s"
                  + (" (cached NLP)" if sol.stats.cache_hit else ""))
+    for i, r in enumerate(sol.stats.rounds):
+        switches = f", switches at {', '.join(f'{t:.4g}' for t in r.switches)} s" if r.switches else ""
+        grid.add_row("mesh rounds" if i == 0 else "",
+                     f"{i + 1}: {r.intervals} intervals, defect {num(r.max_defect, '.2e')}, objective "
+                     f"{num(r.objective, '.8g')}, {r.iterations} iterations, {r.time:.2f} s{switches}")
+    if sol.stats.starts:
+        listed = ", ".join(("*" if s.chosen else "") + (num(s.objective, ".6g") if s.objective is not None else s.status)
+                           + ("" if s.passed else " (not passed)") for s in sol.stats.starts)
+        grid.add_row("starts", f"{len(sol.stats.starts)}: {listed}  (* chosen)")
     if result.warm_start:
         grid.add_row("start", "warm (from the previous sweep member)")
     console.print(grid)

@@ -175,10 +175,10 @@ def test_two_schemes_converge_to_the_same_optimum():
 # --- every shipped problem -----------------------------------------------------------------------
 
 # Shipped problems whose mesh is too coarse for the default defect tolerance (relative dynamics
-# defect between collocation points, measured): they fail `passed` honestly until mesh refinement
-# (the accuracy issue) picks their N.  Remove an entry when it passes: the test then fails on it.
-TOO_COARSE = {"acrobot_swingup": 2.3e-3, "arm2_p2p_mintime": 1.7e-3, "pendubot_swingup": 1.6e-2,
-              "pendulum_swingup": 1.2e-3}
+# defect between collocation points, measured): they fail `passed` honestly.  Remove an entry when
+# it passes: the test then fails on it.  (The four that were listed set transcription.tol = 1e-3
+# now and pass after mesh refinement.)
+TOO_COARSE: dict[str, float] = {}
 
 
 @pytest.mark.parametrize("path", sorted(PROBLEMS.glob("*.toml")), ids=lambda p: p.stem)

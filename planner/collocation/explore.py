@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from planner.collocation.attempts import diverse_starts
 from planner.collocation.setup import make_setup
 from planner.collocation.solver import solve_once
@@ -25,20 +27,20 @@ def _rank(sol: Solution) -> tuple:
     return (not sol.verification.passed, not sol.ok, obj)
 
 
-def best_of_starts(bound: Bound, warm_start: Solution | None, deadline_at: float | None
-                   ) -> tuple[Solution, TimeFunction | None]:
+def best_of_starts(bound: Bound, warm_start: Solution | None, deadline_at: float | None,
+                   mesh: np.ndarray | None = None) -> tuple[Solution, TimeFunction | None]:
     """The best of ``solver.starts`` solves (see the module docstring): ``(solution, time function)``.
 
     Its iterations and times are the sums over the starts.
     """
     K = bound.problem.solver.starts
-    first = solve_once(bound, warm_start, deadline_at)
-    starts = diverse_starts(make_setup(bound, deadline_at), K)
+    first = solve_once(bound, warm_start, deadline_at, mesh)
+    starts = diverse_starts(make_setup(bound, deadline_at, mesh), K)
     results = [("usual start", *first)]
     for label, w0 in starts:
         if deadline_at is not None and time.monotonic() >= deadline_at:
             break
-        sol, fn = solve_once(bound, None, deadline_at, start=lambda setup, w0=w0: w0, retry=False)
+        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup, w0=w0: w0, retry=False)
         results.append((label, sol, fn))
     best = min(range(len(results)), key=lambda i: _rank(results[i][1]))
     label, sol, fn = results[best]

@@ -43,6 +43,7 @@ SAFETY = 0.5       # aim at SAFETY * tol, so that the prediction's error does no
 MAX_GROWTH = 4.0   # a round at most multiplies N by this
 MAX_SPLIT = 8.0    # ... and divides an interval into at most this many
 MAX_COARSE = 4.0   # an interval never becomes longer than MAX_COARSE / N0 of the horizon
+MAX_MERGE = 2.0    # ... nor more than MAX_MERGE times longer in one round (a coarse region invites new optima)
 N_STEP = 10        # a grown N is a multiple of this (fewer distinct compiled structures)
 SATURATED = 0.01   # an effort within 1 % of its range from a limit is at that limit
 SWITCH_SHRINK = 10.0
@@ -116,7 +117,7 @@ def _required_lengths(h: np.ndarray, d: np.ndarray, tol: float, rate: int, longe
             c[k] = float(np.max(c[near]))
     with np.errstate(divide="ignore"):
         req = np.where(c > 0, (SAFETY * tol / np.maximum(c, 1e-300)) ** (1.0 / rate), longest)
-    return np.clip(req, h / MAX_SPLIT, longest)
+    return np.clip(req, h / MAX_SPLIT, np.minimum(longest, MAX_MERGE * h))
 
 
 def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0: int,
@@ -198,6 +199,23 @@ def _round_of(sol: Solution, seconds: float, switches: list[float]) -> Round:
                  status=sol.status.value, switches=switches)
 
 
+def warm_mesh(bound: Bound, warm_start: Solution | None) -> np.ndarray | None:
+    """The final mesh of a refined warm start (interval fractions), to start this solve on
+    (``None`` when the warm start was not refined, or its mesh is not this problem's kind).
+
+    A neighbouring query then starts where the refinement ended, with the warm start's
+    multipliers (same structure), and usually needs one round.
+    """
+    if (warm_start is None or not warm_start.ok or warm_start.knots is None or len(warm_start.stats.rounds) < 2
+            or warm_start.model != bound.model.name or uniform_only(bound) is not None
+            or warm_start.knots.scheme != scheme_of(bound).name):
+        return None
+    t = np.asarray(warm_start.knots.t, dtype=float)
+    br = t[np.asarray(warm_start.knots.interval_starts, dtype=int)] / t[-1]
+    mesh = np.diff(br)
+    return mesh / mesh.sum() if np.all(mesh > 0) else None
+
+
 def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: float | None,
            started: float) -> Solution:
     """Refine the mesh of a first solve until its verification's defect is within ``transcription.tol``.
@@ -219,7 +237,8 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     uniform = uniform_only(bound)
     rounds = [_round_of(sol, time.perf_counter() - started, [])]
     totals = [sol.stats.iterations or 0, sol.stats.build_time, sol.stats.solve_time, sol.stats.verify_time]
-    why = None
+    starts, why = sol.stats.starts, None
+    starts_note = sol.message[sol.message.find("; best of"):] if "; best of" in sol.message else ""
     while True:
         v = sol.verification
         if not sol.ok or fn is None:
@@ -264,7 +283,9 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         sol, fn = new, new_fn
     st = sol.stats
     st.iterations, st.build_time, st.solve_time, st.verify_time = totals
-    st.rounds = rounds
+    st.rounds, st.starts = rounds, starts
+    if len(rounds) > 1:
+        sol.message += starts_note
     v = sol.verification
     if v.max_relative_defect is not None and sol.ok:
         verdict = "<=" if v.max_relative_defect <= tol else ">"
@@ -279,4 +300,4 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     return sol
 
 
-__all__ = ["refine", "next_mesh", "switching_times", "unresolved", "defect_rate"]
+__all__ = ["refine", "warm_mesh", "next_mesh", "switching_times", "unresolved", "defect_rate"]
