@@ -2,8 +2,9 @@
 
 The structure is everything that changes the symbolic graph: the model's structure, the scheme,
 ``N``, the dynamics form, which limit families exist and the solver options.  Everything else
-(boundary states, limit values, final-time bounds, cost weights, model parameters) enters as
-variable bounds, constraint bounds or NLP parameters, so a repeated query only calls IPOPT.
+(boundary states, limit values, final-time bounds, cost weights, model parameters, and with
+``StructureKey.mesh`` the interval fractions of a refined mesh) enters as variable bounds,
+constraint bounds or NLP parameters, so a repeated query only calls IPOPT.
 
 Decision variables are held in named blocks (:class:`Layout`), never decoded by stride:
 

@@ -4,7 +4,8 @@
 - the Drake-benchmark pendulum swing-up (free T, cost int u^2 + T) converges to the local optimum
   28.20394 at T = 5.40304 of the benchmark's high-order reference;
 - a bang-bang minimum-time arm motion against a shooting solution of its switching structure
-  (CVODES-free: scipy's DOP853 on the model's forward dynamics, switch times and T by Newton);
+  (bench.bench_refine.shooting_minimum_time: scipy's DOP853 on the model's forward dynamics,
+  switch times and T by Newton);
 - ``passed`` means the defect is within tolerance: it fails on a coarse fixed mesh and passes once
   refined.
 """
@@ -15,10 +16,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from scipy.optimize import fsolve
-
-from planner import bind, load_problem, parse_problem, solve
+from bench.bench_refine import arm_bang_bang, shooting_minimum_time
+from planner import load_problem, solve
 from planner.collocation.refine import next_mesh
 from planner.errors import CollocateError
 
@@ -66,51 +65,16 @@ def test_pendulum_swingup_converges_to_the_benchmark_reference():
     assert abs(coarse.objective - 28.20394) > 100 * abs(sol.objective - 28.20394)
 
 
-def _arm(method: str, N: int, tol: float | None) -> dict:
-    return dict(name="arm_bang_bang", model={"name": "arm2"}, initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]},
-                final={"q": [0.0, PI / 2], "qd": [0.0, 0.0]}, horizon={"T_min": 0.1, "T_max": 5.0, "T_guess": 0.6},
-                limits={"tau_max": [40.0, 40.0]}, cost={"time": 1.0},
-                transcription={"method": method, "N": N, "tol": tol}, solver={"tol": 1e-10}, output={"dt": 0.01})
-
-
-def _shooting_minimum_time(data: dict, guess: np.ndarray) -> np.ndarray:
-    """The bang-bang arm's exact minimum time by shooting: ``tau_1 = +40`` until ``t_2`` then -40;
-    ``tau_2 = +40`` until ``t_1``, -40 until ``t_3``, +40 to T; unknowns ``(t_1, t_2, t_3, T)`` such
-    that the rest state at the goal is reached (4 equations).  Returns the solved unknowns."""
-    bound = bind(parse_problem(data))
-    model = bound.model
-    x0 = np.concatenate([bound.x0])
-    xf = bound.xf
-
-    def rhs(_, x, u):
-        return np.asarray(model.f_ode(x, u, model.param_values), dtype=float).ravel()
-
-    def final_state(z):
-        t1, t2, t3, T = z
-        times = sorted({0.0, t1, t2, t3, T})
-        x = x0.copy()
-        for a, b in zip(times[:-1], times[1:]):
-            mid = 0.5 * (a + b)
-            u = np.array([40.0 if mid < t2 else -40.0, 40.0 if (mid < t1 or mid > t3) else -40.0])
-            x = solve_ivp(rhs, (a, b), x, args=(u,), method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
-        return x - xf
-
-    z, info, ok, msg = fsolve(final_state, guess, full_output=True, xtol=1e-13)
-    assert ok == 1, msg
-    assert np.max(np.abs(final_state(z))) < 1e-9
-    return z
-
-
 def test_bang_bang_arm_minimum_time_error_is_10x_below_the_uniform_mesh_of_equal_size():
-    sol = solve(_arm("hermite_simpson", 30, 1e-4))
+    sol = solve(arm_bang_bang("hermite_simpson", 30, 1e-4))
     assert sol.ok and sol.verification.passed
     switches = sorted(sol.stats.rounds[-1].switches)
     assert len(switches) == 3
-    z = _shooting_minimum_time(_arm("hermite_simpson", 30, None), np.array([*switches, sol.final_time]))
+    z = shooting_minimum_time(arm_bang_bang("hermite_simpson", 30, None), [*switches, sol.final_time])
     T_exact = float(z[3])
     assert np.allclose(z[:3], switches, atol=1e-3)  # the refinement found the shooting's switching times
     N_final = sol.stats.rounds[-1].intervals
-    uniform = solve(_arm("hermite_simpson", N_final, None))
+    uniform = solve(arm_bang_bang("hermite_simpson", N_final, None))
     assert uniform.ok
     err_refined = abs(sol.final_time - T_exact)
     err_uniform = abs(uniform.final_time - T_exact)

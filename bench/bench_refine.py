@@ -1,0 +1,251 @@
+"""Mesh refinement (``transcription.tol``) and ``solver.starts``: accuracy, objective and time.
+
+Run: ``python -m bench.bench_refine [--random 50] [--quick]``.  Writes bench/results/refine.md.
+Every solve is in this process with ``COLLOCATE_COMPILE=off`` (NLPs built in memory, no
+background compiles competing for the cores), wall-clock seconds.
+
+1. The Drake-benchmark acrobot (Spong's parameters, b1 = b2 = 0.1, T free in [2, 6] s,
+   |u| <= 8 N m, cost int u^2 + T, Hermite–Simpson N = 100): the fixed mesh, refined to
+   ``tol = 1e-3`` (the largest defect on the dense grid <= 0.1 % of the torque limit), and
+   ``solver.starts = 8`` on top; against the best of ``--random`` random starts (random final
+   time, smooth random joint paths, random efforts within the limit) solved on the fixed mesh,
+   the ``TOP`` lowest of which are then refined to the same tol (equal accuracy).
+2. Double integrator minimum time (|u| <= 1, 1 m rest to rest, N = 21: the switch at t = 1 lies
+   between knots), every scheme, fixed mesh and refined: the error in T (exact: 2).
+3. A bang-bang minimum-time arm motion (arm2, |tau| <= 40 N m, rest to rest, no other cost), its
+   exact minimum time by shooting (:func:`shooting_minimum_time`), Hermite–Simpson refined from
+   N = 30 against the uniform mesh with the same final interval count.
+4. Every shipped collocation problem: fixed mesh (tol removed) against tol = 1e-3: passed, time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("COLLOCATE_COMPILE", "off")
+
+from planner import bind, load_problem, parse_problem, solve  # noqa: E402 - after the compile mode
+
+TOP = 5  # random starts refined (the lowest fixed-mesh objectives)
+RESULTS = Path(__file__).resolve().parent / "results"
+PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
+PI = math.pi
+
+
+def acrobot(tol: float | None = None, starts: int = 1, guess: dict | None = None) -> dict:
+    """The Drake-benchmark acrobot as problem data."""
+    data = dict(name="acrobot_drake", model={"name": "acrobot", "params": {"b1": 0.1, "b2": 0.1}},
+                initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]}, final={"q": [PI / 2, 0.0], "qd": [0.0, 0.0]},
+                horizon={"T_min": 2.0, "T_max": 6.0, "T_guess": 4.0}, limits={"tau_max": [8.0]},
+                cost={"effort": 1.0, "time": 1.0}, transcription={"method": "hermite_simpson", "N": 100, "tol": tol},
+                solver={"tol": 1e-8, "starts": starts, "max_wall_time": 600}, output={"dt": 0.01})
+    if guess is not None:
+        data["initial_guess"] = guess
+    return data
+
+
+def random_guess(rng: np.random.Generator) -> dict:
+    """A random start: T uniform in [2, 6] s, joint paths the straight line plus three random
+    sine modes (amplitudes up to pi), efforts uniform in the limits (smoothed)."""
+    T = float(rng.uniform(2.0, 6.0))
+    t = np.linspace(0.0, T, 101)
+    s = t / T
+    q0, qf = np.array([-PI / 2, 0.0]), np.array([PI / 2, 0.0])
+    q = q0[None, :] + (qf - q0)[None, :] * s[:, None]
+    qd = np.repeat(((qf - q0) / T)[None, :], len(t), axis=0)
+    for k in (1, 2, 3):
+        a = rng.uniform(-PI, PI, size=2) / k
+        q += a[None, :] * np.sin(k * PI * s)[:, None]
+        qd += a[None, :] * (k * PI / T) * np.cos(k * PI * s)[:, None]
+    tau = np.convolve(rng.uniform(-8.0, 8.0, size=len(t)), np.ones(9) / 9, mode="same")[:, None]
+    return {"t": t.tolist(), "T": T, "q": q.tolist(), "qd": qd.tolist(), "tau": tau.tolist()}
+
+
+def _timed(data) -> tuple:
+    started = time.perf_counter()
+    sol = solve(data)
+    return sol, time.perf_counter() - started
+
+
+def _rounds(sol) -> str:
+    return " -> ".join(f"{r.intervals} ({r.max_defect:.1e})" for r in sol.stats.rounds) or "-"
+
+
+def acrobot_section(n_random: int) -> list[str]:
+    rows = ["| run | status | objective | T s | max defect / torque limit | passed | mesh rounds: N (defect) | "
+            "iterations | time s |", "|---|---|---|---|---|---|---|---|---|"]
+    runs = {}
+    for label, data in (("fixed mesh N = 100", acrobot()), ("tol = 1e-3", acrobot(1e-3)),
+                        ("tol = 1e-3, starts = 8", acrobot(1e-3, starts=8))):
+        sol, dt = _timed(data)
+        runs[label] = (sol, dt)
+        v = sol.verification
+        rows.append(f"| {label} | {sol.status.value} | {sol.objective:.6g} | {sol.final_time:.4f} | "
+                    f"{v.max_relative_defect:.2e} | {v.passed} | {_rounds(sol)} | {sol.stats.iterations} | {dt:.1f} |")
+    best8 = runs["tol = 1e-3, starts = 8"][0]
+    rows += ["", "starts = 8: " + ", ".join(f"{s.label}: {s.objective:.5g}" + ("*" if s.chosen else "")
+                                             + ("" if s.passed else " (not passed)")
+                                             for s in best8.stats.starts if s.objective is not None), ""]
+    if n_random:
+        rng = np.random.default_rng(11)
+        found, total = [], 0.0
+        for _ in range(n_random):  # each random start on the fixed mesh ...
+            sol, dt = _timed(acrobot(guess=random_guess(rng)))
+            total += dt
+            if sol.ok:
+                found.append(sol)
+        refined = []
+        for sol in sorted(found, key=lambda s: s.objective)[:TOP]:  # ... the best TOP refined to tol = 1e-3
+            tr = sol.trajectory
+            guess = {"t": tr.t.tolist(), "T": sol.final_time, "q": tr.q.tolist(), "qd": tr.qd.tolist(),
+                     "tau": tr.tau.tolist()}
+            again, dt = _timed(acrobot(1e-3, guess=guess))
+            total += dt
+            if again.ok and again.verification.passed:
+                refined.append(again.objective)
+        best = min(refined) if refined else float("nan")
+        gap = (best8.objective - best) / best
+        rows += [f"{n_random} random starts on the fixed mesh: {len(found)} converged (objectives "
+                 f"{min(s.objective for s in found):.5g} to {max(s.objective for s in found):.5g}); the best {TOP} "
+                 f"refined to tol = 1e-3: best verified objective {best:.6g}; {total:.0f} s in all.",
+                 f"starts = 8 against that best: {100 * gap:+.2f} % ({'within' if gap <= 0.05 else 'NOT within'} 5 %).",
+                 ""]
+    return rows
+
+
+def _double_integrator(method: str, tol: float | None) -> dict:
+    return dict(name="di", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
+                final={"q": [1.0], "qd": [0.0]}, horizon={"T_min": 0.5, "T_max": 10.0, "T_guess": 3.0},
+                limits={"tau_max": [1.0]}, cost={"time": 1.0},
+                transcription={"method": method, "N": 21, "tol": tol, "max_rounds": 10},
+                solver={"tol": 1e-10}, output={"dt": 0.01})
+
+
+def double_integrator_section() -> list[str]:
+    rows = ["| scheme | fixed: T - 2 | time s | tol = 1e-4: T - 2 | rounds (N each) | time s | tol = 1e-6: T - 2 | "
+            "rounds | time s |", "|---|---|---|---|---|---|---|---|---|"]
+    for method in ("trapezoidal", "hermite_simpson", "radau"):
+        fixed, t0 = _timed(_double_integrator(method, None))
+        r4, t4 = _timed(_double_integrator(method, 1e-4))
+        r6, t6 = _timed(_double_integrator(method, 1e-6))
+        rows.append(f"| {method} | {fixed.final_time - 2:.2e} | {t0:.2f} | {r4.final_time - 2:.2e} | "
+                    f"{len(r4.stats.rounds)} ({', '.join(str(r.intervals) for r in r4.stats.rounds)}) | {t4:.2f} | "
+                    f"{r6.final_time - 2:.2e} | {len(r6.stats.rounds)} | {t6:.2f} |")
+    return rows
+
+
+def arm_bang_bang(method: str, N: int, tol: float | None) -> dict:
+    """The bang-bang minimum-time arm motion as problem data."""
+    return dict(name="arm_bang_bang", model={"name": "arm2"}, initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]},
+                final={"q": [0.0, PI / 2], "qd": [0.0, 0.0]}, horizon={"T_min": 0.1, "T_max": 5.0, "T_guess": 0.6},
+                limits={"tau_max": [40.0, 40.0]}, cost={"time": 1.0},
+                transcription={"method": method, "N": N, "tol": tol}, solver={"tol": 1e-10}, output={"dt": 0.01})
+
+
+def shooting_minimum_time(data: dict, guess) -> np.ndarray:
+    """The exact minimum time of :func:`arm_bang_bang` by shooting its switching structure.
+
+    ``tau_1 = +40`` until ``t_2``, then -40; ``tau_2 = +40`` until ``t_1``, -40 until ``t_3``, +40
+    to T.  Unknowns ``(t_1, t_2, t_3, T)``, equations: the rest state at the goal (4), integrated
+    with scipy's DOP853 (tolerances 1e-12) on the model's forward dynamics, solved by Newton
+    (``fsolve``) from ``guess``.  Independent of the transcription.
+
+    Returns:
+        ``(t_1, t_2, t_3, T)``, s.
+
+    Raises:
+        RuntimeError: the Newton iteration did not meet the goal to 1e-9.
+    """
+    from scipy.integrate import solve_ivp  # heavy, only here
+    from scipy.optimize import fsolve
+
+    bound = bind(parse_problem(data))
+    model = bound.model
+
+    def rhs(_, x, u):
+        return np.asarray(model.f_ode(x, u, model.param_values), dtype=float).ravel()
+
+    def miss(z):
+        t1, t2, t3, T = z
+        times = sorted({0.0, t1, t2, t3, T})
+        x = np.array(bound.x0, dtype=float)
+        for a, b in zip(times[:-1], times[1:]):
+            mid = 0.5 * (a + b)
+            u = np.array([40.0 if mid < t2 else -40.0, 40.0 if (mid < t1 or mid > t3) else -40.0])
+            x = solve_ivp(rhs, (a, b), x, args=(u,), method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        return x - bound.xf
+
+    z, _, ok, msg = fsolve(miss, np.asarray(guess, dtype=float), full_output=True, xtol=1e-13)
+    if ok != 1 or np.max(np.abs(miss(z))) > 1e-9:
+        raise RuntimeError(f"shooting did not converge: {msg}")
+    return z
+
+
+def arm_section() -> list[str]:
+    sol, dt = _timed(arm_bang_bang("hermite_simpson", 30, 1e-4))
+    z = shooting_minimum_time(arm_bang_bang("hermite_simpson", 30, None),
+                              [*sorted(sol.stats.rounds[-1].switches), sol.final_time])
+    T_exact = float(z[3])
+    n_final = sol.stats.rounds[-1].intervals
+    uniform, du = _timed(arm_bang_bang("hermite_simpson", n_final, None))
+    start, ds = _timed(arm_bang_bang("hermite_simpson", 30, None))
+    e_ref, e_uni = abs(sol.final_time - T_exact), abs(uniform.final_time - T_exact)
+    return [f"Exact minimum time (shooting): T = {T_exact:.10f} s, switches at "
+            f"{', '.join(f'{v:.6f}' for v in z[:3])} s.", "",
+            "| mesh | N | T - T_exact | max defect | time s |", "|---|---|---|---|---|",
+            f"| uniform (the refinement's start) | 30 | {start.final_time - T_exact:.2e} | "
+            f"{start.verification.max_relative_defect:.1e} | {ds:.2f} |",
+            f"| refined to tol = 1e-4 ({len(sol.stats.rounds)} rounds: {_rounds(sol)}) | {n_final} | "
+            f"{sol.final_time - T_exact:.2e} | {sol.verification.max_relative_defect:.1e} | {dt:.2f} |",
+            f"| uniform, same final N | {n_final} | {uniform.final_time - T_exact:.2e} | "
+            f"{uniform.verification.max_relative_defect:.1e} | {du:.2f} |", "",
+            f"Error ratio uniform / refined at N = {n_final}: {e_uni / e_ref:.0f}x.", ""]
+
+
+def shipped_section() -> list[str]:
+    rows = ["| problem | fixed: passed | defect | time s | tol = 1e-3: passed | defect | rounds: N (defect) | time s |",
+            "|---|---|---|---|---|---|---|---|"]
+    for path in sorted(PROBLEMS.glob("*.toml")):
+        pr = load_problem(path)
+        if pr.method != "collocation":
+            continue
+        fixed = pr.model_copy(deep=True)
+        fixed.transcription.tol = None
+        refined = pr.model_copy(deep=True)
+        refined.transcription.tol = refined.transcription.tol or 1e-3
+        a, ta = _timed(fixed)
+        b, tb = _timed(refined)
+        rows.append(f"| {path.stem} | {a.verification.passed} | {a.verification.max_relative_defect:.1e} | {ta:.1f} | "
+                    f"{b.verification.passed} | {b.verification.max_relative_defect:.1e} | {_rounds(b)} | {tb:.1f} |")
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--random", type=int, default=50, help="random starts of the acrobot (0: skip)")
+    parser.add_argument("--quick", action="store_true", help="skip the shipped problems")
+    args = parser.parse_args()
+    parts = ["# Mesh refinement and multi-start", "",
+             f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
+             "COLLOCATE_COMPILE=off (in-memory NLPs); wall-clock seconds, one run.", "",
+             "## Drake-benchmark acrobot (N = 100)", "", *acrobot_section(args.random),
+             "## Double integrator minimum time, N = 21 (switch between knots)", "", *double_integrator_section(), "",
+             "## Bang-bang minimum-time arm (arm2, |tau| <= 40 N m)", "", *arm_section()]
+    if not args.quick:
+        parts += ["## Shipped collocation problems: fixed mesh against tol = 1e-3", "", *shipped_section(), ""]
+    text = "\n".join(parts)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "refine.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
