@@ -639,6 +639,9 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
                 assert other.wait_for_instances(2, 15) == ["inst-a", "inst-b"]
                 b.proc.send_signal(signal.SIGSTOP)
                 try:
+                    # inst-a reported busier, so the first choice is the hung inst-b (ties are random,
+                    # and an answered request no longer counts in its instance's reported load)
+                    other.note_load("inst-a", {"in_flight": 3, "workers": 1})
                     hung = [other.plan_detailed(POINT_MASS, 30, attempt_timeout=1.5) for _ in range(2)]
                     with pytest.raises(ServiceError) as info:  # pinned to the hung one: Zenoh's timeout
                         other.plan(POINT_MASS, 1.0, instance="inst-b")
