@@ -200,12 +200,7 @@ def summarize(result) -> str:
         facts.append(f"{len(sol.trajectory)} samples")
     if facts:
         lines.append("  " + ", ".join(facts))
-    v = sol.verification
-    checks = [f"{name} {value:.2e}" for name, value in (("final-state error", v.final_state_error),
-                                                        ("max defect", v.max_defect),
-                                                        ("max limit violation", v.max_limit_violation))
-              if value is not None]
-    lines.append(f"  verification {'passed' if v.passed else 'FAILED'}" + (": " + ", ".join(checks) if checks else ""))
+    lines.append("  " + sol.verification.summary())
     return "\n".join(lines)
 
 
