@@ -25,8 +25,11 @@ setup: $(TEST_STAMP)
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py
 
+# two pytest-xdist workers: the suite is about 8 minutes on 2 cores instead of 13 (PYTEST_JOBS=0 runs it in one process)
+PYTEST_JOBS ?= 2
+
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench

@@ -98,7 +98,7 @@ def run_cli(*args: str, cwd: str | Path | None = None, timeout: float = 240,
     """Run ``python -m collocate ARGS`` (the console script's module) as a user would, from ``cwd``, and capture its output."""
     full_env = dict(os.environ)
     full_env["PYTHONPATH"] = str(REPO) + os.pathsep + full_env.get("PYTHONPATH", "")
-    full_env.setdefault("COLUMNS", "200")
+    full_env["COLUMNS"] = "200"  # wide tables whatever the runner set (pytest-xdist workers inherit 80)
     full_env["NO_COLOR"] = "1"
     full_env.pop("COLLOCATE_DEBUG", None)
     if env:
