@@ -1,24 +1,90 @@
 """``solver.starts = K``: solve from K diverse starts and keep the best verified answer.
 
-A nonconvex problem (a swing-up) ends in whichever local optimum its start leads to.  The first
-start is the usual one (the problem's guess, the warm start, or the coarse start); the others are
+A nonconvex problem (a swing-up) ends in whichever local optimum its start leads to.  Start 0 is
+the usual one (the problem's guess, the warm start, or the coarse start); starts 1 to K - 1 are
 :func:`planner.collocation.attempts.diverse_starts` (final times across the horizon, straight and
 swing-shaped guesses).  The answer is the lowest objective among the starts whose verification
 passed, else among the converged ones; ``stats.starts`` lists every start's status and objective.
+
+The starts are independent: :func:`solve_start` solves start ``i`` of K alone (one process may
+solve them in turn, :func:`best_of_starts`, or a service's workers one each), and
+:func:`combine_starts` makes the answer of the K results wherever they were solved, so both
+paths rank, count and list the starts the same way.  :func:`finish_starts` is what follows the
+combination (mesh refinement when ``transcription.tol`` is set), for a caller that gathered the
+starts itself.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from planner.collocation.attempts import diverse_starts
+from planner.collocation.refine import refine
 from planner.collocation.setup import make_setup
 from planner.collocation.solver import solve_once
 from planner.problem import Bound
-from planner.solution import Solution, StartResult
+from planner.solution import Solution, StartResult, Status
 from planner.trajectory import TimeFunction
+
+USUAL_START = "usual start"
+
+
+@dataclass
+class StartRun:
+    """One start of ``solver.starts`` and what it gave.
+
+    Attributes:
+        index: the start's number, 0 (the usual start) to K - 1.
+        label: what the start was (e.g. ``swing +1.57 rad x 1 over T = 3.25 s``).
+        solution: its solution, ``None`` when it did not run or its result was lost.
+        fn: the solution's time function (it pickles: a service worker sends it back whole).
+        status: a missing start's status (``timeout``: not run or not finished by the deadline;
+            ``error``: lost, e.g. its worker died).
+        reason: why a start is missing.
+    """
+
+    index: int
+    label: str
+    solution: Solution | None = None
+    fn: TimeFunction | None = None
+    status: str = Status.TIMEOUT.value
+    reason: str = ""
+
+
+def missing_start(index: int, status: Status, reason: str) -> StartRun:
+    """A start without a result (not run before the deadline, or lost with its worker)."""
+    return StartRun(index, USUAL_START if index == 0 else f"start {index + 1}", status=status.value, reason=reason)
+
+
+def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, deadline_at: float | None = None,
+                mesh: np.ndarray | None = None) -> StartRun:
+    """Solve start ``index`` of ``solver.starts`` alone.
+
+    Args:
+        bound: the problem bound to its model (``solver.starts`` = K).
+        index: 0 (the usual start, which may use ``warm_start``) to K - 1 (a diverse start).
+        warm_start: a previous solution (start 0 only).
+        deadline_at: a ``time.monotonic()`` instant the solve must end by; a diverse start not
+            begun by then is not run (a missing start, ``timeout``).
+        mesh: interval fractions, shape (N,) (default: uniform).
+
+    Raises:
+        ValueError: ``index`` is outside 0 to K - 1.
+    """
+    count = bound.problem.solver.starts
+    if not 0 <= index < count:
+        raise ValueError(f"start {index} of solver.starts = {count}")
+    if index == 0:
+        sol, fn = solve_once(bound, warm_start, deadline_at, mesh)
+        return StartRun(0, USUAL_START, sol, fn)
+    label, w0 = diverse_starts(make_setup(bound, deadline_at, mesh), count)[index - 1]
+    if deadline_at is not None and time.monotonic() >= deadline_at:
+        return StartRun(index, label, reason="the deadline passed before it began")
+    sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0, retry=False)
+    return StartRun(index, label, sol, fn)
 
 
 def _rank(sol: Solution) -> tuple:
@@ -27,34 +93,70 @@ def _rank(sol: Solution) -> tuple:
     return (not sol.verification.passed, not sol.ok, obj)
 
 
+def combine_starts(runs: list[StartRun]) -> tuple[Solution, TimeFunction | None]:
+    """The answer of K starts: the best-ranked solution with every start listed in ``stats.starts``.
+
+    Its iterations, build, solve and verification times are the sums over the starts that ran;
+    a missing start is listed with its status (``timeout`` or ``error``) and no objective.
+
+    Args:
+        runs: the K starts in any order (one per index).
+
+    Returns:
+        ``(solution, its time function or None)``.
+
+    Raises:
+        ValueError: no start has a solution.
+    """
+    runs = sorted(runs, key=lambda r: r.index)
+    solved = [r for r in runs if r.solution is not None]
+    if not solved:
+        raise ValueError("no start of solver.starts has a solution")
+    best = min(solved, key=lambda r: (_rank(r.solution), r.index))
+    sol = best.solution
+    st = sol.stats
+    st.iterations = sum(int(r.solution.stats.iterations or 0) for r in solved)
+    st.solve_time = sum(r.solution.stats.solve_time for r in solved)
+    st.build_time = sum(r.solution.stats.build_time for r in solved)
+    st.verify_time = sum(r.solution.stats.verify_time for r in solved)
+    st.starts = [StartResult(label=r.label, status=r.solution.status.value, objective=r.solution.objective,
+                             passed=r.solution.verification.passed, chosen=r is best) if r.solution is not None
+                 else StartResult(label=f"{r.label} ({r.reason})" if r.reason else r.label, status=r.status)
+                 for r in runs]
+    objectives = [r.solution.objective for r in solved if r.solution.ok and r.solution.objective is not None]
+    missing = len(runs) - len(solved)
+    sol.message += (f"; best of {len(solved)} starts ({best.label})" + (f", {missing} without a result"
+                                                                         if missing else "")
+                    + "; converged objectives " + ", ".join(f"{o:.6g}" for o in sorted(objectives)))
+    return sol, best.fn
+
+
 def best_of_starts(bound: Bound, warm_start: Solution | None, deadline_at: float | None,
                    mesh: np.ndarray | None = None) -> tuple[Solution, TimeFunction | None]:
-    """The best of ``solver.starts`` solves (see the module docstring): ``(solution, time function)``.
+    """The best of ``solver.starts`` solves, one after the other (see the module docstring).
 
-    Its iterations and times are the sums over the starts.
+    Returns:
+        ``(solution, time function)`` of :func:`combine_starts`.
     """
-    K = bound.problem.solver.starts
-    first = solve_once(bound, warm_start, deadline_at, mesh)
-    starts = diverse_starts(make_setup(bound, deadline_at, mesh), K)
-    results = [("usual start", *first)]
-    for label, w0 in starts:
-        if deadline_at is not None and time.monotonic() >= deadline_at:
-            break
-        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup, w0=w0: w0, retry=False)
-        results.append((label, sol, fn))
-    best = min(range(len(results)), key=lambda i: _rank(results[i][1]))
-    label, sol, fn = results[best]
-    st = sol.stats
-    st.iterations = sum(int(r[1].stats.iterations or 0) for r in results)
-    st.solve_time = sum(r[1].stats.solve_time for r in results)
-    st.build_time = sum(r[1].stats.build_time for r in results)
-    st.verify_time = sum(r[1].stats.verify_time for r in results)
-    st.starts = [StartResult(label=lab, status=s.status.value, objective=s.objective, passed=s.verification.passed,
-                             chosen=i == best) for i, (lab, s, _) in enumerate(results)]
-    objectives = [s.objective for _, s, _ in results if s.ok and s.objective is not None]
-    sol.message += (f"; best of {len(results)} starts ({label}); converged objectives "
-                    + ", ".join(f"{o:.6g}" for o in sorted(objectives)))
-    return sol, fn
+    runs = [solve_start(bound, i, warm_start, deadline_at, mesh) for i in range(bound.problem.solver.starts)]
+    return combine_starts(runs)
 
 
-__all__ = ["best_of_starts"]
+def finish_starts(bound: Bound, runs: list[StartRun], deadline_at: float | None, started: float) -> Solution:
+    """The answer of starts solved elsewhere: :func:`combine_starts`, then mesh refinement when
+    ``transcription.tol`` is set (as :func:`planner.collocation.solve_collocation` does).
+
+    Args:
+        bound: the problem bound to its model.
+        runs: the K starts.
+        deadline_at: a ``time.monotonic()`` instant the refinement ends by.
+        started: ``time.perf_counter()`` (of this process's clock) when the first start began.
+    """
+    sol, fn = combine_starts(runs)
+    if bound.problem.transcription.tol is not None:
+        sol = refine(bound, sol, fn, deadline_at, started)
+    return sol
+
+
+__all__ = ["StartRun", "USUAL_START", "missing_start", "solve_start", "combine_starts", "best_of_starts",
+           "finish_starts"]
