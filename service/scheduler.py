@@ -19,6 +19,11 @@ instant the budget ends (the planner counts the NLP build towards it); if the wo
 answered ``ANSWER_SLACK`` + ``ANSWER_SLACK_FRACTION`` x budget later (an uninterruptible cold
 build), the scheduler answers ``TIMEOUT`` itself, and ``hard_timeout_grace`` after the budget
 the worker is killed: no request holds a worker longer than ``max_solve_time + grace``.
+
+A ``solver.starts = K`` query on a pool of several workers is fanned out (:mod:`service.fanout`):
+one part per start, then a gather part that makes the answer, within the same budget.  It counts
+for the workers it may hold at admission, and an idle worker goes to the gather parts first,
+then to the waiting query (new, or a fan-out's next start) that holds the fewest workers.
 """
 
 from __future__ import annotations
@@ -32,8 +37,10 @@ from collections import Counter, deque
 from multiprocessing.connection import wait as wait_for
 
 from planner.dynamics import list_models
+from planner.solution import Status
 from service.answer import Answer, Task
 from service.config import ServiceConfig
+from service.fanout import GATHER, FanOut, fans_out, max_held, weight
 from service.limits import estimate_memory
 from service.pool import WorkerEvent, WorkerPool
 from service.protocol import ErrorCode, ReplyMeta, ServiceError, media_type, parse_request
@@ -69,6 +76,8 @@ class Scheduler:
         self._closing = False
         self._pending: deque[Task] = deque()
         self._running: dict[int, Task] = {}
+        self._fanouts: dict[int, FanOut] = {}  # task_id -> the parts of a fanned-out solver.starts query
+        self._weights: dict[int, int] = {}  # task_id -> admission slots, when more than 1 (a fan-out)
         self._next_id = 0
         self._counts: Counter[str] = Counter()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -204,6 +213,7 @@ class Scheduler:
         due = [now + (MEMORY_SAMPLE_PERIOD if busy else 0.5)]
         due.extend(t.deadline_at for t in self._pending if t.deadline_at is not None)
         due.extend(t.answer_by for t in self._running.values() if t.answer_by is not None)
+        due.extend(f.gather_by for f in self._fanouts.values() if f.state == "starts")
         due.extend(w.hard_deadline for w in self.pool.workers() if w.hard_deadline is not None)
         respawn = self.pool.next_respawn()
         if respawn is not None:
@@ -216,8 +226,9 @@ class Scheduler:
                 meta: ReplyMeta | None = None, error: ServiceError | None = None, status: str = "") -> None:
         """Answer an admitted task exactly once and free its slot (first, so that a caller who
         has its answer sees the slot free), then log one line about it."""
+        self._fanouts.pop(task.task_id, None)  # its parts still out are dropped when they report
         with self._lock:
-            self._inflight -= 1
+            self._inflight -= self._weights.pop(task.task_id, 1)
             self._counts[error.code if error is not None else "solved"] += 1
         if error is not None:
             error.request_id = error.request_id or task.request_id or None
@@ -271,6 +282,11 @@ class Scheduler:
             task.request_id = request.request_id or uuid.uuid4().hex[:12]
             if request.deadline is not None:
                 task.deadline_at = task.received + request.deadline
+            slots = weight(request.problem, self.config.workers)
+            if slots > 1:  # a fan-out counts for the workers it may hold
+                self._weights[task.task_id] = slots
+                with self._lock:
+                    self._inflight += slots - 1
             self._pending.append(task)
 
     def _expire(self, now: float) -> None:
@@ -279,6 +295,8 @@ class Scheduler:
             self._finish(task, error=ServiceError(
                 ErrorCode.TIMEOUT, "deadline", f"the deadline of {task.request.deadline:g} s passed while the "
                 f"request waited for a worker", retryable=True))
+        for fan in [f for f in self._fanouts.values() if f.state == "starts" and f.gather_by <= now]:
+            self._settle(fan, fan.give_up())  # the starts not reported count as not converged
         for task in [t for t in self._running.values() if t.answer_by is not None and t.answer_by <= now]:
             # the worker goes on (a cold NLP build cannot be interrupted; the planner stops at the
             # budget's end) until its hard deadline; its late result is dropped
@@ -288,99 +306,163 @@ class Scheduler:
                 "budget (the NLP build counts too)", retryable=False))
         for worker in self.pool.workers():
             if worker.state == "busy" and worker.hard_deadline is not None and worker.hard_deadline <= now:
-                task = self._running.pop(worker.task_id, None)
+                part, task = worker.task_id, self._task_of(worker.task_id)
                 self.pool.kill(worker)
                 log.warning("worker %s killed: still busy %g s after its budget", worker.pid,
                             self.config.hard_timeout_grace)
                 if task is not None:
-                    self._finish(task, error=ServiceError(
+                    self._lose(part, Status.TIMEOUT, "killed, still running after the budget", ServiceError(
                         ErrorCode.TIMEOUT, task.budget_field, f"the solve was still running "
                         f"{self.config.hard_timeout_grace:g} s after its time budget ran out; its worker was "
                         "killed and is being replaced", retryable=False))
 
-    def _dispatch(self, now: float) -> None:
-        limits = self.config.limits
+    def _dispatch(self, now: float, gathers_only: bool = False) -> None:
+        """Give idle workers work: gather parts first (they finish a query), then the waiting query
+        (a new one, or a fan-out's next start) that holds the fewest workers, the oldest first."""
+        cap = max_held(self.config.workers)
         for worker in self.pool.idle():
-            if not self._pending:
+            fan = next((f for f in self._fanouts.values() if f.state == "gather"), None)
+            if fan is not None:
+                fan.send(self.pool, worker, *fan.gather_job(now))
+                continue
+            if gathers_only:
                 return
-            task = self._pending.popleft()
-            request = task.request
-            problem = request.problem
-            solver, output = problem.solver, problem.output
-            # one budget: the request's own wall time (if it set one), the server's cap, the deadline
-            asked = solver.max_wall_time if "max_wall_time" in solver.model_fields_set else None
-            remaining = None if task.deadline_at is None else task.deadline_at - now
-            candidates = [(limits.max_solve_time, "solver.max_wall_time")]
-            if asked is not None:
-                candidates.append((asked, "solver.max_wall_time"))
-            if remaining is not None:
-                candidates.append((remaining, "deadline"))
-            wall, task.budget_field = min(candidates, key=lambda c: c[0])
-            wall = max(wall, 1e-3)
-            capped = output.max_samples > limits.max_samples
-            problem = problem.model_copy(update={
-                "solver": solver.model_copy(update={"max_wall_time": wall, "print_level": 0}),
-                "output": output.model_copy(update={"max_samples": min(output.max_samples, limits.max_samples)})})
-            task.budget = wall
-            task.answer_by = now + wall * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK
-            hard = now + wall + self.config.hard_timeout_grace  # from the server's own limit, at most
-            task.dispatched = now
-            task.worker_pid = worker.pid
-            self._running[task.task_id] = task
-            # the planner stops a little before the budget ends, so that its own answer (a solution
-            # with status timeout: sampled, verified, encoded) still arrives in time
-            reserve = min(PACKAGING_RESERVE_MAX, PACKAGING_RESERVE_FRACTION * wall)
-            job = {"problem": problem, "encoding": request.encoding, "request_id": task.request_id,
-                   "deadline_at": now + wall - reserve, "max_horizon": limits.max_horizon, "samples_capped": capped,
-                   "size_field": estimate_memory(request.problem)[1]}
-            try:
-                self.pool.assign(worker, task.task_id, job, request_id=task.request_id, hard_deadline=hard)
-            except (OSError, ValueError):
-                # the worker died between its last message and now: requeue, its death comes next
-                self._running.pop(task.task_id, None)
-                worker.task_id = None
-                task.answer_by = None
-                self._pending.appendleft(task)
+            fan = min((f for f in self._fanouts.values() if f.wants_worker(cap)),
+                      key=lambda f: (f.held, f.task.received), default=None)
+            if self._pending and (fan is None or (0, self._pending[0].received) <= (fan.held, fan.task.received)):
+                self._start(worker, self._pending.popleft(), now)
+            elif fan is not None:
+                fan.send(self.pool, worker, *fan.next_start())
+            else:
+                return
+
+    def _start(self, worker, task: Task, now: float) -> None:
+        """Dispatch a waiting query: its budget, then its one job (or its first start part)."""
+        limits = self.config.limits
+        request = task.request
+        problem = request.problem
+        solver, output = problem.solver, problem.output
+        # one budget: the request's own wall time (if it set one), the server's cap, the deadline
+        candidates = [(limits.max_solve_time, "solver.max_wall_time")]
+        if "max_wall_time" in solver.model_fields_set and solver.max_wall_time is not None:
+            candidates.append((solver.max_wall_time, "solver.max_wall_time"))
+        if task.deadline_at is not None:
+            candidates.append((task.deadline_at - now, "deadline"))
+        wall, task.budget_field = min(candidates, key=lambda c: c[0])
+        wall = max(wall, 1e-3)
+        capped = output.max_samples > limits.max_samples
+        problem = problem.model_copy(update={
+            "solver": solver.model_copy(update={"max_wall_time": wall, "print_level": 0}),
+            "output": output.model_copy(update={"max_samples": min(output.max_samples, limits.max_samples)})})
+        task.budget = wall
+        task.answer_by = now + wall * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK
+        hard = now + wall + self.config.hard_timeout_grace  # from the server's own limit, at most
+        task.dispatched = now
+        task.worker_pid = worker.pid
+        self._running[task.task_id] = task
+        # the planner stops a little before the budget ends, so that its own answer (a solution
+        # with status timeout: sampled, verified, encoded) still arrives in time
+        reserve = min(PACKAGING_RESERVE_MAX, PACKAGING_RESERVE_FRACTION * wall)
+        job = {"problem": problem, "encoding": request.encoding, "request_id": task.request_id,
+               "deadline_at": now + wall - reserve, "max_horizon": limits.max_horizon, "samples_capped": capped,
+               "size_field": estimate_memory(request.problem)[1]}
+        if fans_out(problem, self.config.workers):
+            fan = FanOut(task, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
+                         gather_by=now + wall - reserve, hard=hard)
+            self._fanouts[task.task_id] = fan
+            fan.send(self.pool, worker, *fan.next_start())
+            return
+        try:
+            self.pool.assign(worker, task.task_id, job, request_id=task.request_id, hard_deadline=hard)
+        except (OSError, ValueError):
+            # the worker died between its last message and now: requeue, its death comes next
+            self._running.pop(task.task_id, None)
+            worker.task_id = None
+            task.answer_by = None
+            self._pending.appendleft(task)
+
+    def _death_error(self, task: Task, event: WorkerEvent) -> ServiceError:
+        """The error of a query whose worker died while solving it."""
+        limit = self.config.limits.max_worker_memory
+        if event.memory >= OOM_FRACTION * limit:
+            # out of memory: the same request would exhaust any worker, so it is not retryable
+            return ServiceError(
+                ErrorCode.TOO_LARGE, estimate_memory(task.request.problem)[1],
+                f"{event.message} at {event.memory / 1024 ** 3:.2f} GiB of its {limit / 1024 ** 3:.2f} GiB "
+                "memory limit while solving this request; make the problem smaller", retryable=False)
+        return ServiceError(ErrorCode.INTERNAL, None, f"{event.message} while solving this request; the worker is "
+                            "being replaced", retryable=True)
+
+    def _answer_done(self, task: Task, event: WorkerEvent, solve_s: float) -> None:
+        """Answer a query with a worker's ``done`` event (its solution or its error)."""
+        if event.result == "ok":
+            load = self.load()
+            load["in_flight"] -= self._weights.get(task.task_id, 1)  # freed with its answer, before the reply
+            meta = ReplyMeta(request_id=task.request_id, instance=self.instance,
+                             encoding=task.request.encoding,
+                             queued_s=round((task.dispatched or task.received) - task.received, 6),
+                             solve_s=round(solve_s, 6), worker=event.pid,
+                             extra={"load": load, "status": event.info.get("status")})
+            self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
+                         status=str(event.info.get("status", "")))
+        else:
+            if "traceback" in event.info:
+                log.error("request %s failed in worker %s:\n%s", task.request_id, event.pid,
+                          event.info["traceback"])
+            self._finish(task, error=ServiceError.from_bytes(event.body))
 
     def _on_event(self, event: WorkerEvent) -> None:
-        if event.kind == "done":
+        if event.kind == "done" and isinstance(event.task_id, tuple):
+            self._on_part(event)
+        elif event.kind == "done":
             task = self._running.pop(event.task_id, None)
             if task is None:  # already answered (timed out): say how the worker's solve ended
                 log.info("task %d: late result from worker %s dropped (result=%s status=%s solve_s=%.3f)",
                          event.task_id, event.pid, event.result, event.info.get("status", "-"),
                          float(event.info.get("elapsed", 0.0)))
                 return
-            if event.result == "ok":
-                load = self.load()
-                load["in_flight"] -= 1  # this request's slot is freed with its answer, before the reply
-                meta = ReplyMeta(request_id=task.request_id, instance=self.instance,
-                                 encoding=task.request.encoding,
-                                 queued_s=round((task.dispatched or task.received) - task.received, 6),
-                                 solve_s=round(float(event.info.get("elapsed", 0.0)), 6), worker=event.pid,
-                                 extra={"load": load, "status": event.info.get("status")})
-                self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
-                             status=str(event.info.get("status", "")))
-            else:
-                if "traceback" in event.info:
-                    log.error("request %s failed in worker %s:\n%s", task.request_id, event.pid,
-                              event.info["traceback"])
-                self._finish(task, error=ServiceError.from_bytes(event.body))
+            self._answer_done(task, event, float(event.info.get("elapsed", 0.0)))
         elif event.kind == "died":
             log.warning("%s", event.message)
-            task = self._running.pop(event.task_id, None) if event.task_id is not None else None
-            limit = self.config.limits.max_worker_memory
-            if task is not None and event.memory >= OOM_FRACTION * limit:
-                # out of memory: the same request would exhaust any worker, so it is not retryable
-                self._finish(task, error=ServiceError(
-                    ErrorCode.TOO_LARGE, estimate_memory(task.request.problem)[1],
-                    f"{event.message} at {event.memory / 1024 ** 3:.2f} GiB of its {limit / 1024 ** 3:.2f} GiB "
-                    "memory limit while solving this request; make the problem smaller", retryable=False))
-            elif task is not None:
-                self._finish(task, error=ServiceError(
-                    ErrorCode.INTERNAL, None, f"{event.message} while solving this request; the worker is being "
-                    "replaced", retryable=True))
+            task = self._task_of(event.task_id)
+            if task is not None:
+                self._lose(event.task_id, Status.ERROR, f"lost: {event.message}", self._death_error(task, event))
         elif event.kind == "fatal":
             log.error("worker %d could not start: %s", event.worker, event.message)
+
+    def _on_part(self, event: WorkerEvent) -> None:
+        """A fan-out part's result: a start is recorded (the gather part follows when all are in);
+        the gather part's result is the answer."""
+        part = event.task_id
+        fan = self._fanouts.get(part[0])
+        if fan is None or not fan.owns(part):
+            log.info("part %s: late result from worker %s dropped (result=%s status=%s)", part, event.pid,
+                     event.result, event.info.get("status", "-"))
+        elif part[1] == GATHER:
+            self._answer_done(self._running.pop(part[0]), event, time.monotonic() - fan.started)
+        else:
+            self._settle(fan, fan.record(part, event.result, event.body))
+
+    def _task_of(self, task_id) -> Task | None:
+        """The running query a task id or a fan-out's part id (still awaited) belongs to."""
+        if isinstance(task_id, tuple):
+            fan = self._fanouts.get(task_id[0])
+            return fan.task if fan is not None and fan.owns(task_id) else None
+        return self._running.get(task_id) if task_id is not None else None
+
+    def _lose(self, task_id, status: Status, reason: str, error: ServiceError) -> None:
+        """A task or part that will not report: a task (or a gather part) is answered ``error``, a
+        lost start is listed as ``status`` with ``reason`` and the others go on."""
+        fan = self._fanouts.get(task_id[0]) if isinstance(task_id, tuple) else None
+        if fan is not None and task_id[1] != GATHER:
+            self._settle(fan, fan.lost(task_id, status, reason, error))
+        else:
+            self._finish(self._running.pop(task_id[0] if fan is not None else task_id), error=error)
+
+    def _settle(self, fan: FanOut, error: ServiceError | None) -> None:
+        """Answer a fan-out's query with ``error`` now (if any)."""
+        if error is not None:
+            self._finish(self._running.pop(fan.task.task_id), error=error)
 
     def _shutdown_step(self, now: float) -> bool:
         """One step of the drain; True when the scheduler may exit."""
@@ -388,6 +470,9 @@ class Scheduler:
         while self._pending:
             self._finish(self._pending.popleft(), error=ServiceError(
                 ErrorCode.BUSY, None, "this instance is shutting down", retryable=True))
+        for fan in list(self._fanouts.values()):  # a running fan-out gathers the starts it has out
+            self._settle(fan, fan.stop_starting("not begun: the instance is shutting down"))
+        self._dispatch(now, gathers_only=True)
         if self._running and now < self._shutdown_at:
             return False
         for task in list(self._running.values()):
@@ -398,25 +483,15 @@ class Scheduler:
 
     def _reject_leftovers(self, reason: str) -> None:
         """After the scheduler stopped: anything admitted late gets BUSY."""
-        self._take_intake_as_busy(reason)
-        for task in list(self._pending) + list(self._running.values()):
-            if not task.answer.done:
-                self._finish(task, error=ServiceError(ErrorCode.BUSY, None, reason, retryable=True))
-        self._pending.clear()
-        self._running.clear()
-
-    def _take_intake_as_busy(self, reason: str) -> None:
-        while True:
-            with self._lock:
-                if not self._intake:
-                    return
-                task = self._intake.popleft()
-            self._finish(task, error=ServiceError(ErrorCode.BUSY, None, reason, retryable=True))
+        self._abort_all(ServiceError(ErrorCode.BUSY, None, reason, retryable=True))
 
     def _abort_all(self, error: ServiceError) -> None:
+        """Stop admitting; answer the intake ``BUSY`` and every queued or running query ``error``."""
         with self._lock:
             self._closing = True
-        self._take_intake_as_busy(str(error.reason))
+            intake, self._intake = list(self._intake), deque()
+        for task in intake:
+            self._finish(task, error=ServiceError(ErrorCode.BUSY, None, error.reason, retryable=True))
         for task in list(self._pending) + list(self._running.values()):
             if not task.answer.done:
                 self._finish(task, error=ServiceError(error.code, error.field, error.reason, retryable=True))

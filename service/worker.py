@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import importlib
 import os
+import pickle
 import resource
 import signal
 import sys
@@ -20,6 +21,7 @@ from multiprocessing.connection import Connection
 from typing import Callable, Sequence
 
 from planner.collocation import prebuild
+from planner.collocation.explore import finish_starts, solve_start
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem
 from planner.solve import solve
@@ -30,22 +32,35 @@ JobResult = tuple[str, bytes, dict]
 
 
 def solve_job(task: dict) -> JobResult:
-    """The default worker job: solve one problem and encode the solution.
+    """The default worker job: solve one problem (or one part of a fanned-out one) and encode it.
 
     Args:
         task: ``{"problem": Problem, "encoding": "json" | "binary", "request_id": str}`` and
             optionally ``deadline_at`` (a ``time.monotonic()`` instant the solve stops at, the NLP
             build included), ``max_horizon`` (s: a longer retimed motion is refused) and
             ``samples_capped`` (``output.max_samples`` was lowered to the service's limit).
+            A part of a ``solver.starts`` fan-out (:mod:`service.fanout`) also has ``start``
+            (solve that start alone) or ``runs`` (the K starts' results: combine them into the
+            answer, ``elapsed`` s after the first start was dispatched).
 
     Returns:
-        ``("ok", payload, info)`` with the encoded solution, or ``("error", body, info)`` with a
+        ``("ok", payload, info)`` with the encoded solution (a start: its pickled
+        :class:`~planner.collocation.explore.StartRun`), or ``("error", body, info)`` with a
         JSON error body when the problem does not fit its model (``planner.problem.bind``) or
         its answer exceeds the service's limits (``TOO_LARGE``).
     """
     rid = task.get("request_id")
     try:
-        solution = solve(task["problem"], deadline_at=task.get("deadline_at"))
+        if "start" in task:
+            run = solve_start(bind(task["problem"]), task["start"], deadline_at=task.get("deadline_at"))
+            return "ok", pickle.dumps(run), {"status": run.solution.status.value if run.solution else run.status}
+        if "runs" in task:
+            started = time.perf_counter() - task["elapsed"]
+            runs = [pickle.loads(r) if isinstance(r, bytes) else r for r in task["runs"]]
+            solution = finish_starts(bind(task["problem"]), runs, task.get("deadline_at"), started)
+            solution.stats.total_time = time.perf_counter() - started
+        else:
+            solution = solve(task["problem"], deadline_at=task.get("deadline_at"))
     except CollocateError as exc:
         err = ServiceError.from_collocate(exc, request_id=rid)
         if task.get("samples_capped") and exc.field == "output.dt":

@@ -489,3 +489,175 @@ def test_the_worker_job_encodes_the_answer_as_the_request_asked():
     assert as_binary != as_json and not as_binary.startswith(b"{")
     assert decode_reply(as_binary, "binary").objective == pytest.approx(decode_reply(as_json, "json").objective,
                                                                          rel=1e-9)
+
+
+# --- solver.starts fanned out over the pool (service/fanout.py) -------------------------------------
+
+def _free(pool: FakePool, pid: int) -> None:
+    """The stand-in worker ``pid`` reported its part: it is idle again (the real pool does this)."""
+    worker = next(w for w in pool.workers() if w.pid == pid)
+    worker.state, worker.task_id = "idle", None
+    worker.since = time.monotonic() + pid  # idle the shortest: the others go first
+
+
+def _part_done(s: Scheduler, pool: FakePool, part, body=b"run", result="ok", status="optimal") -> None:
+    pid = next(w.pid for w in pool.workers() if w.task_id == part)
+    _free(pool, pid)
+    s._on_event(WorkerEvent("done", 0, pid=pid, task_id=part, result=result, body=body, info={"status": status}))
+
+
+def _parts(pool: FakePool) -> list:
+    return [a[1] for a in pool.assigned]
+
+
+def test_a_starts_query_goes_out_as_one_part_per_start_then_one_gather_of_every_result():
+    """starts = 3 on 2 workers: starts 0 and 1 go out at once, start 2 to the first worker free,
+    then one gather part carries the three results in start order; its answer is the reply, and
+    the query's two admission slots are freed.  Rules out solving the K starts on one worker, a
+    gather before every start reported, and results out of order."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(wall=20.0, solver__starts=3), received=0.0)
+    assert s.load()["in_flight"] == 2  # min(K, max_held(2) = 2)
+    s._dispatch(0.0)
+    assert _parts(pool) == [(1, 0), (1, 1)]
+    jobs = [a[2] for a in pool.assigned]
+    assert [j["start"] for j in jobs] == [0, 1]
+    assert jobs[0]["deadline_at"] == pytest.approx(20.0 - 2 * PACKAGING_RESERVE_MAX)  # the starts' planner stops
+    _part_done(s, pool, (1, 1), body=b"one")
+    s._dispatch(1.0)
+    assert _parts(pool)[-1] == (1, 2)
+    _part_done(s, pool, (1, 2), body=b"two")
+    s._dispatch(2.0)
+    assert len(pool.assigned) == 3 and not reply.done  # start 0 is still out
+    _part_done(s, pool, (1, 0), body=b"zero")
+    s._dispatch(3.0)
+    part, job = pool.assigned[-1][1], pool.assigned[-1][2]
+    assert part == (1, -1) and job["runs"] == [b"zero", b"one", b"two"]
+    assert job["elapsed"] == 3.0 and job["deadline_at"] == pytest.approx(20.0 - PACKAGING_RESERVE_MAX)
+    _part_done(s, pool, (1, -1), body=b"answer")
+    ((kind, payload, _, attachment),) = reply.replies
+    assert (kind, payload) == ("ok", b"answer")
+    assert json.loads(attachment)["extra"]["load"]["in_flight"] == 0 and s.load()["in_flight"] == 0
+
+
+def test_a_starts_query_counts_at_admission_for_the_workers_it_may_hold():
+    """2 workers + queue 1 = 3 slots: a starts = 8 query takes 2 (the most it may hold), one more
+    query fits, a third is BUSY.  Rules out a fan-out counted as one request (the instance would
+    advertise free capacity while every worker is taken)."""
+    s, _ = _scheduler(workers=2, max_queue=1)
+    _admitted(s, _payload(solver__starts=8), received=0.0)
+    _admitted(s, _payload(request_id="b"), received=0.0)
+    assert s.load()["in_flight"] == 3
+    assert "3 requests in flight" in s.admit(Reply(), _payload(request_id="c"))
+
+
+def test_another_query_gets_the_next_free_worker_before_more_starts():
+    """While a starts = 8 query holds both workers, a second client's query takes the first
+    worker free (it holds none), and the fan-out's next start waits for the next one.  Rules out
+    a many-start query starving other clients until all its starts ran."""
+    s, pool = _scheduler(workers=2, max_queue=4)
+    fan = _admitted(s, _payload(solver__starts=8, request_id="fan"), received=0.0)
+    s._dispatch(0.0)
+    other = _admitted(s, _payload(request_id="other"), received=0.5)
+    s._dispatch(0.5)
+    assert _parts(pool) == [(1, 0), (1, 1)]  # no worker free yet
+    _part_done(s, pool, (1, 0))
+    s._dispatch(1.0)
+    assert _parts(pool)[-1] == 2  # the other query, not start 2
+    _part_done(s, pool, (1, 1))
+    s._dispatch(1.5)
+    assert _parts(pool)[-1] == (1, 2)
+    s._on_event(WorkerEvent("done", 0, pid=pool.assigned[2][0], task_id=2, result="ok", body=b"x", info={}))
+    assert other.done and not fan.done
+
+
+def test_a_deadline_mid_fan_out_answers_the_best_of_the_finished_starts():
+    """Deadline 10 s, starts = 3 on 2 workers: start 0 reports, starts 1 and 2 are still out when
+    the starts' time ends (1 s reserve before the end): they are listed as timeout and the gather
+    part gets the first worker free, with start 0's result.  A start reporting later is dropped.
+    Rules out waiting for every start past the deadline and answering TIMEOUT with results in hand."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(deadline=10.0, solver__starts=3), received=0.0)
+    s._dispatch(0.0)
+    _part_done(s, pool, (1, 0), body=b"zero")
+    s._dispatch(5.0)
+    assert _parts(pool)[-1] == (1, 2)
+    s._expire(8.999)
+    assert s._fanouts[1].state == "starts"
+    s._expire(9.0)
+    assert s._fanouts[1].state == "gather" and not reply.done
+    _part_done(s, pool, (1, 2))  # late: its worker is free, its result is not used
+    s._dispatch(9.05)
+    part, job = pool.assigned[-1][1], pool.assigned[-1][2]
+    assert part == (1, -1) and job["runs"][0] == b"zero"
+    assert [(r.status, r.reason) for r in job["runs"][1:]] == [("timeout", "not finished by the deadline")] * 2
+
+
+def test_a_fan_out_without_any_result_by_the_deadline_is_answered_timeout():
+    """No start reported when the starts' time ends: TIMEOUT naming the deadline, not a gather of
+    nothing.  Rules out a gather part with no result (it could not make an answer)."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(deadline=10.0, solver__starts=3), received=0.0)
+    s._dispatch(0.0)
+    s._expire(9.0)
+    assert (reply.error.code, reply.error.field) == ("TIMEOUT", "deadline") and s.load()["in_flight"] == 0
+    assert "no start of solver.starts = 3 finished" in reply.error.reason
+
+
+def test_a_dead_worker_loses_only_its_start_and_when_every_start_dies_the_answer_is_internal():
+    """A worker killed during a fan-out: its start is listed as an error naming the death, the
+    other starts go on and are gathered.  When every start's worker dies, the answer is the
+    death's retryable INTERNAL error.  Rules out one death failing the whole query, and a hang."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(solver__starts=2), received=0.0)
+    s._dispatch(0.0)
+    _free(pool, 1001)
+    s._on_event(WorkerEvent("died", 1, pid=1001, task_id=(1, 1), message="worker process 1001 was killed by SIGKILL"))
+    assert not reply.done
+    _part_done(s, pool, (1, 0), body=b"zero")
+    s._dispatch(1.0)
+    runs = pool.assigned[-1][2]["runs"]
+    assert runs[0] == b"zero" and (runs[1].status, runs[1].reason) == (
+        "error", "lost: worker process 1001 was killed by SIGKILL")
+    s2, pool2 = _scheduler(workers=2, max_queue=2)
+    reply2 = _admitted(s2, _payload(solver__starts=2), received=0.0)
+    s2._dispatch(0.0)
+    for pid, part in ((1000, (1, 0)), (1001, (1, 1))):
+        _free(pool2, pid)
+        s2._on_event(WorkerEvent("died", 0, pid=pid, task_id=part, message=f"worker process {pid} died"))
+    assert (reply2.error.code, reply2.error.retryable) == ("INTERNAL", True)
+    assert reply2.error.reason.startswith("worker process 1000 died")
+
+
+def test_a_bad_field_reported_by_one_start_is_the_answer_and_the_other_starts_are_dropped():
+    """A start that says the request is wrong (a field error, not an internal failure) answers
+    the query: every start would say the same.  Rules out solving on and a double answer."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(solver__starts=2), received=0.0)
+    s._dispatch(0.0)
+    bad = ServiceError(ErrorCode.BAD_REQUEST, "limits.tau_max", "wrong length", retryable=False)
+    _part_done(s, pool, (1, 0), body=bad.to_bytes(), result="error")
+    assert (reply.error.code, reply.error.field) == ("BAD_REQUEST", "limits.tau_max")
+    _part_done(s, pool, (1, 1))  # late, dropped
+    assert len(reply.replies) == 1 and s.load()["in_flight"] == 0
+
+
+def test_the_drain_sends_no_more_starts_and_gathers_those_out():
+    """Shutting down during a fan-out: starts not sent are listed as not begun, the starts out
+    may finish, their gather part still runs and answers.  Rules out a fan-out left unanswered
+    or cut before the drain ends."""
+    s, pool = _scheduler(workers=2, max_queue=2)
+    reply = _admitted(s, _payload(solver__starts=4), received=0.0)
+    s._dispatch(0.0)
+    s.stop_admitting()
+    s._shutdown_at = 10.0
+    _part_done(s, pool, (1, 0), body=b"zero")
+    assert s._shutdown_step(1.0) is False
+    assert len(pool.assigned) == 2  # no start 2
+    _part_done(s, pool, (1, 1), body=b"one")
+    assert s._shutdown_step(2.0) is False
+    part, job = pool.assigned[-1][1], pool.assigned[-1][2]
+    assert part == (1, -1) and job["runs"][:2] == [b"zero", b"one"]
+    assert {r.reason for r in job["runs"][2:]} == {"not begun: the instance is shutting down"}
+    _part_done(s, pool, (1, -1), body=b"answer")
+    assert reply.replies[0][:2] == ("ok", b"answer") and s._shutdown_step(2.5) is True
