@@ -406,12 +406,12 @@ class Scheduler:
             self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
                          status=str(event.info.get("status", "")))
         else:
-            if "traceback" in event.info:
-                log.error("request %s failed in worker %s:\n%s", task.request_id, event.pid,
-                          event.info["traceback"])
             self._finish(task, error=ServiceError.from_bytes(event.body))
 
     def _on_event(self, event: WorkerEvent) -> None:
+        task = self._task_of(event.task_id)
+        if event.kind == "done" and task is not None and "traceback" in event.info:
+            log.error("request %s failed in worker %s:\n%s", task.request_id, event.pid, event.info["traceback"])
         if event.kind == "done" and isinstance(event.task_id, tuple):
             self._on_part(event)
         elif event.kind == "done":
@@ -424,15 +424,13 @@ class Scheduler:
             self._answer_done(task, event, float(event.info.get("elapsed", 0.0)))
         elif event.kind == "died":
             log.warning("%s", event.message)
-            task = self._task_of(event.task_id)
             if task is not None:
                 self._lose(event.task_id, Status.ERROR, f"lost: {event.message}", self._death_error(task, event))
         elif event.kind == "fatal":
             log.error("worker %d could not start: %s", event.worker, event.message)
 
     def _on_part(self, event: WorkerEvent) -> None:
-        """A fan-out part's result: a start is recorded (the gather part follows when all are in);
-        the gather part's result is the answer."""
+        """A fan-out part's result: a start's is recorded, the gather part's is the answer."""
         part = event.task_id
         fan = self._fanouts.get(part[0])
         if fan is None or not fan.owns(part):

@@ -22,6 +22,7 @@ from service.pool import WorkerPool
 from service.protocol import decode_solution
 from service.scheduler import Scheduler
 from service.worker import solve_job
+from tests.test_refine import _double_integrator
 from tests.test_service_protocol import POINT_MASS
 
 pytestmark = pytest.mark.timeout(300)
@@ -165,3 +166,20 @@ def test_the_gather_of_finished_and_missing_starts_ranks_like_the_sequential_pat
     best = _best(finished)
     assert sol.objective == pytest.approx(best.objective, rel=1e-9)
     assert [s.chosen for s in sol.stats.starts] == [best is seq[0], False, best is seq[2]]
+
+
+def test_the_gather_refines_the_mesh_as_the_sequential_path_does():
+    """With transcription.tol the gather part refines the chosen start's mesh: the double
+    integrator's minimum time is 2 s to 1e-6 (bang-bang, switch between knots of N = 21), with the
+    sequential answer's rounds and starts.  Rules out a fan-out that skips the refinement."""
+    data = _double_integrator("hermite_simpson", 21, 1e-4)
+    data["solver"]["starts"] = 2
+    sequential = solve(data)
+    base = {"problem": parse_problem(data), "request_id": "refined"}
+    runs = [solve_job(dict(base, start=i))[1] for i in range(2)]
+    sol = decode_solution(solve_job(dict(base, runs=runs, elapsed=0.0))[1])
+    assert sol.ok and abs(sol.final_time - 2.0) < 1e-6
+    assert sol.final_time == pytest.approx(sequential.final_time, rel=1e-12)
+    assert [r.intervals for r in sol.stats.rounds] == [r.intervals for r in sequential.stats.rounds]
+    assert len(sol.stats.rounds) > 1
+    assert all(_same_start(a, b) for a, b in zip(sol.stats.starts, sequential.stats.starts, strict=True))
