@@ -15,6 +15,11 @@ Run: ``python -m bench.bench_service [--repeats 30] [--quick]``.  Writes bench/r
   against the promise of deadline + 10 % + 50 ms.
 - *recovery*: a worker killed in the middle of a solve, the time from the kill to the error
   answer of its request and to a replacement worker being ready.
+- *starts*: one ``solver.starts = K`` query (the acrobot swing-up on N = 100, fixed mesh), its
+  wall time solved in-process (the K starts one after the other), through a 1-worker service
+  (the same, in the worker) and through a 2-worker service (the starts fanned out, one part per
+  worker at a time, then a gather part); the minimum of the repeats, and the objectives, which
+  must agree.  ``--only starts`` runs this section alone.
 Every ratio is against the in-process baseline measured in the same run.
 """
 
@@ -37,6 +42,7 @@ import numpy as np
 import zenoh
 
 import planner
+from planner.collocation import prebuild
 from planner.solution import Solution, Status, Trajectory
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
@@ -202,14 +208,87 @@ def deadlines(quick: bool) -> tuple[list, list]:
     return rows, recovery
 
 
+def starts_problem(K: int):
+    """The acrobot swing-up of problems/ on a fixed mesh of N = 100, with ``solver.starts = K``."""
+    data = planner.load_problem(ROOT / "problems" / "acrobot_swingup.toml").to_data()
+    data["transcription"].update(N=100, tol=None)
+    data["solver"]["starts"] = K  # in the data: the client sends a Problem's fields that were set
+    return planner.parse_problem(data)
+
+
+def starts_case(K: int, repeats: int) -> list[tuple[str, float, float, float]]:
+    """``(path, min wall s, objective, concurrency)`` of one starts = K query: 1 and 2 workers, then
+    in-process.  Concurrency: the sum of the starts' solve times over the wall time of that run
+    (about 1 when the starts run one after the other, up to the workers when they overlap).
+
+    The NLPs are compiled into the disk cache first (as ``--prewarm`` does), so every path runs
+    the same compiled code; the in-process run comes last.
+    """
+    problem = starts_problem(K)
+    prebuild(planner.bind(problem))
+    rows = []
+    for workers in (1, 2):
+        server = Server(workers)
+        try:
+            with PlannerClient(server.endpoint) as client:
+                client.wait_for_instances(1, 10)
+                client.plan(problem, 600)  # every worker that takes a part loads its NLPs
+                client.plan(problem, 600)
+                runs = []
+                for _ in range(repeats):
+                    result = client.plan_detailed(problem, 600)
+                    sol = result.solution
+                    assert len(sol.stats.starts) == K, sol.message
+                    runs.append((result.round_trip_s, sol.objective, sol.stats.solve_time / result.round_trip_s))
+                name = "1 worker (the starts in turn in it)" if workers == 1 else "2 workers (the starts fanned out)"
+                rows.append((f"service, {name}", *min(runs)))
+        finally:
+            server.close()
+    planner.solve(problem)
+    runs = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        sol = planner.solve(problem)
+        wall = time.perf_counter() - started
+        runs.append((wall, sol.objective, sol.stats.solve_time / wall))
+    return [("in-process, one start after the other", *min(runs))] + rows
+
+
+def starts_lines(K: int, rows: list) -> list[str]:
+    base, one = rows[0][1], rows[1][1]
+    lines = ["", f"## solver.starts = {K} (acrobot swing-up, N = 100, fixed mesh): wall time against in-process",
+             "", "Concurrency: the starts' summed solve time over the wall time. On a machine whose cores are "
+             "taken by other work it rises while the wall time does not fall: the starts overlap but share the "
+             "CPU this run gets.", "",
+             "| path | min wall s | ratio to in-process | ratio to 1 worker | concurrency | objective |",
+             "|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {wall:.2f} | {wall / base:.2f} | {wall / one:.2f} | {conc:.2f} | {obj:.6g} |"
+              for name, wall, obj, conc in rows]
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="round trips per measurement (default: 30)")
     parser.add_argument("--batch", type=int, default=16, help="requests per throughput batch (default: 16)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
+    parser.add_argument("--starts", type=int, default=4, help="solver.starts of the starts case (default: 4)")
+    parser.add_argument("--starts-repeats", type=int, default=2, help="repeats of the starts case (default: 2)")
+    parser.add_argument("--only", choices=["starts"], help="run only this section (written to service_starts.md)")
     args = parser.parse_args(argv)
     repeats, batch = (5, 6) if args.quick else (args.repeats, args.batch)
     load_before = os.getloadavg()[0]
+    if args.only == "starts":
+        rows = starts_case(args.starts, args.starts_repeats)
+        text = "\n".join(["# Service benchmark: solver.starts", "",
+                          f"`python -m bench.bench_service --only starts --starts {args.starts}` on "
+                          f"{platform.machine()}, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}; 1-minute load "
+                          f"average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after."]
+                         + starts_lines(args.starts, rows) + [""])
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / "service_starts.md").write_text(text)
+        print(text)
+        return 0
 
     medium = planner.load_problem(ROOT / "problems" / "acrobot_swingup.toml")
     tiny = planner.parse_problem(TINY)
@@ -235,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
             server.close()
     enc = encoding_costs(max(3, repeats // 5))
     rows_deadline, recovery = deadlines(args.quick)
+    rows_starts = starts_case(args.starts, 1 if args.quick else args.starts_repeats)
     load_after = os.getloadavg()[0]
 
     inproc_ms = median_ms(base_tiny)
@@ -296,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for answered, replaced, what in recovery:
         lines.append(f"| {answered:.3f} | {replaced:.2f} | {what} |")
+    lines += starts_lines(args.starts, rows_starts)
     lines.append("")
     text = "\n".join(lines)
     RESULTS.mkdir(parents=True, exist_ok=True)
