@@ -44,9 +44,8 @@ def _source_digest() -> str:
     """A hash of the code that writes the graph (this module, the cost terms, the constraint blocks, the schemes)."""
     here = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    sources = [here / name for name in ("nlp.py", "costs.py", "cost_specs.py", "constraints.py", "path_constraints.py",
-                                        "task_space.py")]
-    for f in [*sources, *sorted((here / "transcription").glob("*.py"))]:
+    sources = [here / name for name in ("nlp.py", "costs.py", "cost_specs.py", "constraints.py", "path_constraints.py")]
+    for f in [*sources, *sorted((here / "task_space").glob("*.py")), *sorted((here / "transcription").glob("*.py"))]:
         h.update(f.read_bytes())
     return h.hexdigest()
 
