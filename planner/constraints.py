@@ -85,6 +85,9 @@ class ConstraintBlock:
         check: ``check(problem, model)``, raising ProblemError/ModelError naming the field, or ``None``.
         dense_check: ``dense_check(bound, t, q) -> [DenseCheck]`` on verification's dense grid
             (``t`` (m,), ``q`` (m, nq)), or ``None``.
+        pointwise: its rows are written at single points (collocation points, t = T) and never use
+            an interval length or a time, so a non-uniform (refined) mesh leaves them right.  A block
+            that is not (jerk, waypoints, ...) keeps a refined problem's mesh uniform.
     """
 
     name: str
@@ -96,6 +99,7 @@ class ConstraintBlock:
     variable_bounds: Callable | None = None
     check: Callable | None = None
     dense_check: Callable | None = None
+    pointwise: bool = False
 
 
 @dataclass(frozen=True)
@@ -408,7 +412,7 @@ for _block in (
     ConstraintBlock("boundary_acceleration", "initial.qdd and final.qdd on the acceleration polynomial",
                     _boundary_acc_structure, _boundary_acc_rows, _boundary_acc_bounds),
     ConstraintBlock("l1_slack", "S >= |tau| for the effort_l1 cost term", _l1_structure, _l1_rows, _l1_bounds,
-                    variables=_l1_variables, variable_bounds=_l1_variable_bounds),
+                    variables=_l1_variables, variable_bounds=_l1_variable_bounds, pointwise=True),
     ConstraintBlock("path", "custom g(t, x, u, p) <= 0 of the model at the collocation points",
                     _path_structure, _path_rows, _path_bounds),
 ):
@@ -425,6 +429,11 @@ def structure_extras(bound, scheme) -> tuple:
         if value is not None:
             out.append((block.name, value))
     return tuple(out)
+
+
+def mesh_dependent(extras: tuple) -> list[str]:
+    """The names among used blocks ``((name, structure), ...)`` whose rows assume a uniform mesh."""
+    return [name for name, _ in extras if not _BLOCKS[name].pointwise]
 
 
 def add_variables(layout, extras: tuple, model, Mf: int) -> list[str]:

@@ -185,6 +185,32 @@ def test_ur5_reach_keeps_the_margin_on_the_dense_grid_where_the_straight_line_do
     assert _pin_clearance(problem, line) < 0.0  # it runs through the ball: the constraint did the work
 
 
+def test_a_refined_ur5_reach_moves_its_mesh_and_still_keeps_goal_and_margin_by_pin():
+    """Goals and obstacles are pointwise rows, so refinement may place the mesh non-uniformly.
+
+    Rules out: a refined (non-uniform) mesh whose goal or clearance rows still assumed T / N (the
+    pose would miss its tolerance, or the capsules would cut the ball between the moved points),
+    and task-space problems being kept to a uniform mesh (the breakpoints would be equally spaced).
+    """
+    data = load_problem(UR5_PROBLEM).to_data()
+    data["transcription"]["tol"] = 3e-7  # below the N = 30 mesh's defect (1.4e-6): at least one re-mesh
+    problem = parse_problem(data)
+    sol = planner.solve(problem)
+    assert sol.status.value == "optimal", sol.message
+    assert sol.verification.passed, sol.verification.notes
+    assert sol.verification.max_relative_defect <= 3e-7
+    h = np.diff(sol.verification.breakpoints)
+    assert len(sol.stats.rounds) >= 2 and h.max() / h.min() > 1.2  # refined, and not uniformly
+    pm, pdata = _pin("ur5")
+    pin.framesForwardKinematics(pm, pdata, np.asarray(sol.trajectory.q)[-1])
+    placement = pdata.oMf[pm.getFrameId("tool0")]
+    goal = problem.goals[0]
+    assert np.linalg.norm(placement.translation - goal.position) <= goal.position_tol + 1e-6
+    assert _angle(placement.rotation, rpy_matrix(goal.rpy)) <= goal.orientation_tol + 1e-6
+    q = np.asarray(sol.at(np.linspace(0.0, sol.final_time, 2001)).q)
+    assert _pin_clearance(problem, q) >= problem.obstacles.margin - 1e-6
+
+
 def test_a_clearance_below_the_margin_fails_verification_naming_the_obstacle_and_link(ur5_reach):
     problem, sol = ur5_reach
     data = problem.to_data()

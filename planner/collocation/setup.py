@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.cache import load_or_build, refreshed
-from planner.constraints import fill_bounds, structure_extras
+from planner.constraints import fill_bounds, mesh_dependent, structure_extras
 from planner.costs import check_terms, compiled_terms, parameter_slices, weights
 from planner.errors import ProblemError
 from planner.nlp import CACHE, CompiledNLP, StructureKey
@@ -65,13 +65,13 @@ _UNIFORM_TERMS = ("torque_rate", "jerk", "custom")
 def uniform_only(bound: Bound) -> str | None:
     """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
 
-    The constraint blocks other than the L1 slacks and the torque-rate, jerk and custom cost terms
-    are written in the uniform interval ``T / N``; their problems refine by raising N uniformly.
+    The constraint blocks that are not pointwise (:attr:`planner.constraints.ConstraintBlock.pointwise`:
+    jerk, waypoints, boundary accelerations, custom path rows) and the torque-rate, jerk and custom
+    cost terms are written in the uniform interval ``T / N``; their problems refine by raising N uniformly.
     """
     model = bound.model
-    for name, _ in structure_extras(bound, scheme_of(bound)):
-        if name != "l1_slack":
-            return f"the {name} constraint block assumes a uniform mesh"
+    for name in mesh_dependent(structure_extras(bound, scheme_of(bound))):
+        return f"the {name} constraint block assumes a uniform mesh"
     w = weights(bound.problem.cost, model)
     for name, sl in parameter_slices(model).items():
         if name in _UNIFORM_TERMS and np.any(w[sl] != 0):
