@@ -162,16 +162,21 @@ def _pin_clearance(problem, q_rows):
     return least
 
 
-def test_ur5_reach_ends_within_its_pose_tolerance_by_pins_kinematics(ur5_reach):
-    problem, sol = ur5_reach
-    assert sol.status.value == "optimal", sol.message
-    assert sol.verification.passed, sol.verification.notes
+def _assert_tool_reaches_its_goal_by_pin(problem, sol):
+    """The UR5's tool0 at T, placed by pin, is within the goal's position and orientation tolerances."""
     pm, data = _pin("ur5")
     pin.framesForwardKinematics(pm, data, np.asarray(sol.trajectory.q)[-1])
     placement = data.oMf[pm.getFrameId("tool0")]
     goal = problem.goals[0]
     assert np.linalg.norm(placement.translation - goal.position) <= goal.position_tol + 1e-6
     assert _angle(placement.rotation, rpy_matrix(goal.rpy)) <= goal.orientation_tol + 1e-6
+
+
+def test_ur5_reach_ends_within_its_pose_tolerance_by_pins_kinematics(ur5_reach):
+    problem, sol = ur5_reach
+    assert sol.status.value == "optimal", sol.message
+    assert sol.verification.passed, sol.verification.notes
+    _assert_tool_reaches_its_goal_by_pin(problem, sol)
 
 
 def test_ur5_reach_keeps_the_margin_on_the_dense_grid_where_the_straight_line_does_not(ur5_reach):
@@ -201,12 +206,7 @@ def test_a_refined_ur5_reach_moves_its_mesh_and_still_keeps_goal_and_margin_by_p
     assert sol.verification.max_relative_defect <= 3e-7
     h = np.diff(sol.verification.breakpoints)
     assert len(sol.stats.rounds) >= 2 and h.max() / h.min() > 1.2  # refined, and not uniformly
-    pm, pdata = _pin("ur5")
-    pin.framesForwardKinematics(pm, pdata, np.asarray(sol.trajectory.q)[-1])
-    placement = pdata.oMf[pm.getFrameId("tool0")]
-    goal = problem.goals[0]
-    assert np.linalg.norm(placement.translation - goal.position) <= goal.position_tol + 1e-6
-    assert _angle(placement.rotation, rpy_matrix(goal.rpy)) <= goal.orientation_tol + 1e-6
+    _assert_tool_reaches_its_goal_by_pin(problem, sol)
     q = np.asarray(sol.at(np.linspace(0.0, sol.final_time, 2001)).q)
     assert _pin_clearance(problem, q) >= problem.obstacles.margin - 1e-6
 
