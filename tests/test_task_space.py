@@ -162,16 +162,21 @@ def _pin_clearance(problem, q_rows):
     return least
 
 
-def test_ur5_reach_ends_within_its_pose_tolerance_by_pins_kinematics(ur5_reach):
-    problem, sol = ur5_reach
-    assert sol.status.value == "optimal", sol.message
-    assert sol.verification.passed, sol.verification.notes
+def _assert_tool_reaches_its_goal_by_pin(problem, sol):
+    """The UR5's tool0 at T, placed by pin, is within the goal's position and orientation tolerances."""
     pm, data = _pin("ur5")
     pin.framesForwardKinematics(pm, data, np.asarray(sol.trajectory.q)[-1])
     placement = data.oMf[pm.getFrameId("tool0")]
     goal = problem.goals[0]
     assert np.linalg.norm(placement.translation - goal.position) <= goal.position_tol + 1e-6
     assert _angle(placement.rotation, rpy_matrix(goal.rpy)) <= goal.orientation_tol + 1e-6
+
+
+def test_ur5_reach_ends_within_its_pose_tolerance_by_pins_kinematics(ur5_reach):
+    problem, sol = ur5_reach
+    assert sol.status.value == "optimal", sol.message
+    assert sol.verification.passed, sol.verification.notes
+    _assert_tool_reaches_its_goal_by_pin(problem, sol)
 
 
 def test_ur5_reach_keeps_the_margin_on_the_dense_grid_where_the_straight_line_does_not(ur5_reach):
@@ -183,6 +188,27 @@ def test_ur5_reach_keeps_the_margin_on_the_dense_grid_where_the_straight_line_do
     guess = np.asarray(problem.initial_guess.q)  # the joint-space line the solve started from
     line = guess[0] + np.linspace(0.0, 1.0, 201)[:, None] * (guess[1] - guess[0])
     assert _pin_clearance(problem, line) < 0.0  # it runs through the ball: the constraint did the work
+
+
+def test_a_refined_ur5_reach_moves_its_mesh_and_still_keeps_goal_and_margin_by_pin():
+    """Goals and obstacles are pointwise rows, so refinement may place the mesh non-uniformly.
+
+    Rules out: a refined (non-uniform) mesh whose goal or clearance rows still assumed T / N (the
+    pose would miss its tolerance, or the capsules would cut the ball between the moved points),
+    and task-space problems being kept to a uniform mesh (the breakpoints would be equally spaced).
+    """
+    data = load_problem(UR5_PROBLEM).to_data()
+    data["transcription"]["tol"] = 3e-7  # below the N = 30 mesh's defect (1.4e-6): at least one re-mesh
+    problem = parse_problem(data)
+    sol = planner.solve(problem)
+    assert sol.status.value == "optimal", sol.message
+    assert sol.verification.passed, sol.verification.notes
+    assert sol.verification.max_relative_defect <= 3e-7
+    h = np.diff(sol.verification.breakpoints)
+    assert len(sol.stats.rounds) >= 2 and h.max() / h.min() > 1.2  # refined, and not uniformly
+    _assert_tool_reaches_its_goal_by_pin(problem, sol)
+    q = np.asarray(sol.at(np.linspace(0.0, sol.final_time, 2001)).q)
+    assert _pin_clearance(problem, q) >= problem.obstacles.margin - 1e-6
 
 
 def test_a_clearance_below_the_margin_fails_verification_naming_the_obstacle_and_link(ur5_reach):
