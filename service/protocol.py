@@ -248,16 +248,18 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
     """The envelope payload for a problem (what :class:`~service.client.PlannerClient` sends).
 
     Args:
-        problem: a :class:`Problem` (its fields that were set are sent) or its JSON data (sent as
+        problem: a :class:`Problem` (its fields that differ from the defaults are sent) or its JSON data (sent as
             is; the server validates it).
         request_id: optional id echoed in the reply.
         deadline: seconds the caller will wait.
         encoding: ``json``, ``binary`` or ``ros``.
     """
     if isinstance(problem, Problem):
-        # only what was set: an explicit null (e.g. no wall-time limit) survives, and a server one
-        # version behind is not sent defaults of fields it does not know yet
-        data = problem.model_dump(mode="json", exclude_unset=True)
+        # what differs from the defaults: an explicit null (e.g. no wall-time limit) survives, a
+        # server one version behind is not sent defaults of fields it does not know yet, and a
+        # field assigned after parsing counts (``problem.solver.starts = 8`` on a problem without a
+        # [solver] section: ``exclude_unset`` would drop the whole section and send starts = 1)
+        data = problem.model_dump(mode="json", exclude_defaults=True)
     elif isinstance(problem, Mapping):
         data = dict(problem)
     else:

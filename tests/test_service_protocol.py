@@ -52,6 +52,18 @@ def test_flat_and_envelope_forms_parse_to_the_same_request():
     assert bare.problem.transcription.N == 20
 
 
+def test_a_field_assigned_after_parsing_reaches_the_server():
+    """Rules out sending only the sections that were set when parsed: ``solver.starts = 3``
+    assigned to a problem without a [solver] section was sent as starts = 1 (the default)."""
+    problem = parse_request(json.dumps(POINT_MASS)).problem
+    assert "solver" not in POINT_MASS
+    problem.solver.starts = 3
+    problem.solver.max_wall_time = None  # an explicit null differs from the default (60 s) and is sent
+    received = parse_request(make_request(problem)).problem
+    assert received.solver.starts == 3 and received.solver.max_wall_time is None
+    assert received == problem
+
+
 def test_make_request_accepts_a_problem_object():
     req = parse_request(make_request(parse_request(json.dumps(POINT_MASS)).problem))
     assert req.problem.model.name == "point_mass"
