@@ -8,8 +8,9 @@
    magnitude), per mesh interval.  This is the accuracy check: a relative defect of 0.39 means a
    controller fed this feed-forward torque is missing 39 % of the actuator's range somewhere.
 3. **Local state error** per interval: from the returned state at the interval's start, the
-   returned efforts are integrated over that interval only (CVODES, tolerances 1e-11) and
-   compared with the returned state at the interval's interior dense points and its end.  Local,
+   returned efforts are integrated over that interval only (fixed-step RK4 whose step is halved
+   until its step-doubling error estimate is below 1e-9 or 0.1 % of the error it measures, on every
+   interval; CVODES at tolerances 1e-11 when that does not settle) and compared with the returned state at the interval's interior dense points and its end.  Local,
    so it measures the interpolant and not the system's stability.
 4. **Open-loop drift**: the returned efforts applied from the returned initial state over the
    whole horizon.  An unstable system (a swing-up held upright) diverges open-loop however
@@ -224,6 +225,7 @@ class _Sims:
     max_deviation: float | None = None
     local: np.ndarray | None = None
     note: str | None = None
+    method: str | None = None  # how the local integration was made
 
 
 def polynomial_jerk(fn: TimeFunction, per: int = DENSE_PER_INTERVAL) -> np.ndarray | None:
@@ -246,23 +248,116 @@ def polynomial_jerk(fn: TimeFunction, per: int = DENSE_PER_INTERVAL) -> np.ndarr
     return np.max(np.abs(vals) / h**2, axis=(0, 1))
 
 
-@lru_cache(maxsize=32)
-def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: int) -> ca.Function:
-    """CVODES over one interval in local time s in [0, 1], output at ``per`` equally spaced points.
+# Fixed-step RK4 for the simulations: substeps per dense point start at RK4_SUBSTEPS and double
+# (step doubling: the error of the finer result is about |x_2M - x_M| / 15) until that estimate is
+# at most SIM_ATOL or SIM_RTOL of the local state error being reported on every interval, at most
+# RK4_MAX_SUBSTEPS; past that (a stiff or fast system) the CVODES path at 1e-11 is used instead.
+RK4_SUBSTEPS = 1
+RK4_MAX_SUBSTEPS = 16
+SIM_ATOL = 1e-9
+SIM_RTOL = 1e-3
 
-    The effort is the interval's polynomial ``u(s) = sum_k c_k s^k`` (coefficients as parameters),
-    so the simulation applies exactly the returned torque profile.
+
+@lru_cache(maxsize=32)
+def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
+    """One RK4 step in local time: ``(x (nx), s, ds, p) -> x(s + ds)``.
+
+    ``p = [vec(c) (nu * (degree + 1)), h, model parameters]``: the effort is the interval's
+    polynomial ``u(s) = sum_k c_k s^k`` and the interval lasts ``h`` seconds (dx/ds = h f).
     """
-    x = ca.SX.sym("x", nx)
-    s = ca.SX.sym("s")
+    x, s, ds = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("ds")
     c = ca.SX.sym("c", nu, degree + 1)
     h = ca.SX.sym("h")
     p_model = ca.SX.sym("p_model", ode.size1_in(2))
-    u = sum(c[:, k] * s**k for k in range(degree + 1))
-    dae = {"x": x, "t": s, "p": ca.vertcat(ca.vec(c), h, p_model), "ode": h * ode(x, u, p_model)}
-    grid = np.linspace(0.0, 1.0, per + 1)[1:].tolist()
-    return ca.integrator("verify_sim", "cvodes", dae, 0.0, grid,
-                         {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000})
+
+    def f(xx, ss):
+        return h * ode(xx, sum(c[:, k] * ss**k for k in range(degree + 1)), p_model)
+
+    k1 = f(x, s)
+    k2 = f(x + ds / 2 * k1, s + ds / 2)
+    k3 = f(x + ds / 2 * k2, s + ds / 2)
+    k4 = f(x + ds * k3, s + ds)
+    p = ca.vertcat(ca.vec(c), h, p_model)
+    return ca.Function("rk4_step", [x, s, ds, p], [x + ds / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+@lru_cache(maxsize=32)
+def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: int, substeps: int = 0) -> ca.Function:
+    """One interval in local time s in [0, 1]: ``(x0 (nx), p) -> xf (nx, per)``, the state at ``per``
+    equally spaced points after the start (the last is the interval's end).
+
+    ``substeps = 0``: CVODES at tolerances 1e-11 (``x0``, ``p`` -> ``xf`` as a CasADi integrator);
+    else fixed-step RK4 with ``substeps`` steps per output point.  ``p`` as in :func:`_rk4_step`,
+    so the simulation applies exactly the returned torque profile.
+    """
+    if substeps == 0:
+        x = ca.SX.sym("x", nx)
+        s = ca.SX.sym("s")
+        c = ca.SX.sym("c", nu, degree + 1)
+        h = ca.SX.sym("h")
+        p_model = ca.SX.sym("p_model", ode.size1_in(2))
+        u = sum(c[:, k] * s**k for k in range(degree + 1))
+        dae = {"x": x, "t": s, "p": ca.vertcat(ca.vec(c), h, p_model), "ode": h * ode(x, u, p_model)}
+        grid = np.linspace(0.0, 1.0, per + 1)[1:].tolist()
+        return ca.integrator("verify_sim", "cvodes", dae, 0.0, grid,
+                             {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000})
+    step = _rk4_step(ode, nx, nu, degree)
+    m = per * substeps
+    x0 = ca.MX.sym("x0", nx)
+    p = ca.MX.sym("p", step.size1_in(3))
+    s_grid = ca.DM(np.arange(m) / m).T
+    X = step.mapaccum("rk4_steps", m)(x0, s_grid, 1.0 / m, ca.repmat(p, 1, m))  # (nx, m)
+    return ca.Function("verify_rk4", [x0, p], [X[:, substeps - 1::substeps]], ["x0", "p"], ["xf"])
+
+
+def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
+    n = P.shape[1]
+    x_in = ca.MX.sym("x", len(x0))
+    p_in = ca.MX.sym("p", F.sparsity_in("p").size1())
+    X = F(x0=x_in, p=p_in)["xf"]
+    chain = ca.Function("chain", [x_in, p_in], [X[:, -1], X]).mapaccum("open_loop", n)
+    _, xs = chain(x0, P)  # (nx, n * per)
+    return np.vstack([np.asarray(x0, dtype=float)[None, :], np.array(xs).T])
+
+
+@dataclass
+class _Local:
+    """The local integrations of every interval and how they were made."""
+
+    x: np.ndarray            # (nx, n, per) simulated states
+    F: ca.Function           # the interval integrator used
+    method: str
+
+
+def _local(model, P: np.ndarray, starts: np.ndarray, ref: np.ndarray, degree: int, per: int) -> _Local:
+    """Integrate every interval from its returned start state, accurate enough for what is measured.
+
+    RK4 with step doubling (see RK4_SUBSTEPS); CVODES when the doubling does not settle.
+
+    Args:
+        P: interval parameters, shape (n_p, n); starts: (n, nx); ref: returned states (nx, n, per).
+    """
+    n = P.shape[1]
+
+    def run(F):
+        return np.array(F.map(n)(x0=starts.T, p=P)["xf"]).reshape(model.nx, n, per)
+
+    M = RK4_SUBSTEPS
+    F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, M)
+    coarse = run(F)
+    while 2 * M <= RK4_MAX_SUBSTEPS:
+        M *= 2
+        F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, M)
+        fine = run(F)
+        with np.errstate(invalid="ignore"):
+            est = np.max(np.abs(fine - coarse), axis=(0, 2)) / 15.0  # per interval
+            err = np.max(np.abs(fine - ref), axis=(0, 2))
+        if np.all(np.isfinite(fine)) and np.all(est <= np.maximum(SIM_ATOL, SIM_RTOL * err)):
+            return _Local(fine, F, f"RK4, {M} steps per dense point")
+        coarse = fine
+    F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per)
+    return _Local(run(F), F, "CVODES")
 
 
 def _simulate(bound: Bound, fn: TimeFunction, dense: _Dense) -> _Sims:
@@ -279,24 +374,18 @@ def _simulate(bound: Bound, fn: TimeFunction, dense: _Dense) -> _Sims:
             breaks, coeffs = pieces()
             n = len(breaks) - 1
             per = (len(dense.t) - 1) // n
-            F = _interval_integrator(model.f_ode, model.nx, model.nu, coeffs.shape[1] - 1, per)
             # one column per interval: vec of its (nu, deg + 1) coefficients, h, the model parameters
             P = np.vstack([coeffs.reshape(n, -1).T, np.diff(breaks)[None, :],
                            np.repeat(np.asarray(model.param_values, dtype=float)[:, None], n, axis=1)])
             starts = x_ref[:-1:per]  # (n, nx): the returned state at each interval's start
-            local = np.array(F.map(n)(x0=starts.T, p=P)["xf"]).reshape(model.nx, n, per)  # (nx, n, per)
             ref = x_ref[1:].reshape(n, per, model.nx).transpose(2, 0, 1)
-            out.local = np.max(np.abs(local - ref), axis=(0, 2))
+            local = _local(model, P, starts, ref, coeffs.shape[1] - 1, per)
+            out.method = local.method
+            out.local = np.max(np.abs(local.x - ref), axis=(0, 2))
             if not np.all(np.isfinite(out.local)):
                 out.local = None
                 out.note = "local integration failed (non-finite states)"
-            xs = [x_ref[0]]
-            xk = x_ref[0]
-            for k in range(n):
-                res = np.array(F(x0=xk, p=P[:, k])["xf"])
-                xs.extend(res.T)
-                xk = res[:, -1]
-            sim = np.array(xs)
+            sim = _open_loop(local.F, x_ref[0], P)
     except Exception as exc:  # noqa: BLE001 - report, do not crash the solve
         out.note = f"forward simulation failed: {exc}"
         return out

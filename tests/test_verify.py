@@ -444,3 +444,76 @@ def test_the_defect_check_fails_a_coarse_mesh_and_passes_a_fine_one():
     # Hermite-Simpson's defect between points falls at least as h^2: 10x finer, >= 100x smaller
     assert out[60].max_relative_defect < out[6].max_relative_defect / 100
     assert out[60].max_local_state_error < out[6].max_local_state_error / 100
+
+
+# --- the simulations' integrator ------------------------------------------------------------------
+
+def _cvodes_only(monkeypatch):
+    """Make the local integration skip RK4 (no doubling allowed): the CVODES path at 1e-11."""
+    from planner import verify as verify_mod
+    monkeypatch.setattr(verify_mod, "RK4_MAX_SUBSTEPS", 0)
+
+
+def test_the_rk4_simulations_agree_with_cvodes_at_1e_11(arm_solution, monkeypatch):
+    """The fixed-step RK4 with step doubling (the default) against the CVODES integrator at
+    tolerances 1e-11 on a solved two-link arm: every interval's local state error within 1e-8
+    (rad, rad/s) and the open-loop drift within 1e-8 plus 1e-6 relative."""
+    from planner.collocation import rebuild_collocation
+    bound = bind(arm_solution.spec)
+    fn = rebuild_collocation(bound, arm_solution)
+    fast = verify(bound, fn)
+    _cvodes_only(monkeypatch)
+    slow = verify(bound, fn)
+    assert len(fast.interval_state_errors) == len(slow.interval_state_errors) == bound.problem.transcription.N
+    assert np.max(np.abs(np.subtract(fast.interval_state_errors, slow.interval_state_errors))) < 1e-8
+    assert fast.final_state_error == pytest.approx(slow.final_state_error, rel=1e-6, abs=1e-8)
+    assert fast.max_state_deviation == pytest.approx(slow.max_state_deviation, rel=1e-6, abs=1e-8)
+
+
+def test_the_local_error_of_a_swing_up_matches_an_independent_dop853_integration():
+    """A pendulum swing-up on a coarse mesh (N = 12): each interval integrated here with scipy's
+    DOP853 at tolerances 1e-12 from the returned start state, the returned torque polynomial
+    applied; the largest deviation from the returned states at the dense points is the reported
+    local state error, within 1e-8."""
+    from scipy.integrate import solve_ivp
+
+    from planner.collocation import rebuild_collocation
+    data = {"model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
+            "initial": {"q": [-np.pi / 2], "qd": [0.0]}, "final": {"q": [np.pi / 2], "qd": [0.0]},
+            "horizon": {"T": 3.0}, "limits": {"tau_max": [3.0]}, "cost": {"effort": 1.0},
+            "transcription": {"method": "hermite_simpson", "N": 12}}
+    sol = planner.solve(data)
+    assert sol.ok
+    bound = bind(sol.spec)
+    fn = rebuild_collocation(bound, sol)
+    v = verify(bound, fn)
+    breaks, coeffs = fn.tau_pieces()
+    t = dense_grid(fn)
+    per = (len(t) - 1) // (len(breaks) - 1)
+    q, qd, _, _ = fn.evaluate(t)
+    x_ref = np.hstack([q, qd])
+    ode = bound.model.ode
+    errs = []
+    for k in range(len(breaks) - 1):
+        h = breaks[k + 1] - breaks[k]
+        tau = lambda tt: np.polynomial.polynomial.polyval((tt - breaks[k]) / h, coeffs[k])  # noqa: E731
+        sim = solve_ivp(lambda tt, x: np.asarray(ode(x, tau(tt)), dtype=float).ravel(), (breaks[k], breaks[k + 1]),
+                        x_ref[k * per], method="DOP853", t_eval=t[k * per + 1:(k + 1) * per + 1], rtol=1e-12, atol=1e-12)
+        errs.append(np.max(np.abs(sim.y.T - x_ref[k * per + 1:(k + 1) * per + 1])))
+    assert v.max_local_state_error > 1e-4  # a coarse mesh: the check has something to measure
+    assert np.max(np.abs(np.subtract(v.interval_state_errors, errs))) < 1e-8
+
+
+def test_the_local_integration_falls_back_to_cvodes_when_step_doubling_does_not_settle(arm_solution, monkeypatch):
+    """With the acceptance bound at 0 no RK4 result is accepted: the CVODES path gives the numbers."""
+    from planner import verify as verify_mod
+    from planner.collocation import rebuild_collocation
+    bound = bind(arm_solution.spec)
+    fn = rebuild_collocation(bound, arm_solution)
+    monkeypatch.setattr(verify_mod, "SIM_ATOL", 0.0)
+    monkeypatch.setattr(verify_mod, "SIM_RTOL", 0.0)
+    dense, _ = verify_mod._dense(bound, fn)
+    sims = verify_mod._simulate(bound, fn, dense)
+    assert sims.method == "CVODES"
+    _cvodes_only(monkeypatch)
+    assert np.array_equal(sims.local, verify_mod._simulate(bound, fn, dense).local)
