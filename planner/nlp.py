@@ -225,11 +225,20 @@ class CompiledNLP:
         """A second solver of the same NLP with warm-start options, made once and kept.
 
         IPOPT's options are fixed when a solver is made, so a primal-dual warm start (its own
-        barrier start ``mu_init``) needs its own solver; it shares the deadline callback.
+        barrier start ``mu_init``) needs its own solver; it shares the deadline callback.  From a
+        library it loads the same compiled functions; from an in-memory graph it is given the
+        first solver's NLP and derivative functions (gradient, constraint Jacobian, Lagrangian
+        Hessian), which CasADi would otherwise derive again: 0.3 s instead of 0.9 s for the
+        acrobot at N = 100 (only the multiplier read-out ``nlp_grad`` is still derived).
         """
         if self._warm is None:
             opts = dict(self.solver_options, **warm_options, iteration_callback=self.deadline)
-            self._warm = ca.nlpsol("collocation_warm", self.key.solver, self.recipe, opts)
+            recipe = self.recipe
+            if isinstance(recipe, dict) and self.key.solver == "ipopt":
+                recipe = self.solver.oracle()
+                opts.update(grad_f=self.solver.get_function("nlp_grad_f"), jac_g=self.solver.get_function("nlp_jac_g"),
+                            hess_lag=self.solver.get_function("nlp_hess_l"))
+            self._warm = ca.nlpsol("collocation_warm", self.key.solver, recipe, opts)
         return self._warm
 
 
