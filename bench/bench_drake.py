@@ -1,6 +1,6 @@
 """collocate against Drake's DirectCollocation and the naive Opti baseline, same problems, one run.
 
-Run: ``python -m bench.bench_drake [--N 100]``.  Writes bench/results/drake.md.  Drake is an
+Run: ``python -m bench.bench_drake [--N 100] [--repeats 2]``.  Writes bench/results/drake.md.  Drake is an
 optional peer (``pip install collocate[bench]``); without it the Drake columns are skipped with
 a line saying so.
 
@@ -19,10 +19,14 @@ Columns (collocate runs each in a fresh process; build + solve + verify, imports
 - *naive*: bench/naive_opti.py, build + solve;
 - *empty cache*: a fresh process with an empty ``COLLOCATE_CACHE_DIR`` (the structure is built in
   memory and solved; its library compiles in the background);
-- *cache warm*: a fresh process once the libraries exist;
+- *cache warm*: a fresh process once the libraries exist (a ``sync`` prebuild child fills the
+  cache after the empty-cache run);
 - *in memory*: ``COLLOCATE_COMPILE=off`` (the SX build of every earlier release);
 - *repeat* / *neighbour*: in the warm process, the same query again with ``warm_start=`` the first
   answer, and the initial angles moved by 0.05 rad, warm-started: iterations and time.
+
+Drake, empty cache and cache warm run ``--repeats`` times, alternating, and each keeps its fastest
+run (a shared machine's noise is one-sided); the other columns run once.
 """
 
 from __future__ import annotations
@@ -171,21 +175,41 @@ def run_child(name: str, N: int, cache: str, compile_mode: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def wait_for_compiles(cache: str, timeout: float = 600.0) -> float:
-    """Wait until no generated source is left in ``cache`` (the background compilers finished)."""
+def wait_for_compiles(name: str, N: int, cache: str, timeout: float = 600.0) -> float:
+    """Fill ``cache`` with every library a solve of ``name`` uses and wait for the compilers.
+
+    The detached compilers an empty-cache solve starts write their generated source only once
+    their graph is built, so waiting for no ``gen_*.c`` alone can return before they began (the
+    warm child then builds in memory); a child in ``sync`` mode compiles what is still missing.
+    """
     started = time.perf_counter()
+    env = dict(os.environ, COLLOCATE_CACHE_DIR=cache, COLLOCATE_COMPILE="sync", PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-m", "bench.bench_drake", "--prebuild", name, "--N", str(N)], env=env,
+                   check=True, cwd=ROOT, capture_output=True)
     while any(Path(cache).glob("gen_*.c")) and time.perf_counter() - started < timeout:
         time.sleep(0.2)
     return time.perf_counter() - started
 
 
+def prebuild_child(name: str, N: int) -> None:
+    """Compile (or find) every NLP a solve of ``name`` uses, in this process."""
+    from planner.collocation import prebuild
+    from planner.problem import Problem, bind
+    prebuild(bind(Problem.model_validate(problems(N)[name])))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=2, help="runs of Drake, empty cache and cache warm (fastest kept)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--prebuild", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         child(args.child, args.N)
+        return
+    if args.prebuild:
+        prebuild_child(args.prebuild, args.N)
         return
     N = args.N
     try:
@@ -198,20 +222,32 @@ def main() -> None:
     from planner.problem import Problem, bind
 
     rows = []
-    cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
+    R = max(1, args.repeats)
+
+    def fastest(runs: list[dict]) -> dict:
+        return min(runs, key=lambda r: r["total"])
+
     for name, data in problems(N).items():
-        drake = solve_drake(name, N) if have_drake else None
+        # Drake and collocate alternate, R times; each column keeps its fastest run
+        drakes, empties, warms, waits = [], [], [], []
+        for _ in range(R):
+            if have_drake:
+                drakes.append(solve_drake(name, N))
+            cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
+            empties.append(run_child(name, N, cache, "auto"))
+            waits.append(wait_for_compiles(name, N, cache))
+            warms.append(run_child(name, N, cache, "auto"))
+        drake = fastest(drakes) if have_drake else None
+        empty, warm, waited = fastest(empties), fastest(warms), max(waits)
         drake_near = solve_drake(name, N, 0.05) if have_drake else None
         naive = solve_naive(bind(Problem.model_validate(data)))
-        empty = run_child(name, N, cache, "auto")
-        waited = wait_for_compiles(cache)
-        warm = run_child(name, N, cache, "auto")
         memory = run_child(name, N, tempfile.mkdtemp(prefix="collocate-bench-off-"), "off")
         rows.append((name, drake, drake_near, naive, empty, warm, memory, waited))
         print(name, json.dumps({"drake": drake, "naive": naive, "empty": empty, "warm": warm, "memory": memory,
                                 "compile_wait": waited}), flush=True)
     out = [f"# collocate vs Drake DirectCollocation (N = {N}, Hermite–Simpson, IPOPT tol 1e-8)", "",
-           f"load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())} (2 cores)", "",
+           f"load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())} (2 cores); "
+           f"Drake, empty cache and cache warm: the fastest of {R} alternating runs, the others once", "",
            "| problem | Drake build+solve s | naive s | collocate empty cache s | cache warm s | in memory s | "
            "Drake / warm | Drake / empty | naive / warm | objective (Drake; naive; collocate) | iterations cold |",
            "|---|---|---|---|---|---|---|---|---|---|---|"]
