@@ -310,14 +310,18 @@ def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: i
     return ca.Function("verify_rk4", [x0, p], [X[:, substeps - 1::substeps]], ["x0", "p"], ["xf"])
 
 
-def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
-    n = P.shape[1]
-    x_in = ca.MX.sym("x", len(x0))
+@lru_cache(maxsize=32)
+def _chain(F: ca.Function, n: int) -> ca.Function:
+    """``(x0, P (n_p, n)) -> (end states (nx, n), states (nx, n * per))``: ``F`` over n intervals in a row."""
+    x_in = ca.MX.sym("x", F.sparsity_in("x0").size1())
     p_in = ca.MX.sym("p", F.sparsity_in("p").size1())
     X = F(x0=x_in, p=p_in)["xf"]
-    chain = ca.Function("chain", [x_in, p_in], [X[:, -1], X]).mapaccum("open_loop", n)
-    _, xs = chain(x0, P)  # (nx, n * per)
+    return ca.Function("chain", [x_in, p_in], [X[:, -1], X]).mapaccum("open_loop", n)
+
+
+def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
+    _, xs = _chain(F, P.shape[1])(x0, P)  # (nx, n * per)
     return np.vstack([np.asarray(x0, dtype=float)[None, :], np.array(xs).T])
 
 

@@ -510,10 +510,12 @@ def test_the_local_integration_falls_back_to_cvodes_when_step_doubling_does_not_
     from planner.collocation import rebuild_collocation
     bound = bind(arm_solution.spec)
     fn = rebuild_collocation(bound, arm_solution)
+    rk4 = verify(bound, fn)
     monkeypatch.setattr(verify_mod, "SIM_ATOL", 0.0)
     monkeypatch.setattr(verify_mod, "SIM_RTOL", 0.0)
     dense, _ = verify_mod._dense(bound, fn)
     sims = verify_mod._simulate(bound, fn, dense)
-    assert sims.method == "CVODES"
+    assert sims.method == "CVODES" and sims.note is None
+    assert sims.final_error == pytest.approx(rk4.final_state_error, rel=1e-6, abs=1e-8)  # the open loop, by CVODES
     _cvodes_only(monkeypatch)
     assert np.array_equal(sims.local, verify_mod._simulate(bound, fn, dense).local)
