@@ -74,8 +74,9 @@ def _timed(data) -> tuple:
     return sol, time.perf_counter() - started
 
 
-def _rounds(sol) -> str:
-    return " -> ".join(f"{r.intervals} ({r.max_defect:.1e})" for r in sol.stats.rounds) or "-"
+def _rounds(sol, degree: bool = False) -> str:
+    return " -> ".join(f"{r.intervals}{f' x {r.degree}' if degree and r.degree else ''} ({r.max_defect:.1e})"
+                       for r in sol.stats.rounds) or "-"
 
 
 def acrobot_section(n_random: int) -> list[str]:
@@ -188,6 +189,145 @@ def shooting_minimum_time(data: dict, guess) -> np.ndarray:
     return z
 
 
+def pendulum_effort(N: int, tol: float | None, max_degree: int | None = None, degree: int = 3) -> dict:
+    """A smooth problem: the pendulum (m = l = 1, b = 0.1) swung up from hanging to upright in
+    T = 3 s, no torque limit, cost int u^2 (nothing saturates: an analytic optimum), Radau."""
+    return dict(name="pendulum_effort", model={"name": "pendulum", "params": {"m": 1.0, "l": 1.0, "b": 0.1}},
+                initial={"q": [-PI / 2], "qd": [0.0]}, final={"q": [PI / 2], "qd": [0.0]}, horizon={"T": 3.0},
+                cost={"effort": 1.0},
+                transcription={"method": "radau", "degree": degree, "N": N, "tol": tol, "max_degree": max_degree},
+                solver={"tol": 1e-10}, output={"dt": 0.01})
+
+
+def pmp_minimum_effort(data: dict, near) -> float:
+    """The continuum optimum of a fixed-time ``int |u|^2`` problem with fixed end states, from the
+    maximum principle, independent of the transcription.
+
+    ``u* = -B(x)^T lam / 2`` (the dynamics are affine in u: ``B = df/du``), ``x' = f(x, u*)``,
+    ``lam' = -dH/dx``, ``J' = |u*|^2``: the two-point boundary-value problem solved by scipy's
+    ``solve_bvp`` (tolerance 1e-10) on the model's own forward dynamics (CasADi derivatives),
+    started from the trajectory ``near`` (a Solution; the extremal it approximates) with costates
+    from its efforts: ``lam_qd = -2 pinv(B_qd^T) u``, and for a mechanical model ``lam_q`` from the
+    costate equation of ``qd``, ``lam_q = -lam_qd' - (df_qd/dqd)^T lam_qd``, to 1e-6; then its
+    initial costate is corrected by shooting (DOP853, tolerances 1e-12, Newton on the end state).
+
+    Returns:
+        The optimal cost ``J(T)``.
+
+    Raises:
+        RuntimeError: the boundary-value solve did not converge.
+    """
+    import casadi as ca  # heavy, only here
+    from scipy.integrate import solve_bvp, solve_ivp
+    from scipy.optimize import fsolve
+
+    bound = bind(parse_problem(data))
+    model = bound.model
+    nx, nu = model.nx, model.nu
+    x, u, lam = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("lam", nx)
+    f = model.f_ode(x, u, model.param_values)
+    B = ca.jacobian(f, u)
+    ustar = -0.5 * ca.mtimes(B.T, lam)
+    fs = ca.substitute(f, u, ustar)
+    H = ca.sumsqr(ustar) + ca.dot(lam, fs)
+    rhs = ca.Function("pmp", [x, lam], [ca.vertcat(fs, -ca.gradient(H, x), ca.sumsqr(ustar))])
+    mech = model.kind == "mechanical"
+    nq = model.nq if mech else 0
+    lin = ca.Function("lin", [x, u], [B, ca.jacobian(f[nq:], x[nq:])])
+    maps: dict = {}
+
+    def ode(_, z):
+        n = z.shape[1]
+        if n not in maps:
+            maps[n] = rhs.map(n)
+        return np.array(maps[n](z[:nx], z[nx:2 * nx]))
+
+    x0, xf = np.asarray(bound.x0, dtype=float), np.asarray(bound.xf, dtype=float)
+    tr = near.trajectory
+    t = np.asarray(tr.t, dtype=float)
+    X = np.hstack([tr.q, tr.qd]).T if model.kind == "mechanical" else np.asarray(tr.q, dtype=float).T
+    U = np.asarray(tr.tau, dtype=float).T
+    L = np.zeros_like(X)
+    Jv = []
+    for i in range(len(t)):
+        Bi, Jv_i = (np.array(m) for m in lin(X[:, i], U[:, i]))
+        L[nq:, i] = -2.0 * np.linalg.pinv(Bi[nq:].T) @ U[:, i]
+        Jv.append(Jv_i)
+    if mech:
+        dL = np.gradient(L[nq:], t, axis=1)
+        L[:nq] = np.column_stack([-dL[:, i] - Jv[i].T @ L[nq:, i] for i in range(len(t))])
+    Jt = np.concatenate([[0.0], np.cumsum(0.5 * (np.sum(U[:, 1:] ** 2, 0) + np.sum(U[:, :-1] ** 2, 0)) * np.diff(t))])
+    z0 = np.vstack([X, L, Jt[None, :]])
+
+    def bc(a, b):
+        return np.concatenate([a[:nx] - x0, b[:nx] - xf, [a[2 * nx]]])
+
+    out = solve_bvp(ode, bc, t, z0, tol=1e-6, max_nodes=20000)
+    if out.status != 0:
+        raise RuntimeError(f"the boundary-value problem did not converge: {out.message}")
+
+    def shoot(lam0):
+        z = np.concatenate([x0, lam0, [0.0]])
+        return solve_ivp(lambda _, z: np.array(rhs(z[:nx], z[nx:2 * nx])).ravel(), (t[0], t[-1]), z,
+                         method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+
+    lam0, _, ok, msg = fsolve(lambda l0: shoot(l0)[:nx] - xf, out.y[nx:2 * nx, 0], full_output=True, xtol=1e-13)
+    end = shoot(lam0)
+    if ok != 1 or np.max(np.abs(end[:nx] - xf)) > 1e-9:
+        raise RuntimeError(f"shooting from the boundary-value solution did not meet the goal: {msg}")
+    return float(end[2 * nx])
+
+
+def hp_section() -> list[str]:
+    """h-only (max_degree = degree) against hp (max_degree null) on smooth and bang-bang problems."""
+    rows = ["| problem | tol | run | rounds: N x degree (defect) | NLP variables | objective error | time s |",
+            "|---|---|---|---|---|---|---|"]
+    ratios = []
+
+    def run(label, tol, make, truth):
+        got = {}
+        for name, cap in (("h", "own"), ("hp", None)):
+            best = None
+            for _ in range(2):  # the minimum of two runs (a shared machine)
+                sol, dt = _timed(make(cap))
+                best = (sol, dt) if best is None or dt < best[1] else best
+            sol, dt = best
+            got[name] = best
+            err = sol.objective - truth(sol) if truth is not None else float("nan")
+            rows.append(f"| {label} | {tol:.0e} | {name} | {_rounds(sol, degree=True)} | {sol.stats.n_variables} | "
+                        f"{err:.2e} | {dt:.2f} |")
+        (h, th), (hp, thp) = got["h"], got["hp"]
+        ratios.append(f"{label}, tol {tol:.0e}: hp needs {h.stats.n_variables / hp.stats.n_variables:.1f}x fewer "
+                      f"variables and {th / thp:.1f}x less time than h-only.")
+
+    for tol in (1e-4, 1e-6):
+        def smooth(cap, tol=tol):
+            return pendulum_effort(10, tol, 3 if cap == "own" else cap)
+        run("pendulum, int u^2, T = 3 (smooth), radau3 from N = 10", tol, smooth,
+            lambda sol: pmp_minimum_effort(pendulum_effort(10, None), sol))
+    for tol in (1e-5, 1e-6):
+        def swing(cap, tol=tol):
+            pr = load_problem(PROBLEMS / "pendulum_mintime.toml")
+            pr.transcription.method, pr.transcription.degree, pr.transcription.N = "radau", 3, 100
+            pr.transcription.tol, pr.transcription.max_degree = tol, 3 if cap == "own" else cap
+            pr.solver.tol = 1e-10
+            return pr
+        run("pendulum_mintime (saturating), radau3 from N = 100", tol, swing, None)
+
+    def di(cap):
+        data = _double_integrator("radau", 1e-6)
+        data["transcription"]["max_degree"] = 3 if cap == "own" else cap
+        return data
+    run("double integrator minimum time (bang-bang), radau3 N = 21", 1e-6, di, lambda sol: 2.0)
+
+    def arm(cap):
+        data = arm_bang_bang("radau", 30, 1e-4)
+        data["transcription"]["max_degree"] = 3 if cap == "own" else cap
+        return data
+    run("bang-bang arm minimum time, radau3 from N = 30", 1e-4, arm, None)
+    return rows + [""] + ratios + [""]
+
+
 def arm_section() -> list[str]:
     sol, dt = _timed(arm_bang_bang("hermite_simpson", 30, 1e-4))
     z = shooting_minimum_time(arm_bang_bang("hermite_simpson", 30, None),
@@ -237,7 +377,8 @@ def main() -> int:
              "COLLOCATE_COMPILE=off (in-memory NLPs); wall-clock seconds, one run.", "",
              "## Drake-benchmark acrobot (N = 100)", "", *acrobot_section(args.random),
              "## Double integrator minimum time, N = 21 (switch between knots)", "", *double_integrator_section(), "",
-             "## Bang-bang minimum-time arm (arm2, |tau| <= 40 N m)", "", *arm_section()]
+             "## Bang-bang minimum-time arm (arm2, |tau| <= 40 N m)", "", *arm_section(),
+             "## hp (Radau p-refinement) against h-only", "", *hp_section()]
     if not args.quick:
         parts += ["## Shipped collocation problems: fixed mesh against tol = 1e-3", "", *shipped_section(), ""]
     text = "\n".join(parts)

@@ -198,6 +198,18 @@ class Transcription(_Strict):
     max_intervals: int = Field(default=1000, ge=2, le=5000,
                                description="mesh refinement: the most intervals a refined mesh may have")
     max_rounds: int = Field(default=8, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
+    max_degree: int | None = Field(
+        default=None, ge=1, le=9,
+        description="mesh refinement, radau: the highest degree p-refinement may raise the collocation degree to "
+                    "where the solution is smooth (null: 9; equal to degree: h-refinement only)")
+
+    @field_validator("max_degree")
+    @classmethod
+    def _max_degree(cls, v: int | None, info) -> int | None:
+        degree = info.data.get("degree")
+        if v is not None and degree is not None and v < degree:
+            raise ValueError(f"must be at least transcription.degree ({degree})")
+        return v
 
 
 class Solver(_Strict):

@@ -255,7 +255,8 @@ class Round(BaseModel):
         max_defect: its largest relative dynamics defect (the verification's error estimate).
         iterations: IPOPT iterations; time: build + solve + verify of the round, s.
         status: the round's solve status; objective, final_time: its answer (s);
-        switches: effort switching times bracketed by mesh points for this round, s.
+        switches: effort switching times bracketed by mesh points for this round, s;
+        degree: the Radau degree of this round (p-refinement raises it), else ``None``.
     """
 
     intervals: int
@@ -266,6 +267,7 @@ class Round(BaseModel):
     time: float = 0.0
     status: str = ""
     switches: list[float] = Field(default_factory=list)
+    degree: int | None = None
 
 
 class StartResult(BaseModel):

@@ -7,7 +7,10 @@
   (bench.bench_refine.shooting_minimum_time: scipy's DOP853 on the model's forward dynamics,
   switch times and T by Newton);
 - ``passed`` means the defect is within tolerance: it fails on a coarse fixed mesh and passes once
-  refined.
+  refined;
+- hp (Radau p-refinement) on a smooth swing-up reaches the maximum principle's optimum
+  (bench.bench_refine.pmp_minimum_effort: scipy's solve_bvp, then shooting) to the same tolerance
+  with fewer NLP variables than h-only; the degree decay estimate tells a smooth arc from a kink.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ import math
 
 import numpy as np
 import pytest
-from bench.bench_refine import arm_bang_bang, shooting_minimum_time
+from bench.bench_refine import arm_bang_bang, pendulum_effort, pmp_minimum_effort, shooting_minimum_time
+from numpy.polynomial import polynomial as P
 from planner import load_problem, solve
-from planner.collocation.refine import next_mesh
+from planner.collocation.refine import choose_degree, degree_decay, next_mesh
 from planner.errors import CollocateError
+from planner.piecewise import PiecewisePolynomial
+from planner.trajectory import CollocationTrajectory
 
 PI = math.pi
 
@@ -43,6 +49,8 @@ def test_double_integrator_minimum_time_is_2_to_1e6_with_refinement(method):
     assert len(rounds) > 1 and rounds[0].intervals == 21
     assert all(r.intervals == 21 for r in rounds)  # moving points only: one compiled NLP for every round
     assert any(abs(s - 1.0) < 1e-3 for s in rounds[-1].switches)  # the switch at T / 2 was found
+    if method == "radau":  # hp is on by default; a bang-bang answer (defect 1e-16) needs no higher degree
+        assert all(r.degree == 3 for r in rounds)
 
 
 def test_pendulum_swingup_converges_to_the_benchmark_reference():
@@ -121,4 +129,60 @@ def test_bad_refinement_fields_name_the_field():
     data = _double_integrator("radau", 20, None)
     data["solver"]["starts"] = 0
     with pytest.raises(CollocateError, match="solver.starts"):
+        solve(data)
+
+
+def test_hp_reaches_the_maximum_principle_optimum_with_fewer_variables_than_h_only():
+    tol = 1e-6
+    h_only = solve(pendulum_effort(10, tol, max_degree=3))
+    hp = solve(pendulum_effort(10, tol))  # max_degree null: up to 9
+    J = pmp_minimum_effort(pendulum_effort(10, None), hp)
+    for sol in (h_only, hp):
+        assert sol.ok and sol.verification.passed
+        assert sol.verification.max_relative_defect <= tol
+        assert abs(sol.objective - J) < 1e-7 * J, (sol.objective, J)
+    assert all(r.degree == 3 for r in h_only.stats.rounds)
+    assert hp.stats.rounds[-1].degree > 3 and hp.knots.scheme == f"radau{hp.stats.rounds[-1].degree}"
+    assert "radau degree 3 ->" in hp.message
+    # measured: 483 against 3243 variables; the claim is at least half
+    assert 2 * hp.stats.n_variables < h_only.stats.n_variables, (hp.stats.n_variables, h_only.stats.n_variables)
+
+
+def _one_state(f, degree: int, breaks: np.ndarray) -> CollocationTrajectory:
+    """f interpolated by a degree-``degree`` polynomial on each interval (Chebyshev points)."""
+    s = 0.5 - 0.5 * np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))
+    c = np.array([P.polyfit(s, f(a + (b - a) * s), degree) for a, b in zip(breaks[:-1], breaks[1:])])[:, :, None]
+    pp = PiecewisePolynomial(breaks, c)
+    return CollocationTrajectory(final_time=float(breaks[-1]), breakpoints=breaks, interpolation="test",
+                                 q_poly=pp, qd_poly=pp, tau_poly=pp, second_order=False)
+
+
+@pytest.mark.parametrize("degree", [3, 5, 7])
+def test_degree_decay_is_fast_on_an_analytic_arc_and_slow_at_a_kink(degree):
+    breaks = np.linspace(0.0, 2.0, 11)  # h = 0.2
+    # sin's Legendre coefficients on a half-width of 0.1 fall by about 0.1 / (2 j) a degree
+    smooth = degree_decay(_one_state(np.sin, degree, breaks))
+    assert np.all(smooth < 0.05)
+    kink = degree_decay(_one_state(lambda t: np.abs(t - 0.93), degree, breaks))  # the kink in interval 4
+    assert kink[4] > 0.4 and np.all(np.delete(kink, 4) < 0.1)
+
+
+def test_choose_degree_raises_it_where_the_decay_is_fast_and_splits_where_it_is_slow():
+    br = np.linspace(0.0, 1.0, 11)
+    d = np.full(10, 1e-2)
+    # sigma = 0.1: degree 3 needs 10 (1e-2 / 5e-7)^(1/3) = 272 intervals (816 points); degree 6 on
+    # the defect 1e-5 it predicts needs 28 (168 points): raise by the most a round allows
+    p, pred = choose_degree(br, d, np.full(10, 0.1), 1e-6, 3, 9, 10)
+    assert p == 6 and np.allclose(pred, 1e-5)
+    assert choose_degree(br, d, np.full(10, 0.1), 1e-6, 3, 4, 10)[0] == 4  # the cap
+    # sigma = 0.9 (a kink): more degree barely helps, the mesh must be split
+    assert choose_degree(br, d, np.full(10, 0.9), 1e-6, 3, 9, 10)[0] == 3
+    # a mesh that already meets the tolerance is not made more expensive
+    assert choose_degree(br, np.full(10, 1e-7), np.full(10, 0.1), 1e-6, 3, 9, 10)[0] == 3
+
+
+def test_max_degree_below_degree_names_the_field():
+    data = _double_integrator("radau", 20, 1e-4)
+    data["transcription"].update(degree=5, max_degree=4)
+    with pytest.raises(CollocateError, match="transcription.max_degree"):
         solve(data)

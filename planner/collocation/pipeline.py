@@ -6,7 +6,7 @@ import dataclasses
 import time
 
 from planner.collocation.explore import best_of_starts
-from planner.collocation.refine import refine, warm_mesh
+from planner.collocation.refine import refine, warm_degree, warm_mesh
 from planner.collocation.solver import solve_once
 from planner.problem import Bound
 from planner.solution import Solution
@@ -20,8 +20,8 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     (``transcription.coarse_start``).  A solve that fails from its first start is restarted from
     other initializations (:func:`planner.collocation.attempts.multistart`) while
     ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
-    With ``transcription.tol``, a warm start that was refined lends its final mesh (and, as the
-    structure is then the same, its multipliers) to the first round.
+    With ``transcription.tol``, a warm start that was refined lends its final mesh and Radau degree
+    (and, as the structure is then the same, its multipliers) to the first round.
     ``solver.starts = K > 1`` solves from K diverse starts and keeps the best verified answer
     (:func:`planner.collocation.explore.best_of_starts`); ``transcription.tol`` then refines its
     mesh (:func:`planner.collocation.refine.refine`).
@@ -34,7 +34,17 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         budget_end = time.monotonic() + pr.solver.max_wall_time
         deadline_at = budget_end if deadline_at is None else min(deadline_at, budget_end)
     started = time.perf_counter()
-    mesh = warm_mesh(bound, warm_start) if pr.transcription.tol is not None else None
+    mesh = None
+    if pr.transcription.tol is not None:
+        degree = warm_degree(bound, warm_start)
+        if degree is not None:  # a p-refined warm start: its degree (and then its mesh) if they fit
+            raised = pr.model_copy(deep=True)
+            raised.transcription.degree = degree
+            mesh = warm_mesh(dataclasses.replace(bound, problem=raised), warm_start)
+            if mesh is not None:
+                pr = raised
+        if mesh is None:
+            mesh = warm_mesh(bound, warm_start)
     if mesh is not None:  # start on the refined warm start's final mesh
         pr = pr.model_copy(deep=True)
         pr.transcription.N, pr.transcription.coarse_start = len(mesh), "off"

@@ -16,7 +16,18 @@ mesh interval.  A round ends the refinement when every interval is within ``tol`
    Its switching time is estimated (the crossing of mid-range) and bracketed by two mesh points
    ``SWITCH_SHRINK`` times closer than the previous interval around it, so the switch, and with it
    the minimum time, converges geometrically with the rounds.
-3. Each round starts from the previous round's trajectory evaluated on the new mesh.
+3. **p-refinement (Radau).**  The collocation NLP has one degree for all intervals, so the choice
+   is global: raise the degree, re-mesh, or both.  On each interval the error is modelled as that
+   of a degree-p approximation of an analytic function, ``d_k(h, p) = A_k (h / rho_k)^p``:
+   ``sigma_k = h_k / rho_k`` is how much one more degree gains, estimated from the decay of the
+   Legendre coefficients of the interval's state polynomial (:func:`degree_decay`: fast on a
+   smooth arc, slow at a kink).  For every degree from the current one to
+   ``transcription.max_degree`` (at most ``MAX_RAISE`` up a round) the mesh that meets
+   ``SAFETY * tol`` is predicted by the same equidistribution (:func:`choose_degree`); the degree
+   whose mesh has the fewest collocation points (N p, which the NLP's variables are proportional
+   to) wins, a higher one only when it saves at least ``1 - P_GAIN`` of them.  Intervals holding a switch take their
+   neighbours' decay, as for the h-model; only rounds whose defect exceeds ``tol`` raise the degree.
+4. Each round starts from the previous round's trajectory evaluated on the new mesh (and degree).
 
 A problem whose constraint blocks or cost terms assume a uniform mesh
 (:func:`planner.collocation.setup.uniform_only`) refines by raising N uniformly.
@@ -29,6 +40,8 @@ import math
 import time
 
 import numpy as np
+from numpy.polynomial import legendre
+from numpy.polynomial import polynomial as P
 
 from planner.collocation.setup import scheme_of, uniform_only
 from planner.collocation.solver import solve_once
@@ -49,6 +62,11 @@ SATURATED = 0.01   # an effort within 1 % of its range from a limit is at that l
 SWITCH_SHRINK = 10.0
 SETTLED = 0.1      # a switch the rounds cannot pin closer ends them once the objective changes < SETTLED tol
 SWITCH_GAP = 3.0   # a switch crosses the range within SWITCH_GAP mesh intervals (else: a smooth arc)
+MAX_DEGREE = 9     # radau's highest degree (transcription.max_degree null)
+MAX_RAISE = 3      # a round raises the degree by at most this (the decay estimate is an extrapolation)
+P_GAIN = 0.8       # ... and only when the predicted collocation points fall below P_GAIN of h-refinement's
+SIGMA_MIN = 1e-3   # the decay estimate's range: [SIGMA_MIN, 1]
+COEFF_FLOOR = 1e-13  # Legendre coefficients below this (relative to the component's scale) are round-off
 
 
 def defect_rate(scheme: Scheme) -> int:
@@ -105,19 +123,106 @@ def switching_times(bound: Bound, fn: TimeFunction) -> list[float]:
     return merged
 
 
-def _required_lengths(h: np.ndarray, d: np.ndarray, tol: float, rate: int, longest: float,
-                      skip: np.ndarray) -> np.ndarray:
-    """The interval length that meets ``SAFETY * tol`` under ``d = c h^rate``, per interval
-    (``skip``: intervals whose defect is a switch's, which take their neighbours' constant)."""
-    c = d / h ** rate
+def _from_neighbours(c: np.ndarray, skip: np.ndarray) -> np.ndarray:
+    """``c`` with each ``skip`` interval's value replaced by the larger of its two nearest others'."""
+    c = np.array(c, dtype=float)
     if skip.any() and (~skip).any():
         good = np.flatnonzero(~skip)
         for k in np.flatnonzero(skip):
             near = good[np.argsort(np.abs(good - k))[:2]]
             c[k] = float(np.max(c[near]))
+    return c
+
+
+def _required_lengths(h: np.ndarray, d: np.ndarray, tol: float, rate: int, longest: float,
+                      skip: np.ndarray, clip: bool = True) -> np.ndarray:
+    """The interval length that meets ``SAFETY * tol`` under ``d = c h^rate``, per interval
+    (``skip``: intervals whose defect is a switch's, which take their neighbours' constant;
+    ``clip``: at most ``MAX_SPLIT`` parts and ``MAX_MERGE`` merged a round, else the bare need)."""
+    c = _from_neighbours(d / h ** rate, skip)
     with np.errstate(divide="ignore"):
         req = np.where(c > 0, (SAFETY * tol / np.maximum(c, 1e-300)) ** (1.0 / rate), longest)
+    if not clip:
+        return np.minimum(req, longest)
     return np.clip(req, h / MAX_SPLIT, np.minimum(longest, MAX_MERGE * h))
+
+
+def _legendre_of_monomials(degree: int) -> np.ndarray:
+    """``L`` with ``L @ a`` the Legendre coefficients (on [-1, 1]) of the polynomial whose monomial
+    coefficients in ``s = (x + 1) / 2`` are ``a``, shape (degree + 1, degree + 1)."""
+    out = np.zeros((degree + 1, degree + 1))
+    for j in range(degree + 1):
+        leg = legendre.poly2leg(P.polypow([0.5, 0.5], j))
+        out[: len(leg), j] = leg
+    return out
+
+
+def degree_decay(fn: TimeFunction) -> np.ndarray:
+    """Per mesh interval, the factor one more polynomial degree would shrink its error by (0 to 1].
+
+    The state polynomials of each interval (``q`` and ``qd``, or an ODE model's state) are written
+    in Legendre polynomials on the interval; their coefficients' envelope over the components (each
+    relative to its largest coefficient sum over the mesh) is fitted by ``exp(slope * j)``, j >= 1.
+    A smooth (analytic) arc's coefficients fall geometrically, by about ``h / rho`` a degree
+    (``rho``: how far the solution's singularities are); at a kink or switch they fall slowly.
+
+    Returns:
+        ``sigma``, shape (N,), clipped to ``[SIGMA_MIN, 1]`` (1 also for a degree below 2, where one
+        coefficient cannot show a decay).
+    """
+    polys = [fn.q_poly.coeffs] + ([fn.qd_poly.coeffs] if fn.second_order else [])
+    c = np.concatenate([np.asarray(p, dtype=float) for p in polys], axis=2)  # (N, d + 1, n)
+    degree = c.shape[1] - 1
+    if degree < 2:
+        return np.ones(c.shape[0])
+    a = np.abs(np.einsum("ij,kjc->kic", _legendre_of_monomials(degree), c))
+    scale = np.maximum(a.sum(axis=1).max(axis=0), 1e-300)  # (n,)
+    b = np.maximum(np.max(a / scale, axis=2)[:, 1:], COEFF_FLOOR)  # (N, d): the envelope, j = 1..d
+    j = np.arange(1, degree + 1, dtype=float)
+    jc = j - j.mean()
+    slope = (np.log(b) - np.log(b).mean(axis=1, keepdims=True)) @ jc / float(jc @ jc)
+    return np.clip(np.exp(slope), SIGMA_MIN, 1.0)
+
+
+def choose_degree(breaks: np.ndarray, defects: np.ndarray, sigma: np.ndarray, tol: float, degree: int,
+                  max_degree: int, N0: int, switches=()) -> tuple[int, np.ndarray]:
+    """The Radau degree of the next round, and the defects predicted at it on this mesh.
+
+    Under ``d_k(h, p) = d_k sigma_k^(p - degree) (h / h_k)^degree`` the mesh that meets
+    ``SAFETY * tol`` at degree p needs ``n_p = sum_k h_k / h_req,k`` intervals (no fewer than now);
+    the degree with the fewest collocation points ``n_p p`` is chosen, a higher one only below
+    ``P_GAIN`` of the current degree's.  The h-rate is the current degree's, not p: an analytic arc
+    would converge at rate p, a kink (``sigma`` near 1) would not, and the decision should not
+    credit a higher degree with a rate the solution may not have.  Once p is chosen, the next mesh
+    is equidistributed with rate p (the decay said the arc is smooth); the next round re-estimates.
+
+    Args:
+        breaks: mesh points as fractions of T, shape (N + 1,); defects: relative defect per
+            interval, shape (N,); sigma: :func:`degree_decay`, shape (N,).
+        tol: ``transcription.tol``; degree: the current degree; max_degree: the cap.
+        N0: ``transcription.N``; switches: switching times (fractions of T), their intervals take
+            their neighbours' decay.
+
+    Returns:
+        ``(p, predicted defects at p, shape (N,))``; ``p == degree`` means h-refinement only.
+    """
+    br = np.asarray(breaks, dtype=float)
+    h = np.diff(br)
+    d = np.asarray(defects, dtype=float)
+    skip = np.zeros(len(h), dtype=bool)
+    if len(switches):
+        skip[_holders(br, switches)] = True
+    sig = _from_neighbours(sigma, skip)
+    floor = max(1, len(h) - 2 * len(switches))
+    costs = {}
+    for p in range(degree, min(max_degree, degree + MAX_RAISE) + 1):
+        pred = d * sig ** (p - degree)
+        need = float(np.sum(h / _required_lengths(h, pred, tol, degree, MAX_COARSE / N0, skip, clip=False)))
+        costs[p] = max(floor, int(math.ceil(need))) * p
+    best = min(costs, key=lambda p: (costs[p], p))
+    if costs[best] >= P_GAIN * costs[degree]:
+        best = degree
+    return best, d * sig ** (best - degree)
 
 
 def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0: int,
@@ -191,12 +296,18 @@ def _settled(rounds: list[Round], tol: float) -> bool:
     return abs(a - b) <= SETTLED * tol * max(1.0, abs(a))
 
 
-def _round_of(sol: Solution, seconds: float, switches: list[float]) -> Round:
+def _round_of(sol: Solution, seconds: float, switches: list[float], degree: int | None) -> Round:
     v = sol.verification
     return Round(intervals=len(v.interval_defects) if v.interval_defects else 0,
                  max_defect=v.max_relative_defect, objective=sol.objective, final_time=sol.final_time,
                  iterations=int(sol.stats.iterations or 0), time=seconds,
-                 status=sol.status.value, switches=switches)
+                 status=sol.status.value, switches=switches, degree=degree)
+
+
+def _radau_degree(bound: Bound) -> int | None:
+    """The problem's Radau degree (``None`` for the other schemes)."""
+    tr = bound.problem.transcription
+    return tr.degree if scheme_of(bound).name.startswith("radau") else None
 
 
 def warm_mesh(bound: Bound, warm_start: Solution | None) -> np.ndarray | None:
@@ -216,6 +327,21 @@ def warm_mesh(bound: Bound, warm_start: Solution | None) -> np.ndarray | None:
     return mesh / mesh.sum() if np.all(mesh > 0) else None
 
 
+def warm_degree(bound: Bound, warm_start: Solution | None) -> int | None:
+    """The Radau degree a p-refined warm start ended on, when this problem may use it (between
+    ``transcription.degree`` and its cap), else ``None``."""
+    own = _radau_degree(bound)
+    if own is None or warm_start is None or warm_start.knots is None or not warm_start.stats.rounds:
+        return None
+    last = warm_start.stats.rounds[-1].degree
+    return last if last is not None and own < last <= _degree_cap(bound) else None
+
+
+def _degree_cap(bound: Bound) -> int:
+    tr = bound.problem.transcription
+    return tr.max_degree if tr.max_degree is not None else MAX_DEGREE
+
+
 def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: float | None,
            started: float) -> Solution:
     """Refine the mesh of a first solve until its verification's defect is within ``transcription.tol``.
@@ -232,10 +358,11 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         refinement stopped when the tolerance was not met.
     """
     tr = bound.problem.transcription
-    tol, scheme = float(tr.tol), scheme_of(bound)
-    rate = defect_rate(scheme)
+    tol = float(tr.tol)
     uniform = uniform_only(bound)
-    rounds = [_round_of(sol, time.perf_counter() - started, [])]
+    degree = _radau_degree(bound)
+    cap = _degree_cap(bound) if degree is not None and uniform is None else degree
+    rounds = [_round_of(sol, time.perf_counter() - started, [], degree)]
     totals = [sol.stats.iterations or 0, sol.stats.build_time, sol.stats.solve_time, sol.stats.verify_time]
     starts, why = sol.stats.starts, None
     starts_note = sol.message[sol.message.find("; best of"):] if "; best of" in sol.message else ""
@@ -261,6 +388,11 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         if N >= tr.max_intervals:
             why = f"transcription.max_intervals = {tr.max_intervals} reached"
             break
+        rate = defect_rate(scheme_of(bound))
+        p = degree
+        if degree is not None and cap > degree and float(np.max(d)) > tol:
+            p, d = choose_degree(br, d, degree_decay(fn), tol, degree, cap, tr.N, switches)
+            rate = p
         if uniform is None:
             mesh = next_mesh(br, d, tol, rate, tr.N, switches, tr.max_intervals)
         else:
@@ -270,11 +402,13 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         pr = bound.problem.model_copy(deep=True)
         pr.transcription.N = len(mesh)
         pr.transcription.coarse_start = "off"
+        if p is not None:
+            pr.transcription.degree = degree = p
         at = time.perf_counter()
-        new, new_fn = solve_once(dataclasses.replace(bound, problem=pr), None, deadline_at,
-                                 mesh=mesh if uniform is None else None,
+        bound = dataclasses.replace(bound, problem=pr)
+        new, new_fn = solve_once(bound, None, deadline_at, mesh=mesh if uniform is None else None,
                                  start=lambda setup, fn=fn: guess_from_warm_start(setup, fn))
-        rounds.append(_round_of(new, time.perf_counter() - at, [s * T for s in switches]))
+        rounds.append(_round_of(new, time.perf_counter() - at, [s * T for s in switches], degree))
         totals = [totals[0] + (new.stats.iterations or 0), totals[1] + new.stats.build_time,
                   totals[2] + new.stats.solve_time, totals[3] + new.stats.verify_time]
         if not new.ok or new_fn is None:
@@ -289,7 +423,10 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     v = sol.verification
     if v.max_relative_defect is not None and sol.ok:
         verdict = "<=" if v.max_relative_defect <= tol else ">"
-        sol.message += (f"; mesh refinement: {len(rounds)} round(s), {len(v.interval_defects)} intervals, "
+        raised = (f" of radau degree {rounds[0].degree} -> {sol.knots.scheme[5:]}"
+                  if sol.knots is not None and rounds[0].degree is not None
+                  and sol.knots.scheme != f"radau{rounds[0].degree}" else "")
+        sol.message += (f"; mesh refinement: {len(rounds)} round(s), {len(v.interval_defects)} intervals{raised}, "
                         f"max defect {v.max_relative_defect:.2e} {verdict} tol {tol:.0e}")
     if why is not None:
         sol.message += f" ({why})"
@@ -300,4 +437,5 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     return sol
 
 
-__all__ = ["refine", "warm_mesh", "next_mesh", "switching_times", "unresolved", "defect_rate"]
+__all__ = ["refine", "warm_mesh", "warm_degree", "next_mesh", "switching_times", "unresolved", "defect_rate",
+           "degree_decay", "choose_degree"]
