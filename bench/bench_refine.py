@@ -1,6 +1,6 @@
 """Mesh refinement (``transcription.tol``) and ``solver.starts``: accuracy, objective and time.
 
-Run: ``python -m bench.bench_refine [--random 50] [--quick]``.  Writes bench/results/refine.md.
+Run: ``python -m bench.bench_refine [--random 50] [--quick] [--hp-only]``.  Writes bench/results/refine.md.
 Every solve is in this process with ``COLLOCATE_COMPILE=off`` (NLPs built in memory, no
 background compiles competing for the cores), wall-clock seconds.
 
@@ -15,7 +15,10 @@ background compiles competing for the cores), wall-clock seconds.
 3. A bang-bang minimum-time arm motion (arm2, |tau| <= 40 N m, rest to rest, no other cost), its
    exact minimum time by shooting (:func:`shooting_minimum_time`), Hermite–Simpson refined from
    N = 30 against the uniform mesh with the same final interval count.
-4. Every shipped collocation problem: fixed mesh (tol removed) against tol = 1e-3: passed, time.
+4. hp against h-only (Radau, ``max_degree`` null against ``max_degree = degree``): a smooth
+   swing-up against its maximum-principle optimum (:func:`pmp_minimum_effort`), the saturating
+   pendulum_mintime, and the two bang-bang problems above: rounds, NLP variables, time.
+5. Every shipped collocation problem: fixed mesh (tol removed) against tol = 1e-3: passed, time.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ os.environ.setdefault("COLLOCATE_COMPILE", "off")
 
 from planner import bind, load_problem, parse_problem, solve  # noqa: E402 - after the compile mode
 
+HP_HEADING = "## hp (Radau p-refinement) against h-only (max_degree = degree)"
 TOP = 5  # random starts refined (the lowest fixed-mesh objectives)
 RESULTS = Path(__file__).resolve().parent / "results"
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
@@ -280,7 +284,7 @@ def pmp_minimum_effort(data: dict, near) -> float:
 
 def hp_section() -> list[str]:
     """h-only (max_degree = degree) against hp (max_degree null) on smooth and bang-bang problems."""
-    rows = ["| problem | tol | run | rounds: N x degree (defect) | NLP variables | objective error | time s |",
+    rows = ["| problem | tol | run | rounds: N x degree (defect) | NLP variables | objective (error) | time s |",
             "|---|---|---|---|---|---|---|"]
     ratios = []
 
@@ -293,9 +297,9 @@ def hp_section() -> list[str]:
                 best = (sol, dt) if best is None or dt < best[1] else best
             sol, dt = best
             got[name] = best
-            err = sol.objective - truth(sol) if truth is not None else float("nan")
+            err = f" ({sol.objective - truth(sol):+.1e})" if truth is not None else ""
             rows.append(f"| {label} | {tol:.0e} | {name} | {_rounds(sol, degree=True)} | {sol.stats.n_variables} | "
-                        f"{err:.2e} | {dt:.2f} |")
+                        f"{sol.objective:.10g}{err} | {dt:.2f} |")
         (h, th), (hp, thp) = got["h"], got["hp"]
         ratios.append(f"{label}, tol {tol:.0e}: hp needs {h.stats.n_variables / hp.stats.n_variables:.1f}x fewer "
                       f"variables and {th / thp:.1f}x less time than h-only.")
@@ -371,14 +375,24 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--random", type=int, default=50, help="random starts of the acrobot (0: skip)")
     parser.add_argument("--quick", action="store_true", help="skip the shipped problems")
+    parser.add_argument("--hp-only", action="store_true",
+                        help="run only the hp section and replace it in the existing results file")
     args = parser.parse_args()
+    if args.hp_only:
+        old = (RESULTS / "refine.md").read_text() if (RESULTS / "refine.md").exists() else "# Mesh refinement\n"
+        head = old.split(HP_HEADING)[0].rstrip("\n")
+        text = "\n".join([head, "", HP_HEADING, "", "One run of `--hp-only` (each solve: the faster of two); "
+                           "the sections above are from the earlier run.", "", *hp_section()])
+        (RESULTS / "refine.md").write_text(text)
+        print(text)
+        return 0
     parts = ["# Mesh refinement and multi-start", "",
              f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
              "COLLOCATE_COMPILE=off (in-memory NLPs); wall-clock seconds, one run.", "",
              "## Drake-benchmark acrobot (N = 100)", "", *acrobot_section(args.random),
              "## Double integrator minimum time, N = 21 (switch between knots)", "", *double_integrator_section(), "",
              "## Bang-bang minimum-time arm (arm2, |tau| <= 40 N m)", "", *arm_section(),
-             "## hp (Radau p-refinement) against h-only", "", *hp_section()]
+             HP_HEADING, "", *hp_section()]
     if not args.quick:
         parts += ["## Shipped collocation problems: fixed mesh against tol = 1e-3", "", *shipped_section(), ""]
     text = "\n".join(parts)

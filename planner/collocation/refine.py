@@ -25,8 +25,11 @@ mesh interval.  A round ends the refinement when every interval is within ``tol`
    ``transcription.max_degree`` (at most ``MAX_RAISE`` up a round) the mesh that meets
    ``SAFETY * tol`` is predicted by the same equidistribution (:func:`choose_degree`); the degree
    whose mesh has the fewest collocation points (N p, which the NLP's variables are proportional
-   to) wins, a higher one only when it saves at least ``1 - P_GAIN`` of them.  Intervals holding a switch take their
-   neighbours' decay, as for the h-model; only rounds whose defect exceeds ``tol`` raise the degree.
+   to) wins, a higher one only when it saves at least ``1 - P_GAIN`` of them.  Only a round whose
+   defect exceeds ``tol`` and whose efforts show no bang-bang switch raises the degree: a switch is
+   a non-smoothness the mesh must bracket (degree changes while the brackets shrank cost the
+   bang-bang arm of bench/bench_refine.py its convergence: 8 rounds ending at 1.7e-4 > tol 1e-4,
+   against 4 rounds to 6.7e-5 with h only).
 4. Each round starts from the previous round's trajectory evaluated on the new mesh (and degree).
 
 A problem whose constraint blocks or cost terms assume a uniform mesh
@@ -390,7 +393,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
             break
         rate = defect_rate(scheme_of(bound))
         p = degree
-        if degree is not None and cap > degree and float(np.max(d)) > tol:
+        if degree is not None and cap > degree and float(np.max(d)) > tol and not switches:
             p, d = choose_degree(br, d, degree_decay(fn), tol, degree, cap, tr.N, switches)
             rate = p
         if uniform is None:
