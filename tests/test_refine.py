@@ -186,3 +186,14 @@ def test_max_degree_below_degree_names_the_field():
     data["transcription"].update(degree=5, max_degree=4)
     with pytest.raises(CollocateError, match="transcription.max_degree"):
         solve(data)
+
+
+def test_a_p_refined_warm_start_lends_its_degree_and_mesh_to_the_next_query():
+    first = solve(pendulum_effort(10, 1e-6))
+    degree = first.stats.rounds[-1].degree
+    assert degree > 3
+    again = solve(pendulum_effort(10, 1e-6), warm_start=first)  # starts on the final mesh and degree
+    assert again.ok and again.verification.passed
+    assert again.stats.rounds[0].degree == degree and again.stats.rounds[0].intervals == first.stats.rounds[-1].intervals
+    assert len(again.stats.rounds) == 1
+    assert again.objective == pytest.approx(first.objective, rel=1e-9)
