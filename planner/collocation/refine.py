@@ -336,7 +336,8 @@ def warm_degree(bound: Bound, warm_start: Solution | None) -> int | None:
     own = _radau_degree(bound)
     if own is None or warm_start is None or warm_start.knots is None or not warm_start.stats.rounds:
         return None
-    last = warm_start.stats.rounds[-1].degree
+    name = warm_start.knots.scheme  # the degree of the answer kept (a failed last round's is not)
+    last = int(name[5:]) if name.startswith("radau") and name[5:].isdigit() else None
     return last if last is not None and own < last <= _degree_cap(bound) else None
 
 
