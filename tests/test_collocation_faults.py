@@ -1,0 +1,32 @@
+"""Faults of the collocation pipeline (planner/collocation/*) that a solve's answer shows.
+
+Each test states the wrong answer it rules out; the values are exact (a sample count, the known
+optimum of a problem the scheme solves exactly) or follow from the problem's own data.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import planner
+from planner.errors import ProblemError
+
+
+def _block(**extra) -> dict:
+    data = {"name": "block", "model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.0]},
+            "final": {"q": [1.0], "qd": [0.0]}, "horizon": {"T_min": 0.5, "T_max": 1.0},
+            "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"method": "hermite_simpson", "N": 10}}
+    data.update(extra)
+    return data
+
+
+def test_an_output_rate_beyond_max_samples_at_the_longest_horizon_is_refused_before_solving():
+    """dt = 0.01 s up to T_max = 1 s: samples at 0, 0.01, ..., 1 and one more for the end, 102.
+    output.max_samples = 101 is refused naming output.dt with that count; 102 is solved.  Rules
+    out the count taken at T_min, off by one, or the refusal of a rate that fits."""
+    with pytest.raises(ProblemError) as err:
+        planner.solve(_block(output={"dt": 0.01, "max_samples": 101}))
+    assert err.value.field == "output.dt"
+    assert str(err.value) == "output.dt: 0.01 s over up to 1.0 s gives 102 samples (output.max_samples = 101)"
+    sol = planner.solve(_block(output={"dt": 0.01, "max_samples": 102}))
+    assert sol.ok and len(sol.trajectory.t) <= 102
