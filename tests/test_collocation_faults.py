@@ -30,3 +30,22 @@ def test_an_output_rate_beyond_max_samples_at_the_longest_horizon_is_refused_bef
     assert str(err.value) == "output.dt: 0.01 s over up to 1.0 s gives 102 samples (output.max_samples = 101)"
     sol = planner.solve(_block(output={"dt": 0.01, "max_samples": 102}))
     assert sol.ok and len(sol.trajectory.t) <= 102
+
+
+def test_prebuild_builds_the_problems_nlp_and_its_coarse_starts_once_and_then_solves_hit_the_cache():
+    """transcription.coarse_start = "on" with N = 40: a solve uses two NLPs, on 40 and on
+    max(10, 40 // 4) = 10 intervals.  prebuild (a service worker's start-up) builds exactly those
+    two, a second prebuild none, and the solves that follow (the problem, and the N = 10 problem
+    itself) find their NLP in the cache.  Rules out a prebuild that builds nothing, only one, or
+    reports builds it did not do."""
+    from planner.collocation import prebuild
+    from planner.nlp import CACHE
+    from planner.problem import bind
+
+    CACHE.clear()
+    problem = dict(_block(), transcription={"method": "hermite_simpson", "N": 40, "coarse_start": "on"})
+    assert prebuild(bind(problem)) == 2
+    assert prebuild(bind(problem)) == 0
+    coarse = dict(_block(), transcription={"method": "hermite_simpson", "N": 10, "coarse_start": "off"})
+    assert prebuild(bind(coarse)) == 0
+    assert planner.solve(problem).stats.cache_hit and planner.solve(coarse).stats.cache_hit
