@@ -6,10 +6,13 @@ optimum of a problem the scheme solves exactly) or follow from the problem's own
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 import planner
 from planner.errors import ProblemError
+from planner.solution import Status
 
 
 def _block(**extra) -> dict:
@@ -49,3 +52,17 @@ def test_prebuild_builds_the_problems_nlp_and_its_coarse_starts_once_and_then_so
     coarse = dict(_block(), transcription={"method": "hermite_simpson", "N": 10, "coarse_start": "off"})
     assert prebuild(bind(coarse)) == 0
     assert planner.solve(problem).stats.cache_hit and planner.solve(coarse).stats.cache_hit
+
+
+def test_a_solve_that_finds_its_nlp_in_the_cache_reports_no_build_time():
+    """The second solve of one structure builds nothing: its build time is exactly 0, also when
+    its deadline has already passed (a timeout before the first iteration).  Rules out the first
+    build counted again on every cache hit, in either answer."""
+    problem = _block(transcription={"method": "hermite_simpson", "N": 13})
+    first = planner.solve(problem)
+    assert first.stats.cache_hit or first.stats.build_time > 0.0
+    again = planner.solve(problem)
+    assert again.stats.cache_hit and again.stats.build_time == 0.0
+    late = planner.solve(problem, deadline_at=time.monotonic() - 1.0)
+    assert late.status is Status.TIMEOUT and late.stats.return_status == "not started"
+    assert late.stats.cache_hit and late.stats.build_time == 0.0
