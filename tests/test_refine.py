@@ -115,11 +115,36 @@ def test_starts_return_the_best_verified_answer_and_list_the_others():
     chosen = next(s for s in starts if s.chosen)
     assert chosen.objective == pytest.approx(sol.objective)
     verified = [s.objective for s in starts if s.passed]
-    if verified:
-        assert chosen.passed and chosen.objective == pytest.approx(min(verified))
+    assert verified  # N = 40 resolves this swing-up: at least the usual start passes
+    assert chosen.passed and chosen.objective == pytest.approx(min(verified))
     one = solve(dict(data, solver={"starts": 1}))
     assert one.stats.starts == []
     assert sol.objective <= one.objective + 1e-9 or not one.verification.passed
+
+
+def test_combined_starts_rank_verified_first_then_the_lower_objective():
+    """Rules out a ranking that ignores the objective (the first verified start would win), that
+    prefers a lower objective that failed verification, or that does not sum the starts' work."""
+    from planner.collocation.explore import StartRun, combine_starts, missing_start
+    from planner.solution import Status
+
+    base = solve(dict(name="slide", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
+                      final={"q": [1.0], "qd": [0.0]}, horizon={"T": 2.0}, cost={"effort": 1.0},
+                      transcription={"N": 10}, output={"dt": 0.1}))
+    assert base.ok and base.verification.passed
+
+    def variant(objective: float, passed: bool, iterations: int):
+        return base.model_copy(deep=True, update={
+            "objective": objective, "verification": base.verification.model_copy(update={"passed": passed}),
+            "stats": base.stats.model_copy(update={"iterations": iterations})})
+
+    runs = [StartRun(0, "usual start", variant(3.0, True, 5)), StartRun(1, "b", variant(1.0, False, 7)),
+            StartRun(2, "c", variant(2.0, True, 11)), missing_start(3, Status.TIMEOUT, "not begun")]
+    sol, _ = combine_starts(list(reversed(runs)))  # any order in, listed by index out
+    assert sol.objective == 2.0 and sol.verification.passed
+    assert [s.chosen for s in sol.stats.starts] == [False, False, True, False]
+    assert [s.objective for s in sol.stats.starts] == [3.0, 1.0, 2.0, None]
+    assert sol.stats.starts[3].status == "timeout" and sol.stats.iterations == 5 + 7 + 11
 
 
 def test_bad_refinement_fields_name_the_field():
