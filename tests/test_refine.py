@@ -51,6 +51,29 @@ def test_double_integrator_minimum_time_is_2_to_1e6_with_refinement(method):
     assert any(abs(s - 1.0) < 1e-3 for s in rounds[-1].switches)  # the switch at T / 2 was found
     if method == "radau":  # hp is on by default; a bang-bang answer (defect 1e-16) needs no higher degree
         assert all(r.degree == 3 for r in rounds)
+    # rules out a total that drops rounds: the answer's work is the sum over its rounds
+    assert sol.stats.iterations == sum(r.iterations for r in rounds)
+
+
+@pytest.mark.parametrize("method,degree", [("trapezoidal", None), ("hermite_simpson", None), ("radau", 3), ("radau", 4)])
+def test_the_error_models_defect_rate_is_the_measured_order_of_the_defect(method, degree):
+    """Refinement sizes intervals by ``d = c h^r`` with r = :func:`defect_rate`; the defect measured
+    on a smooth, unconstrained problem at N = 20 and 40 must fall like h^r.  Measured orders:
+    trapezoidal 2.00, Hermite–Simpson 2.66, Radau 3: 2.75, Radau 4: 3.56 (they approach r from
+    below), so a wrong r (e.g. 2 for Hermite–Simpson or Radau) is more than 0.5 off."""
+    from planner.collocation.refine import defect_rate
+    from planner.collocation.setup import scheme_of
+    from planner.problem import bind, parse_problem
+
+    def data(N):
+        tr = {"method": method, "N": N, **({"degree": degree} if degree else {})}
+        return dict(name="smooth", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
+                    initial={"q": [0.0], "qd": [0.0]}, final={"q": [1.0], "qd": [0.0]}, horizon={"T": 3.0},
+                    cost={"effort": 1.0}, transcription=tr, output={"dt": 0.01})
+
+    coarse, fine = (solve(data(N)).verification.max_relative_defect for N in (20, 40))
+    observed = math.log2(coarse / fine)
+    assert abs(observed - defect_rate(scheme_of(bind(parse_problem(data(20)))))) < 0.5, observed
 
 
 def test_pendulum_swingup_converges_to_the_benchmark_reference():
