@@ -245,3 +245,18 @@ def test_a_p_refined_warm_start_lends_its_degree_and_mesh_to_the_next_query():
     assert again.stats.rounds[0].degree == degree and again.stats.rounds[0].intervals == first.stats.rounds[-1].intervals
     assert len(again.stats.rounds) == 1
     assert again.objective == pytest.approx(first.objective, rel=1e-9)
+
+
+def test_a_refined_warm_start_of_another_scheme_lends_no_mesh():
+    """Rules out a Radau answer's mesh being reused by a Hermite–Simpson query (its breakpoints are
+    placed for another scheme's error): only the same scheme and model lend their final mesh."""
+    from planner.collocation.refine import warm_mesh
+    from planner.problem import bind, parse_problem
+
+    radau = solve(_double_integrator("radau", 21, 1e-4))
+    assert radau.ok and len(radau.stats.rounds) > 1
+    same = bind(parse_problem(_double_integrator("radau", 21, 1e-4)))
+    other = bind(parse_problem(_double_integrator("hermite_simpson", 21, 1e-4)))
+    lent = warm_mesh(same, radau)
+    assert lent is not None and len(lent) == radau.stats.rounds[-1].intervals
+    assert warm_mesh(other, radau) is None
