@@ -66,3 +66,19 @@ def test_a_solve_that_finds_its_nlp_in_the_cache_reports_no_build_time():
     late = planner.solve(problem, deadline_at=time.monotonic() - 1.0)
     assert late.status is Status.TIMEOUT and late.stats.return_status == "not started"
     assert late.stats.cache_hit and late.stats.build_time == 0.0
+
+
+@pytest.mark.parametrize("mode,N,guess,used", [("on", 40, False, True), ("off", 40, False, False),
+                                               ("auto", 40, False, False), ("auto", 80, False, True),
+                                               ("on", 40, True, False)])
+def test_the_coarse_start_runs_exactly_when_transcription_coarse_start_says(mode, N, guess, used):
+    """``coarse_start``: "on" always, "auto" from N = 80, "off" never, and never over a given guess
+    (the guess is the user's start).  Rules out a coarse start never run, run only with a guess, or
+    run over the user's guess; the attempts list of the message is what the user reads, and the
+    answer is the same optimum either way (the block's effort + time optimum, to 1e-6)."""
+    extra = {"initial_guess": {"t": [0.0, 1.0], "q": [[0.0], [1.0]]}} if guess else {}
+    sol = planner.solve(_block(transcription={"method": "hermite_simpson", "N": N, "coarse_start": mode}, **extra))
+    assert sol.ok, sol.message
+    assert ("coarse start on N = " in sol.message) is used, sol.message
+    reference = planner.solve(_block(transcription={"method": "hermite_simpson", "N": N, "coarse_start": "off"}))
+    assert sol.objective == pytest.approx(reference.objective, rel=1e-6)
