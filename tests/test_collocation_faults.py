@@ -82,3 +82,18 @@ def test_the_coarse_start_runs_exactly_when_transcription_coarse_start_says(mode
     assert ("coarse start on N = " in sol.message) is used, sol.message
     reference = planner.solve(_block(transcription={"method": "hermite_simpson", "N": N, "coarse_start": "off"}))
     assert sol.objective == pytest.approx(reference.objective, rel=1e-6)
+
+
+def test_a_first_start_that_ends_infeasible_is_retried_from_the_other_starts():
+    """The Drake-benchmark acrobot on N = 25 from the straight line: IPOPT ends that start at a
+    point of local infeasibility, and the solve goes on to the next start (passive efforts), which
+    converges.  Rules out a solve that answers its first failed start (no retry by default)."""
+    pi = 3.141592653589793
+    sol = planner.solve({
+        "name": "acrobot_drake", "model": {"name": "acrobot", "params": {"b1": 0.1, "b2": 0.1}},
+        "initial": {"q": [-pi / 2, 0.0], "qd": [0.0, 0.0]}, "final": {"q": [pi / 2, 0.0], "qd": [0.0, 0.0]},
+        "horizon": {"T_min": 2.0, "T_max": 6.0, "T_guess": 4.0}, "limits": {"tau_max": [8.0]},
+        "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"method": "hermite_simpson", "N": 25},
+        "output": {"dt": 0.01}})
+    assert sol.ok, sol.message
+    assert "initial guess: infeasible" in sol.message and "passive efforts: optimal" in sol.message, sol.message
