@@ -259,25 +259,31 @@ SIM_RTOL = 1e-3
 
 
 @lru_cache(maxsize=32)
-def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
-    """One RK4 step in local time: ``(x (nx), s, ds, p) -> x(s + ds)``.
+def _interval_rhs(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
+    """One interval's dynamics in local time s in [0, 1]: ``(x (nx), s, p) -> dx/ds = h f(x, u(s))``.
 
     ``p = [vec(c) (nu * (degree + 1)), h, model parameters]``: the effort is the interval's
-    polynomial ``u(s) = sum_k c_k s^k`` and the interval lasts ``h`` seconds (dx/ds = h f).
+    polynomial ``u(s) = sum_k c_k s^k`` and the interval lasts ``h`` seconds, so a simulation
+    applies exactly the returned torque profile.
     """
-    x, s, ds = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("ds")
+    x, s = ca.SX.sym("x", nx), ca.SX.sym("s")
     c = ca.SX.sym("c", nu, degree + 1)
     h = ca.SX.sym("h")
     p_model = ca.SX.sym("p_model", ode.size1_in(2))
+    u = sum(c[:, k] * s**k for k in range(degree + 1))
+    return ca.Function("interval_rhs", [x, s, ca.vertcat(ca.vec(c), h, p_model)], [h * ode(x, u, p_model)])
 
-    def f(xx, ss):
-        return h * ode(xx, sum(c[:, k] * ss**k for k in range(degree + 1)), p_model)
 
-    k1 = f(x, s)
-    k2 = f(x + ds / 2 * k1, s + ds / 2)
-    k3 = f(x + ds / 2 * k2, s + ds / 2)
-    k4 = f(x + ds * k3, s + ds)
-    p = ca.vertcat(ca.vec(c), h, p_model)
+@lru_cache(maxsize=32)
+def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
+    """One RK4 step in local time: ``(x (nx), s, ds, p) -> x(s + ds)``, ``p`` as in :func:`_interval_rhs`."""
+    f = _interval_rhs(ode, nx, nu, degree)
+    x, s, ds = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("ds")
+    p = ca.SX.sym("p", f.size1_in(2))
+    k1 = f(x, s, p)
+    k2 = f(x + ds / 2 * k1, s + ds / 2, p)
+    k3 = f(x + ds / 2 * k2, s + ds / 2, p)
+    k4 = f(x + ds * k3, s + ds, p)
     return ca.Function("rk4_step", [x, s, ds, p], [x + ds / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
@@ -287,17 +293,12 @@ def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: i
     equally spaced points after the start (the last is the interval's end).
 
     ``substeps = 0``: CVODES at tolerances 1e-11 (``x0``, ``p`` -> ``xf`` as a CasADi integrator);
-    else fixed-step RK4 with ``substeps`` steps per output point.  ``p`` as in :func:`_rk4_step`,
-    so the simulation applies exactly the returned torque profile.
+    else fixed-step RK4 with ``substeps`` steps per output point.  ``p`` as in :func:`_interval_rhs`.
     """
     if substeps == 0:
-        x = ca.SX.sym("x", nx)
-        s = ca.SX.sym("s")
-        c = ca.SX.sym("c", nu, degree + 1)
-        h = ca.SX.sym("h")
-        p_model = ca.SX.sym("p_model", ode.size1_in(2))
-        u = sum(c[:, k] * s**k for k in range(degree + 1))
-        dae = {"x": x, "t": s, "p": ca.vertcat(ca.vec(c), h, p_model), "ode": h * ode(x, u, p_model)}
+        f = _interval_rhs(ode, nx, nu, degree)
+        x, s, p = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("p", f.size1_in(2))
+        dae = {"x": x, "t": s, "p": p, "ode": f(x, s, p)}
         grid = np.linspace(0.0, 1.0, per + 1)[1:].tolist()
         return ca.integrator("verify_sim", "cvodes", dae, 0.0, grid,
                              {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000})
