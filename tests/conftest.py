@@ -40,7 +40,8 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         CACHE.clear()
         models._compile.cache_clear()
         radau.cache_clear()
-        verify._interval_integrator.cache_clear()
+        for cached in (verify._interval_rhs, verify._rk4_step, verify._interval_integrator, verify._chain):
+            cached.cache_clear()
         HERMITE_SIMPSON._cache.clear()
         TRAPEZOIDAL._cache.clear()
         yield
