@@ -43,8 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.report import write_result
+
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 PI = math.pi
 
 
@@ -273,9 +274,7 @@ def main() -> None:
         out.append(f"| {name} | {warm['build']:.3f} | {warm['solve']:.3f} | {warm['verify']:.3f} |")
     text = "\n".join(out) + "\n"
     print(text)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "drake.md").write_text(text)
-    print(f"written to {RESULTS / 'drake.md'}")
+    print(f"written to {write_result('drake.md', text)}")
 
 
 if __name__ == "__main__":

@@ -51,6 +51,7 @@ import casadi as ca
 import numpy as np
 
 from bench.bench_drake import problems as drake_problems
+from bench.report import write_result
 from planner.collocation.setup import make_setup
 from planner.collocation.start import linear_guess
 from planner.nlp import CACHE
@@ -58,7 +59,6 @@ from planner.problem import Bound, Problem, bind
 from planner.solve import solve
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 PANDA_START = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]  # problems/panda_p2p_mintime.toml
 PANDA_GOAL = [1.2, -0.2, 0.6, -1.6, 0.5, 2.2, 1.6]
 
@@ -368,9 +368,7 @@ def main() -> None:
             results[(name, form)] = row
     text = report(results, args.N, solvers)
     print(text)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / args.out).write_text(text)
-    print(f"written to {RESULTS / args.out}")
+    print(f"written to {write_result(args.out, text)}")
 
 
 def _cell(r: dict | None) -> str:

@@ -19,13 +19,13 @@ from pathlib import Path
 
 import planner
 from bench.naive_opti import solve_naive
+from bench.report import write_result
 from planner.dynamics import models as _models
 from planner.nlp import CACHE
 from planner.problem import bind
 from planner import verify as _verify
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 N_COMPARE = 100  # every comparison runs at N = 100, the baseline's published setting
 
 
@@ -187,8 +187,7 @@ def main() -> None:
         out = ["# Compiled NLP: first-ever build and time per iteration against N (cart-pole swing-up)", "",
                f"load average before: {', '.join(f'{v:.1f}' for v in __import__('os').getloadavg())} (2 cores)", ""]
         out += compiled_scaling("cartpole_swingup", Ns)
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "planner_compiled.md").write_text("\n".join(out) + "\n")
+        write_result("planner_compiled.md", "\n".join(out) + "\n")
         return
     repeats = 1 if args.quick else args.repeats
     names = ["pendulum_mintime", "cartpole_swingup", "acrobot_swingup"]
@@ -199,9 +198,8 @@ def main() -> None:
     out += dynamics_forms(names, repeats)
     out += ["", "## solve time against N (cart-pole swing-up)", ""]
     out += scaling("cartpole_swingup", [50, 100, 200, 400] if args.quick else [50, 100, 200, 400, 800, 1600])
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "planner.md").write_text("\n".join(out) + "\n")
-    print(f"\nwritten to {RESULTS / 'planner.md'}")
+    path = write_result("planner.md", "\n".join(out) + "\n")
+    print(f"\nwritten to {path}")
 
 
 if __name__ == "__main__":

@@ -34,11 +34,11 @@ import numpy as np
 
 os.environ.setdefault("COLLOCATE_COMPILE", "off")
 
+from bench.report import RESULTS, write_result  # noqa: E402
 from planner import bind, load_problem, parse_problem, solve  # noqa: E402 - after the compile mode
 
 HP_HEADING = "## hp (Radau p-refinement) against h-only (max_degree = degree)"
 TOP = 5  # random starts refined (the lowest fixed-mesh objectives)
-RESULTS = Path(__file__).resolve().parent / "results"
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 PI = math.pi
 
@@ -383,7 +383,7 @@ def main() -> int:
         head = old.split(HP_HEADING)[0].rstrip("\n")
         text = "\n".join([head, "", HP_HEADING, "", "One run of `--hp-only` (each solve: the faster of two); "
                            "the sections above are from the earlier run.", "", *hp_section()])
-        (RESULTS / "refine.md").write_text(text)
+        write_result("refine.md", text)
         print(text)
         return 0
     parts = ["# Mesh refinement and multi-start", "",
@@ -396,8 +396,7 @@ def main() -> int:
     if not args.quick:
         parts += ["## Shipped collocation problems: fixed mesh against tol = 1e-3", "", *shipped_section(), ""]
     text = "\n".join(parts)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "refine.md").write_text(text)
+    write_result("refine.md", text)
     print(text)
     return 0
 

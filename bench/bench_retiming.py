@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.report import write_result
 import planner
 from planner.nlp import CACHE
 from planner.problem import bind
@@ -39,7 +40,6 @@ from planner.retiming.ruckig_adapter import RESULTS as RUCKIG_RESULTS, WORKING, 
 from planner.retiming.timing import retime
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 
 
 def _median_time(fn, repeats: int) -> tuple[float, object]:
@@ -192,8 +192,7 @@ def main() -> int:
         "and between passes; sampling and verification (not interruptible) start only when their estimated cost "
         "fits in the time left.  Overshoot = wall time - deadline.", "",
     ])
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "retiming.md").write_text(text)
+    write_result("retiming.md", text)
     print(text)
     return 0
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 os.environ["COLLOCATE_COMPILE"] = "off"  # in-memory builds: the disk cache would make "cold" warm
 
+from bench.report import write_result  # noqa: E402
 import planner  # noqa: E402 - after the environment is set
 from planner import task_space as _task_space  # noqa: E402
 from planner import verify as _verify  # noqa: E402
@@ -31,7 +32,6 @@ from planner.dynamics import urdf as _urdf  # noqa: E402
 from planner.nlp import CACHE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 
 
 def clear_caches() -> None:
@@ -91,9 +91,7 @@ def main() -> None:
         print(rows[-1], flush=True)
     text = ("# Robots benchmark\n\n" + __doc__.split("\n\n", 1)[1].strip() + "\n\n"
             f"repeats: {args.repeats}; machine: {os.cpu_count()} cores (shared)\n\n" + "\n".join(rows) + "\n")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "robots.md").write_text(text)
-    print(f"wrote {RESULTS / 'robots.md'}")
+    print(f"wrote {write_result('robots.md', text)}")
 
 
 if __name__ == "__main__":

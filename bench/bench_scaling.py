@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.bench_drake import problems
+from bench.report import write_result
 from planner.cache import COMPILER, compiler_available
 from planner.collocation import prebuild
 from planner.nlp import CACHE
@@ -39,7 +40,6 @@ from planner.problem import Problem, bind
 from planner.solve import solve
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 DEFAULT_NS = (50, 100, 200, 400, 800, 1600)
 LIMIT_ITERATION = 1.1  # the bounds on the exponents
 LIMIT_BUILD = 0.5
@@ -151,9 +151,7 @@ def main() -> None:
     text = "\n".join(out) + "\n"
     print(text)
     print("\n".join(summary))
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "scaling.md").write_text(text)
-    print(f"written to {RESULTS / 'scaling.md'}")
+    print(f"written to {write_result('scaling.md', text)}")
 
 
 if __name__ == "__main__":

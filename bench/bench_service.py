@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from bench.report import write_result
 import planner
 from planner.collocation import prebuild
 from planner.solution import Solution, Status, Trajectory
@@ -49,7 +50,6 @@ from service.config import pick_free_port, zenoh_config
 from service.protocol import DEFAULT_PREFIX, decode_solution, encode_solution, make_request
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 TINY = {"name": "tiny", "model": {"name": "point_mass"}, "initial": {"q": [0], "qd": [0]},
         "final": {"q": [1], "qd": [0]}, "horizon": {"T": 1}, "cost": {"effort": 1},
         "transcription": {"method": "trapezoidal", "N": 20}}
@@ -285,8 +285,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{platform.machine()}, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}; 1-minute load "
                           f"average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after."]
                          + starts_lines(args.starts, rows) + [""])
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "service_starts.md").write_text(text)
+        write_result("service_starts.md", text)
         print(text)
         return 0
 
@@ -379,8 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += starts_lines(args.starts, rows_starts)
     lines.append("")
     text = "\n".join(lines)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "service.md").write_text(text)
+    write_result("service.md", text)
     print(text)
     return 0
 
