@@ -70,8 +70,9 @@ def uniform_only(bound: Bound) -> str | None:
     cost terms are written in the uniform interval ``T / N``; their problems refine by raising N uniformly.
     """
     model = bound.model
-    for name in mesh_dependent(structure_extras(bound, scheme_of(bound))):
-        return f"the {name} constraint block assumes a uniform mesh"
+    blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
+    if blocks:
+        return f"the {blocks[0]} constraint block assumes a uniform mesh"
     w = weights(bound.problem.cost, model)
     for name, sl in parameter_slices(model).items():
         if name in _UNIFORM_TERMS and np.any(w[sl] != 0):
