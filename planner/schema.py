@@ -221,9 +221,10 @@ class Solver(_Strict):
     max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")
     print_level: int = Field(default=0, ge=0, le=12)
     starts: int = Field(default=1, ge=1, le=64,
-                        description="solve from this many diverse starts (final-time guesses across the horizon, "
-                                    "perturbed and energy-shaped guesses, the coarse start) and return the best "
-                                    "verified answer; the others' objectives are listed in stats.starts")
+                        description="solve from this many starts (the usual one, then final times across the "
+                                    "horizon with joint paths of sine modes, the same on every run), each "
+                                    "mesh-refined when transcription.tol is set, and return the best verified "
+                                    "answer; every start's objective is listed in stats.starts")
 
 
 class InitialGuess(_Strict):

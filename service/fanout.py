@@ -5,12 +5,13 @@
     query (starts = K) ──> start 0 ─┐
                            start 1 ─┤ one worker each, at most max_held(workers) at once
                            ...      │
-                           start K-1┘──> gather: combine (+ refine) + encode on one worker ──> answer
+                           start K-1┘──> gather: combine + encode on one worker ──> answer
 
-Each start part solves one start alone (:func:`planner.collocation.explore.solve_start`) and
-sends back its pickled :class:`~planner.collocation.explore.StartRun`; the scheduler keeps those
-bytes unopened and hands them all to one gather part, which makes the answer with
-:func:`planner.collocation.explore.finish_starts`: the same ranking, ``stats.starts`` list and
+Each start part solves one start alone, its mesh refinement included
+(:func:`planner.collocation.explore.solve_start`), and sends back its pickled
+:class:`~planner.collocation.explore.StartRun`; the scheduler keeps those bytes unopened and
+hands them all to one gather part, which makes the answer with
+:func:`planner.collocation.explore.combine_starts`: the same ranking, ``stats.starts`` list and
 sums as the sequential path in one process.
 
 Time: the starts' planner stops ``2 R`` before the query's budget ends (``R``: the scheduler's

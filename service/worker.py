@@ -21,7 +21,7 @@ from multiprocessing.connection import Connection
 from typing import Callable, Sequence
 
 from planner.collocation import prebuild
-from planner.collocation.explore import finish_starts, solve_start
+from planner.collocation.explore import combine_starts, solve_start
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem
 from planner.solve import solve
@@ -57,7 +57,7 @@ def solve_job(task: dict) -> JobResult:
         if "runs" in task:
             started = time.perf_counter() - task["elapsed"]
             runs = [pickle.loads(r) if isinstance(r, bytes) else r for r in task["runs"]]
-            solution = finish_starts(bind(task["problem"]), runs, task.get("deadline_at"), started)
+            solution = combine_starts(runs)  # each start part refined its own mesh
             solution.stats.total_time = time.perf_counter() - started
         else:
             solution = solve(task["problem"], deadline_at=task.get("deadline_at"))

@@ -163,7 +163,7 @@ def test_combined_starts_rank_verified_first_then_the_lower_objective():
 
     runs = [StartRun(0, "usual start", variant(3.0, True, 5)), StartRun(1, "b", variant(1.0, False, 7)),
             StartRun(2, "c", variant(2.0, True, 11)), missing_start(3, Status.TIMEOUT, "not begun")]
-    sol, _ = combine_starts(list(reversed(runs)))  # any order in, listed by index out
+    sol = combine_starts(list(reversed(runs)))  # any order in, listed by index out
     assert sol.objective == 2.0 and sol.verification.passed
     assert [s.chosen for s in sol.stats.starts] == [False, False, True, False]
     assert [s.objective for s in sol.stats.starts] == [3.0, 1.0, 2.0, None]
@@ -260,3 +260,84 @@ def test_a_refined_warm_start_of_another_scheme_lends_no_mesh():
     lent = warm_mesh(same, radau)
     assert lent is not None and len(lent) == radau.stats.rounds[-1].intervals
     assert warm_mesh(other, radau) is None
+
+
+def _pendulum_swing(starts: int = 1, N: int = 30, method: str = "trapezoidal") -> dict:
+    return dict(name="pendulum", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
+                initial={"q": [-PI / 2], "qd": [0.0]}, final={"q": [PI / 2], "qd": [0.0]},
+                horizon={"T_min": 1.0, "T_max": 10.0, "T_guess": 5.0}, limits={"tau_max": [3.0]},
+                cost={"effort": 1.0, "time": 1.0}, transcription={"method": method, "N": N},
+                solver={"starts": starts}, output={"dt": 0.01})
+
+
+def test_a_modal_start_keeps_the_ends_and_applies_the_efforts_that_follow_its_own_motion():
+    """The pendulum (point mass m = 1 kg at l = 0.5 m, b = 0.1) on the straight line plus three sine
+    modes: positions, velocities and efforts against the closed forms written here
+    (q = line + sum a_k sin(k pi s), tau = clip(m l^2 qdd + m g l cos q + b qd, +-3)).  Rules out
+    a start whose velocity is not its path's (a stale straight-line velocity), efforts of the line
+    instead of the swing, or modes that move the boundary positions."""
+    from planner.collocation.setup import make_setup
+    from planner.collocation.start import modal_guess
+    from planner.problem import bind
+
+    bound = bind(_pendulum_swing())
+    setup = make_setup(bound)
+    nlp = setup.nlp
+    T, a = 3.0, np.array([[0.7, -0.3, 0.2]])
+    w = modal_guess(bound, nlp, T, a, None)
+    X, U = nlp.layout.view(w, "X"), nlp.layout.view(w, "U")
+    s = nlp.grid.times(None)
+    k = PI * np.arange(1, 4)
+    q = -PI / 2 + PI * s + np.sin(np.outer(s, k)) @ a[0]
+    qd = (PI + (np.cos(np.outer(s, k)) * k) @ a[0]) / T
+    qdd = -(np.sin(np.outer(s, k)) * k**2) @ a[0] / T**2
+    assert X[0] == pytest.approx(q, abs=1e-12) and X[1] == pytest.approx(qd, abs=1e-12)
+    assert X[0, 0] == pytest.approx(-PI / 2, abs=1e-15) and X[0, -1] == pytest.approx(PI / 2, abs=1e-12)
+    f = nlp.grid.f_grid
+    tau = np.clip(0.25 * qdd + 9.81 * 0.5 * np.cos(q) + 0.1 * qd, -3.0, 3.0)[f]
+    assert U[0] == pytest.approx(tau, abs=1e-10)
+    assert nlp.layout.view(w, "T")[0, 0] == T
+
+
+def test_diverse_starts_spread_the_final_time_over_the_horizon_and_are_the_same_on_every_call():
+    """K - 1 = 7 starts of the free-time pendulum (T in [1, 10]): every final time inside the
+    horizon, no two alike, at least one in each third of it (a scrambled Halton sequence fills the
+    box evenly; a generator that repeats one T or ignores the horizon fails), every start's
+    amplitudes within pi / k on mode k, and the same starts again on a second call (a solve's
+    starts are reproducible)."""
+    from planner.collocation.attempts import START_MODES, diverse_starts
+    from planner.collocation.setup import make_setup
+    from planner.problem import bind
+
+    setup = make_setup(bind(_pendulum_swing(starts=8)))
+    first, again = diverse_starts(setup, 8), diverse_starts(setup, 8)
+    assert len(first) == 7 and [lab for lab, _ in first] == [lab for lab, _ in again]
+    assert all(np.array_equal(w1, w2) for (_, w1), (_, w2) in zip(first, again))
+    lay = setup.nlp.layout
+    Ts = np.array([lay.view(w, "T")[0, 0] for _, w in first])
+    assert np.all((Ts > 1.0) & (Ts < 10.0)) and len(set(np.round(Ts, 9))) == 7
+    assert all(np.any((Ts >= 1 + 3 * i) & (Ts < 4 + 3 * i)) for i in range(3))
+    s = setup.nlp.grid.times(None)
+    line = -PI / 2 + PI * s
+    basis = np.sin(np.outer(s, PI * np.arange(1, START_MODES + 1)))  # the modes on the grid
+    for _, w in first:
+        amps = np.linalg.lstsq(basis, lay.view(w, "X")[0] - line, rcond=None)[0]
+        assert np.all(np.abs(amps) <= PI / np.arange(1, START_MODES + 1) + 1e-9)
+    assert diverse_starts(setup, 1) == []
+
+
+def test_with_a_tolerance_every_start_is_refined_and_the_answer_is_the_best_refined_one():
+    """solver.starts = 3 with transcription.tol = 1e-4 on the pendulum swing-up: every start that
+    converged lists its own refinement (the chosen answer's rounds), passes at the tolerance, and
+    the answer is the lowest of the starts' refined objectives.  Rules out ranking on the first
+    mesh and refining only the winner (the others would list unrefined objectives that do not pass
+    1e-4 on N = 20)."""
+    data = _pendulum_swing(starts=3, N=20, method="hermite_simpson")
+    data["transcription"]["tol"] = 1e-4
+    sol = solve(data)
+    assert sol.verification.passed and len(sol.stats.rounds) >= 2
+    done = [s for s in sol.stats.starts if s.status == "optimal"]
+    assert len(done) >= 2 and all(s.passed for s in done)
+    assert sol.objective == pytest.approx(min(s.objective for s in done))
+    coarse = solve(dict(data, transcription={"method": "hermite_simpson", "N": 20}, solver={"starts": 1}))
+    assert not coarse.verification.passed or coarse.verification.max_relative_defect > 1e-4

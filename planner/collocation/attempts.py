@@ -9,7 +9,7 @@ from typing import Iterator
 import numpy as np
 
 from planner.collocation.setup import WARM_OPTIONS, Setup, block_mask
-from planner.collocation.start import linear_guess, shaped_guess
+from planner.collocation.start import linear_guess, modal_guess
 from planner.costs import parameter_slices
 from planner.solution import Status
 
@@ -110,28 +110,44 @@ def multistart(setup: Setup, first: np.ndarray, duals=None) -> Iterator[Attempt]
                       then_fix=True)
 
 
+START_MODES = 3  # sine modes per joint in a diverse start
+START_SEED = 0   # the scrambled Halton sequence's seed: the same K starts on every run
+
+
 def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
     """``count - 1`` labelled start points besides the usual first start (``solver.starts``).
 
-    Final-time guesses spread across the horizon (free T), each with the straight line and
-    swing-shaped guesses of growing amplitude and alternating direction (one and two half-waves),
-    in an order that varies both from the first start on.
+    Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
+    and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
+    mode k (``A`` = pi rad on a revolute joint; on a prismatic one the larger of its boundary
+    distance and half its finite range, at least 0.1 m), with the efforts that follow that motion.
+    The final times and amplitudes are the first points of a scrambled Halton sequence (seed
+    ``START_SEED``): spread evenly over the whole box, and the same on every run.  Measured on the
+    Drake-benchmark acrobot (docs/accuracy.md): the earlier fixed swing shapes ended 30-40 %
+    above the best optimum, these pump-shaped paths within 5 %.
     """
     bound, nlp = setup.bound, setup.nlp
     T_lo, T_hi = setup.T_bounds
-    n_T = 1 if T_lo == T_hi else max(2, min(4, count - 1))
-    Ts = [T_lo] if T_lo == T_hi else [T_lo + (T_hi - T_lo) * (i + 0.5) / n_T for i in range(n_T)]
-    shapes = [(0.0, 1), (0.5 * np.pi, 1), (-0.5 * np.pi, 1), (np.pi, 2), (-np.pi, 1), (0.5 * np.pi, 2),
-              (-np.pi, 2), (np.pi, 1)]
+    model = bound.model
+    nq = model.nq if model.kind == "mechanical" else 0
+    if count <= 1:
+        return []
+    from scipy.stats import qmc  # scipy.stats takes seconds to import: only a K-start solve pays it
+
+    points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random(count - 1)
+    reach = np.full(nq, np.pi)
+    for j in range(nq):
+        if model.joint_types[j] == "prismatic":
+            span = bound.q_max[j] - bound.q_min[j]
+            dist = abs(bound.xf[j] - bound.x0[j]) if np.isfinite(bound.xf[j] - bound.x0[j]) else 0.0
+            reach[j] = max(dist, 0.5 * span if np.isfinite(span) else 0.0, 0.1)
+    per_mode = reach[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
     out = []
-    for i in range(count - 1):
-        T = Ts[i % len(Ts)]
-        amp, waves = shapes[(i // len(Ts) + i) % len(shapes)]
-        if amp == 0.0:
-            out.append((f"straight line over T = {T:.4g} s", linear_guess(bound, nlp, T, setup.mesh)))
-        else:
-            out.append((f"swing {amp:+.2f} rad x {waves} over T = {T:.4g} s",
-                        shaped_guess(bound, nlp, T, amp, waves, setup.mesh)))
+    for i, u in enumerate(points):
+        T = T_lo + (T_hi - T_lo) * float(u[0])
+        amps = (2.0 * u[1:].reshape(nq, START_MODES) - 1.0) * per_mode
+        label = (f"modes {i + 1} over T = {T:.4g} s" if nq else f"straight line over T = {T:.4g} s")
+        out.append((label, modal_guess(bound, nlp, T, amps, setup.mesh)))
     return out
 
 

@@ -2,16 +2,20 @@
 
 A nonconvex problem (a swing-up) ends in whichever local optimum its start leads to.  Start 0 is
 the usual one (the problem's guess, the warm start, or the coarse start); starts 1 to K - 1 are
-:func:`planner.collocation.attempts.diverse_starts` (final times across the horizon, straight and
-swing-shaped guesses).  The answer is the lowest objective among the starts whose verification
-passed, else among the converged ones; ``stats.starts`` lists every start's status and objective.
+:func:`planner.collocation.attempts.diverse_starts` (final times across the horizon, joint paths
+with sine modes).  The answer is the lowest objective among the starts whose verification passed,
+else among the converged ones; ``stats.starts`` lists every start's status and objective.
+
+A start is a whole solve: its first mesh and then, with ``transcription.tol``, its own mesh
+refinement, so the starts are ranked by answers of the requested accuracy.  Ranking them on the
+first mesh and refining only the best misleads where that mesh is coarse: on the Drake-benchmark
+acrobot (N = 100, defects of 40 % of the torque limit) the fourth-best first-mesh objective of 50
+random starts (53.1) refined to the best answer (45.6), the best (48.2) to 49.2.
 
 The starts are independent: :func:`solve_start` solves start ``i`` of K alone (one process may
 solve them in turn, :func:`best_of_starts`, or a service's workers one each), and
 :func:`combine_starts` makes the answer of the K results wherever they were solved, so both
-paths rank, count and list the starts the same way.  :func:`finish_starts` is what follows the
-combination (mesh refinement when ``transcription.tol`` is set), for a caller that gathered the
-starts itself.
+paths rank, count and list the starts the same way.  ``solver.starts = 1`` is start 0 alone.
 """
 
 from __future__ import annotations
@@ -27,7 +31,6 @@ from planner.collocation.setup import make_setup
 from planner.collocation.solver import solve_once
 from planner.problem import Bound
 from planner.solution import Solution, StartResult, Status
-from planner.trajectory import TimeFunction
 
 USUAL_START = "usual start"
 
@@ -40,7 +43,6 @@ class StartRun:
         index: the start's number, 0 (the usual start) to K - 1.
         label: what the start was (e.g. ``swing +1.57 rad x 1 over T = 3.25 s``).
         solution: its solution, ``None`` when it did not run or its result was lost.
-        fn: the solution's time function (it pickles: a service worker sends it back whole).
         status: a missing start's status (``timeout``: not run or not finished by the deadline;
             ``error``: lost, e.g. its worker died).
         reason: why a start is missing.
@@ -49,7 +51,6 @@ class StartRun:
     index: int
     label: str
     solution: Solution | None = None
-    fn: TimeFunction | None = None
     status: str = Status.TIMEOUT.value
     reason: str = ""
 
@@ -61,7 +62,7 @@ def missing_start(index: int, status: Status, reason: str) -> StartRun:
 
 def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, deadline_at: float | None = None,
                 mesh: np.ndarray | None = None) -> StartRun:
-    """Solve start ``index`` of ``solver.starts`` alone.
+    """Solve start ``index`` of ``solver.starts`` alone, mesh refinement included.
 
     Args:
         bound: the problem bound to its model (``solver.starts`` = K).
@@ -69,7 +70,7 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
         warm_start: a previous solution (start 0 only).
         deadline_at: a ``time.monotonic()`` instant the solve must end by; a diverse start not
             begun by then is not run (a missing start, ``timeout``).
-        mesh: interval fractions, shape (N,) (default: uniform).
+        mesh: interval fractions of the first solve, shape (N,) (default: uniform).
 
     Raises:
         ValueError: ``index`` is outside 0 to K - 1.
@@ -77,14 +78,18 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
     count = bound.problem.solver.starts
     if not 0 <= index < count:
         raise ValueError(f"start {index} of solver.starts = {count}")
+    started = time.perf_counter()
     if index == 0:
+        label = USUAL_START
         sol, fn = solve_once(bound, warm_start, deadline_at, mesh)
-        return StartRun(0, USUAL_START, sol, fn)
-    label, w0 = diverse_starts(make_setup(bound, deadline_at, mesh), count)[index - 1]
-    if deadline_at is not None and time.monotonic() >= deadline_at:
-        return StartRun(index, label, reason="the deadline passed before it began")
-    sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0, retry=False)
-    return StartRun(index, label, sol, fn)
+    else:
+        label, w0 = diverse_starts(make_setup(bound, deadline_at, mesh), count)[index - 1]
+        if deadline_at is not None and time.monotonic() >= deadline_at:
+            return StartRun(index, label, reason="the deadline passed before it began")
+        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0, retry=False)
+    if bound.problem.transcription.tol is not None:
+        sol = refine(bound, sol, fn, deadline_at, started)
+    return StartRun(index, label, sol)
 
 
 def _rank(sol: Solution) -> tuple:
@@ -93,7 +98,7 @@ def _rank(sol: Solution) -> tuple:
     return (not sol.verification.passed, not sol.ok, obj)
 
 
-def combine_starts(runs: list[StartRun]) -> tuple[Solution, TimeFunction | None]:
+def combine_starts(runs: list[StartRun]) -> Solution:
     """The answer of K starts: the best-ranked solution with every start listed in ``stats.starts``.
 
     Its iterations, build, solve and verification times are the sums over the starts that ran;
@@ -101,9 +106,6 @@ def combine_starts(runs: list[StartRun]) -> tuple[Solution, TimeFunction | None]
 
     Args:
         runs: the K starts in any order (one per index).
-
-    Returns:
-        ``(solution, its time function or None)``.
 
     Raises:
         ValueError: no start has a solution.
@@ -128,35 +130,18 @@ def combine_starts(runs: list[StartRun]) -> tuple[Solution, TimeFunction | None]
     sol.message += (f"; best of {len(solved)} starts ({best.label})" + (f", {missing} without a result"
                                                                          if missing else "")
                     + "; converged objectives " + ", ".join(f"{o:.6g}" for o in sorted(objectives)))
-    return sol, best.fn
+    return sol
 
 
 def best_of_starts(bound: Bound, warm_start: Solution | None, deadline_at: float | None,
-                   mesh: np.ndarray | None = None) -> tuple[Solution, TimeFunction | None]:
+                   mesh: np.ndarray | None = None) -> Solution:
     """The best of ``solver.starts`` solves, one after the other (see the module docstring).
 
     Returns:
-        ``(solution, time function)`` of :func:`combine_starts`.
+        The answer of :func:`combine_starts`.
     """
     runs = [solve_start(bound, i, warm_start, deadline_at, mesh) for i in range(bound.problem.solver.starts)]
     return combine_starts(runs)
 
 
-def finish_starts(bound: Bound, runs: list[StartRun], deadline_at: float | None, started: float) -> Solution:
-    """The answer of starts solved elsewhere: :func:`combine_starts`, then mesh refinement when
-    ``transcription.tol`` is set (as :func:`planner.collocation.solve_collocation` does).
-
-    Args:
-        bound: the problem bound to its model.
-        runs: the K starts.
-        deadline_at: a ``time.monotonic()`` instant the refinement ends by.
-        started: ``time.perf_counter()`` (of this process's clock) when the first start began.
-    """
-    sol, fn = combine_starts(runs)
-    if bound.problem.transcription.tol is not None:
-        sol = refine(bound, sol, fn, deadline_at, started)
-    return sol
-
-
-__all__ = ["StartRun", "USUAL_START", "missing_start", "solve_start", "combine_starts", "best_of_starts",
-           "finish_starts"]
+__all__ = ["StartRun", "USUAL_START", "missing_start", "solve_start", "combine_starts", "best_of_starts"]

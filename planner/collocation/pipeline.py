@@ -5,9 +5,8 @@ from __future__ import annotations
 import dataclasses
 import time
 
-from planner.collocation.explore import best_of_starts
-from planner.collocation.refine import refine, warm_degree, warm_mesh
-from planner.collocation.solver import solve_once
+from planner.collocation.explore import best_of_starts, solve_start
+from planner.collocation.refine import warm_degree, warm_mesh
 from planner.problem import Bound
 from planner.solution import Solution
 
@@ -22,9 +21,9 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
     With ``transcription.tol``, a warm start that was refined lends its final mesh and Radau degree
     (and, as the structure is then the same, its multipliers) to the first round.
-    ``solver.starts = K > 1`` solves from K diverse starts and keeps the best verified answer
-    (:func:`planner.collocation.explore.best_of_starts`); ``transcription.tol`` then refines its
-    mesh (:func:`planner.collocation.refine.refine`).
+    ``transcription.tol`` then refines the mesh (:func:`planner.collocation.refine.refine`).
+    ``solver.starts = K > 1`` solves from K diverse starts, each refined, and keeps the best
+    verified answer (:func:`planner.collocation.explore.best_of_starts`).
 
     Returns:
         A :class:`Solution`; a failed solve carries its status and message.
@@ -33,7 +32,6 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     if pr.solver.max_wall_time is not None:  # one budget for every start and round
         budget_end = time.monotonic() + pr.solver.max_wall_time
         deadline_at = budget_end if deadline_at is None else min(deadline_at, budget_end)
-    started = time.perf_counter()
     mesh = None
     if pr.transcription.tol is not None:
         degree = warm_degree(bound, warm_start)
@@ -50,12 +48,8 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         pr.transcription.N, pr.transcription.coarse_start = len(mesh), "off"
         bound = dataclasses.replace(bound, problem=pr)
     if pr.solver.starts > 1:
-        sol, fn = best_of_starts(bound, warm_start, deadline_at, mesh)
-    else:
-        sol, fn = solve_once(bound, warm_start, deadline_at, mesh)
-    if pr.transcription.tol is not None:
-        sol = refine(bound, sol, fn, deadline_at, started)
-    return sol
+        return best_of_starts(bound, warm_start, deadline_at, mesh)
+    return solve_start(bound, 0, warm_start, deadline_at, mesh).solution
 
 
 __all__ = ["solve_collocation"]

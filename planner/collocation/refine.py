@@ -368,8 +368,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     cap = _degree_cap(bound) if degree is not None and uniform is None else degree
     rounds = [_round_of(sol, time.perf_counter() - started, [], degree)]
     totals = [sol.stats.iterations or 0, sol.stats.build_time, sol.stats.solve_time, sol.stats.verify_time]
-    starts, why = sol.stats.starts, None
-    starts_note = sol.message[sol.message.find("; best of"):] if "; best of" in sol.message else ""
+    why = None
     while True:
         v = sol.verification
         if not sol.ok or fn is None:
@@ -421,9 +420,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         sol, fn = new, new_fn
     st = sol.stats
     st.iterations, st.build_time, st.solve_time, st.verify_time = totals
-    st.rounds, st.starts = rounds, starts
-    if len(rounds) > 1:
-        sol.message += starts_note
+    st.rounds = rounds
     v = sol.verification
     if v.max_relative_defect is not None and sol.ok:
         verdict = "<=" if v.max_relative_defect <= tol else ">"

@@ -46,20 +46,36 @@ def linear_guess(bound: Bound, nlp: CompiledNLP, T: float, mesh: np.ndarray | No
     return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
 
 
-def shaped_guess(bound: Bound, nlp: CompiledNLP, T: float, amplitude: float, waves: int,
-                 mesh: np.ndarray | None = None) -> np.ndarray:
-    """The straight line plus a swing: ``q += amplitude * sign_j * sin(pi * waves * s)`` on each joint
-    (signs alternating along the chain), its velocity consistent, packed; efforts as the line's.
+def modal_guess(bound: Bound, nlp: CompiledNLP, T: float, amplitudes: np.ndarray,
+                mesh: np.ndarray | None = None) -> np.ndarray:
+    """The straight line plus sine modes on each joint, over final time ``T``, packed.
 
-    A pumping (energy-shaped) start for swing-ups: the straight line never leaves the bottom.
+    ``q_j(s) += sum_k amplitudes[j, k - 1] sin(k pi s)`` for s = t / T in [0, 1] (every mode is 0
+    at both ends, so the boundary positions hold); velocities and accelerations are the motion's
+    own (the boundary velocities are left to the solver's bounds), and the efforts are what the actuators would apply to follow it (the least-squares
+    inverse dynamics, clipped to the limits).  A swing-up's local optima differ in how the joints
+    pump; such paths reach them where the straight line never leaves the bottom.  An ODE model
+    takes the straight line over ``T``.
+
+    Args:
+        amplitudes: shape (nq, M), in each joint's unit (rad or m).
+        mesh: the interval fractions, shape (N,) (default: uniform).
     """
     X, U, Z = linear_arrays(bound, nlp, mesh)
-    if bound.model.kind == "mechanical":
-        nq = bound.model.nq
-        s = nlp.grid.times(mesh)
-        signs = np.where(np.arange(nq) % 2 == 0, 1.0, -1.0)[:, None]
-        X[:nq] += amplitude * signs * np.sin(np.pi * waves * s)[None, :]
-        X[nq:] += amplitude * signs * (np.pi * waves / T) * np.cos(np.pi * waves * s)[None, :]
+    model = bound.model
+    if model.kind == "mechanical":
+        nq, grid = model.nq, nlp.grid
+        a = np.asarray(amplitudes, dtype=float).reshape(nq, -1)
+        k = np.pi * np.arange(1, a.shape[1] + 1)  # (M,) the modes' angular rates in s
+        s = grid.times(mesh)
+        line_rate = (X[:nq, -1] - X[:nq, 0]) / T  # the straight line's own velocity
+        X[:nq] += a @ np.sin(np.outer(k, s))
+        X[nq:] = line_rate[:, None] + (a * k[None, :] / T) @ np.cos(np.outer(k, s))
+        sf = s[grid.f_grid]
+        Xf = X[:, grid.f_grid]
+        Z = -(a * (k[None, :] / T) ** 2) @ np.sin(np.outer(k, sf))
+        Q = model.inverse_dynamics_rows(Xf[:nq].T, Xf[nq:].T, Z.T).T
+        U = np.clip(np.linalg.lstsq(model.B, Q, rcond=None)[0], bound.tau_min[:, None], bound.tau_max[:, None])
         lo, hi = state_box(bound)
         X = np.clip(X, lo[:, None], hi[:, None])
     return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
@@ -107,4 +123,4 @@ def guess_from_warm_start(setup: Setup, fn: TimeFunction) -> np.ndarray:
     return guess_from_function(setup.bound, setup.nlp, fn, T, setup.mesh)
 
 
-__all__ = ["linear_arrays", "linear_guess", "shaped_guess", "guess_from_function", "guess_from_problem", "guess_from_warm_start"]
+__all__ = ["linear_arrays", "linear_guess", "modal_guess", "guess_from_function", "guess_from_problem", "guess_from_warm_start"]
