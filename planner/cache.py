@@ -2,6 +2,8 @@
 
 :func:`load_or_build` is the one entry point (the collocation setup calls it on a per-process
 cache miss); :func:`info`, :func:`clear` and :func:`register` are the ``collocate cache`` command.
+:func:`function_library` keeps other small functions the same way (verification's integrators
+and dense inverse dynamics, ``fns-*`` entries), under the same key, mode and atomic-write rules.
 
 An entry is a shared library compiled (by a C compiler, ``gcc`` by default) from the code CasADi
 generates for an NLP's functions (``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad``, ``nlp_grad_f``,
@@ -49,6 +51,8 @@ CFLAGS = (*os.environ.get("COLLOCATE_CFLAGS", "-O1").split(), "-fPIC", "-shared"
 NLP_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 MODES = ("auto", "sync", "off")
 _SUFFIX = ".so"
+_PREFIXES = ("nlp", "fns")  # NLP entries, function libraries
+_compiling: set[Path] = set()  # function libraries this process started a detached compile of
 
 
 def mode() -> str:
@@ -99,9 +103,9 @@ def digest(*parts: str) -> str:
     return h.hexdigest()[:32]
 
 
-def entry_path(name: str, directory: Path | None = None) -> Path:
-    """The library file of entry ``name``."""
-    return (directory or cache_dir()) / f"nlp-{name}{_SUFFIX}"
+def entry_path(name: str, directory: Path | None = None, prefix: str = "nlp") -> Path:
+    """The library file of entry ``name`` (``prefix``: ``nlp`` or ``fns``, see :data:`_PREFIXES`)."""
+    return (directory or cache_dir()) / f"{prefix}-{name}{_SUFFIX}"
 
 
 def generate(functions: list[ca.Function], directory: Path) -> Path:
@@ -146,10 +150,10 @@ def discard(path: Path) -> None:
         pass
 
 
-def entries(directory: Path | None = None) -> list[Path]:
-    """The library files in the cache directory."""
+def entries(directory: Path | None = None, prefixes: tuple[str, ...] = _PREFIXES) -> list[Path]:
+    """The library files in the cache directory (``prefixes``: ``("nlp",)`` for the NLPs only)."""
     d = directory or cache_dir()
-    return sorted(d.glob(f"nlp-*{_SUFFIX}")) if d.is_dir() else []
+    return sorted(p for prefix in prefixes for p in d.glob(f"{prefix}-*{_SUFFIX}")) if d.is_dir() else []
 
 
 def info() -> dict:
@@ -168,8 +172,9 @@ def clear() -> int:
     n = 0
     if d.is_dir():
         for f in d.iterdir():
-            if f.name.startswith(("nlp-", ".nlp-", "gen_")):
-                is_entry = f.name.startswith("nlp-")
+            entry_prefixes = tuple(f"{p}-" for p in _PREFIXES)
+            if f.name.startswith((*entry_prefixes, *(f".{p}" for p in entry_prefixes), "gen_")):
+                is_entry = f.name.startswith(entry_prefixes) and f.name.endswith(_SUFFIX)
                 try:
                     f.unlink()
                     n += is_entry
@@ -265,6 +270,46 @@ def refreshed(nlp: CompiledNLP, model: Model) -> CompiledNLP:
     return loaded
 
 
+def function_library(parts: tuple[str, ...], names: tuple[str, ...], make: Callable[[], list[ca.Function]],
+                     wait: bool = False) -> dict[str, ca.Function] | None:
+    """Small functions compiled into one library entry, ``{name: function}``, or ``None`` (use your own).
+
+    The entry is named by :func:`digest` of ``parts`` (which must name everything the functions
+    depend on).  Found: loaded (an entry that fails to load is deleted, ``None``).  Missing:
+    compiled now when ``wait`` or in ``sync`` mode; in ``auto`` mode the C code is written now and
+    compiled by a detached compiler (once per process), and this call returns ``None``.  ``off``,
+    no writable directory or no compiler: ``None``.
+
+    Args:
+        parts: the content the functions depend on (e.g. serialized CasADi functions, a format).
+        names: the functions' names, as ``make`` names them.
+        make: builds the functions (called only when the entry must be generated).
+        wait: compile a missing entry now (a service worker's prewarm).
+    """
+    m = mode()
+    directory = writable_dir() if m != "off" and compiler_available() else None
+    if directory is None:
+        return None
+    path = entry_path(digest(*parts), directory, prefix="fns")
+    if not path.exists():
+        now = wait or m == "sync"
+        if path in _compiling and not now:
+            return None
+        try:
+            source = generate(make(), directory)
+        except (OSError, RuntimeError):
+            return None
+        _compiling.add(path)
+        compile_entry(source, path, wait=now)
+        if not now or not path.exists():
+            return None
+    try:
+        return {name: ca.external(name, str(path)) for name in names}
+    except RuntimeError:
+        discard(path)
+        return None
+
+
 def _command(args) -> int:
     if args.cache_action == "clear":
         print(f"removed {clear()} entries from {cache_dir()}")
@@ -281,5 +326,5 @@ def register(subparsers) -> None:
     p.set_defaults(func=_command)
 
 
-__all__ = ["load_or_build", "refreshed", "entry_of", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
+__all__ = ["load_or_build", "refreshed", "function_library", "entry_of", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
            "compile_entry", "discard", "entries", "info", "clear", "register", "NLP_FUNCTIONS", "CFLAGS", "COMPILER"]

@@ -28,6 +28,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from planner import cache
 from planner.constraints import dense_checks
 from planner.problem import Bound
 from planner.solution import Verification
@@ -149,7 +150,9 @@ def _dense(bound: Bound, fn: TimeFunction):
     t = dense_grid(fn)
     q, qd, qdd, tau = fn.evaluate(t)
     if model.kind == "mechanical":
-        forces = model.inverse_dynamics_rows(q, qd, qdd)
+        pieces = getattr(fn, "tau_pieces", None)
+        lib = library(model, pieces()[1].shape[1] - 1, _per_interval(np.asarray(fn.breakpoints))) if pieces else None
+        forces = model.inverse_dynamics_rows(q, qd, qdd, mapped=lib["verify_id_rows"] if lib else None)
         residual = forces - tau @ np.asarray(model.B, dtype=float).T
         scale = effort_scale(bound, tau, forces)
         x = np.hstack([q, qd])
@@ -320,6 +323,81 @@ def _chain(F: ca.Function, n: int) -> ca.Function:
     return ca.Function("chain", [x_in, p_in], [X[:, -1], X]).mapaccum("open_loop", n)
 
 
+LIBRARY_FORMAT = 1  # bump when the compiled verification functions change (part of their key)
+_libraries: dict[tuple, tuple] = {}  # (model, degree, per) -> (the key parts, the library or None)
+
+
+def _library_substeps() -> tuple[int, ...]:
+    out, m = [], RK4_SUBSTEPS
+    while m <= RK4_MAX_SUBSTEPS:
+        out.append(m)
+        m *= 2
+    return tuple(out)
+
+
+def library(model, degree: int, per: int, wait: bool = False) -> dict[str, ca.Function] | None:
+    """The compiled verification functions of a structure, or ``None`` (use the in-memory ones).
+
+    One disk-cache entry (:func:`planner.cache.function_library`) per model structure, effort
+    degree and dense points per interval: the RK4 interval integrators of every substep count the
+    step doubling may use (``rk4_<M>``) and, for a mechanical model, the inverse dynamics mapped
+    over ``ROWS_CHUNK`` samples (``id_rows``).  The same functions as in memory, compiled:
+    verification of a cached structure then costs milliseconds.  A missing entry is compiled in
+    the background (``auto``) or now (``sync``, ``wait``); meanwhile the in-memory functions run.
+    """
+    from planner.dynamics.models import ROWS_CHUNK
+
+    if cache.mode() == "off":
+        return None
+    key = (model.name, id(model.functions), degree, per)
+    parts, found = _libraries.get(key, (None, None))
+    if found is not None:
+        return found
+    subs = _library_substeps()
+    mech = model.kind == "mechanical"
+    names = tuple(f"verify_rk4_{m}" for m in subs) + (("verify_id_rows",) if mech else ())
+    if parts is None:
+        ode = model.f_ode
+        parts = ("verify", str(LIBRARY_FORMAT), ode.serialize(), str((model.nx, model.nu, degree, per, subs)),
+                 model.rows_function().serialize() if mech else "", str(ROWS_CHUNK))
+
+    def make() -> list[ca.Function]:
+        out = []
+        for m in subs:
+            F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, m)
+            x0, p = ca.MX.sym("x0", model.nx), ca.MX.sym("p", F.sparsity_in("p").size1())
+            out.append(ca.Function(f"verify_rk4_{m}", [x0, p], [F(x0=x0, p=p)["xf"]], ["x0", "p"], ["xf"]))
+        if mech:
+            rows = model.rows_function()
+            args = [ca.MX.sym(f"a{i}", rows.sparsity_in(i)) for i in range(rows.n_in())]
+            out.append(ca.Function("verify_id_rows", args, [rows(*args)]))
+        return out
+
+    found = cache.function_library(parts, names, make, wait=wait)
+    _libraries[key] = (parts, found)
+    return found
+
+
+def prepare(model, degree: int, intervals: int) -> bool:
+    """Compile (or find) the verification library of a structure now; True when it is there.
+
+    Args:
+        degree: the effort polynomials' degree (the scheme's collocation points per interval - 1).
+        intervals: the mesh's interval count (it sets the dense points per interval).
+    """
+    per = max(DENSE_PER_INTERVAL, int(np.ceil(MIN_DENSE / max(1, intervals))))
+    return library(model, degree, per, wait=True) is not None
+
+
+def _integrator(model, degree: int, per: int, substeps: int) -> ca.Function:
+    """The interval integrator of ``substeps`` RK4 steps per dense point: compiled when cached."""
+    lib = library(model, degree, per)
+    name = f"verify_rk4_{substeps}"
+    if lib is not None and name in lib:
+        return lib[name]
+    return _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, substeps)
+
+
 def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
     """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
     _, xs = _chain(F, P.shape[1])(x0, P)  # (nx, n * per)
@@ -349,11 +427,11 @@ def _local(model, P: np.ndarray, starts: np.ndarray, ref: np.ndarray, degree: in
         return np.array(F.map(n)(x0=starts.T, p=P)["xf"]).reshape(model.nx, n, per)
 
     M = RK4_SUBSTEPS
-    F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, M)
+    F = _integrator(model, degree, per, M)
     coarse = run(F)
     while 2 * M <= RK4_MAX_SUBSTEPS:
         M *= 2
-        F = _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, M)
+        F = _integrator(model, degree, per, M)
         fine = run(F)
         with np.errstate(invalid="ignore"):
             est = np.max(np.abs(fine - coarse), axis=(0, 2)) / 15.0  # per interval

@@ -42,6 +42,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         radau.cache_clear()
         for cached in (verify._interval_rhs, verify._rk4_step, verify._interval_integrator, verify._chain):
             cached.cache_clear()
+        verify._libraries.clear()
         HERMITE_SIMPSON._cache.clear()
         TRAPEZOIDAL._cache.clear()
         yield

@@ -48,7 +48,7 @@ def compiled_entry(tmp_path_factory) -> Path:
         CACHE.clear()
         planner.solve(PENDULUM)
         CACHE.clear()
-    (entry,) = cache.entries(d)
+    (entry,) = cache.entries(d, ("nlp",))  # (the verification library is the other entry)
     return entry
 
 
@@ -151,7 +151,7 @@ def test_default_mode_solves_in_memory_and_a_detached_process_fills_the_cache(ca
     first = planner.solve(PENDULUM)
     assert first.ok and _source_of(PENDULUM) == "sx"  # this process did not wait for a compiler
     deadline = time.monotonic() + 240.0
-    while not cache.entries(cache_dir) or any(cache_dir.glob("gen_*.c")):
+    while not cache.entries(cache_dir, ("nlp",)) or any(cache_dir.glob("gen_*.c")):
         assert time.monotonic() < deadline, "the detached compile did not finish"
         time.sleep(0.2)
     again = planner.solve(PENDULUM)  # the same process swaps its in-memory NLP for the library

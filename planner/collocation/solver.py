@@ -16,6 +16,7 @@ from planner.errors import ProblemError
 from planner.problem import Bound
 from planner.solution import Multipliers, Solution, Stats, Status
 from planner.trajectory import CollocationTrajectory
+from planner.verify import prepare
 
 
 def _coarse_start(setup: Setup, outcome: Outcome) -> tuple[np.ndarray | None, float]:
@@ -159,7 +160,8 @@ def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: fl
 
 
 def prebuild(bound: Bound) -> int:
-    """Compile the NLPs a solve of ``bound`` will use (its own and its coarse start's), no solve.
+    """Compile the NLPs a solve of ``bound`` will use (its own and its coarse start's), and the
+    verification library of its mesh (:func:`planner.verify.prepare`), no solve.
 
     A service worker calls it at start-up so that the first query of a known structure only solves.
 
@@ -167,7 +169,12 @@ def prebuild(bound: Bound) -> int:
         How many NLPs were built (0 when all were cached already).
     """
     bounds = [bound] + ([coarse_bound(bound)] if uses_coarse_start(bound.problem) else [])
-    return sum(not compiled_nlp(b, wait=True)[1] for b in bounds)
+    built = 0
+    for b in bounds:
+        built += not compiled_nlp(b, wait=True)[1]
+    effort_degree = compiled_nlp(bound)[0].grid.f_idx.shape[1] - 1  # its collocation points per interval - 1
+    prepare(bound.model, effort_degree, bound.problem.transcription.N)
+    return built
 
 
 def rebuild_collocation(bound: Bound, solution: Solution) -> CollocationTrajectory | None:

@@ -189,17 +189,23 @@ class Model:
         """Generalized forces ``M qdd + c + g + D qd``, shape (nq,)."""
         return self._call("inverse_dynamics", q, qd, qdd)
 
-    def inverse_dynamics_rows(self, q, qd, qdd) -> np.ndarray:
-        """:meth:`inverse_dynamics` for rows of samples, each array shape (m, nq) -> (m, nq).
-
-        Evaluated in chunks of ``ROWS_CHUNK`` by one mapped function built once per model
-        structure (building a map costs about half a call, so it is not rebuilt per call).
-        """
-        q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
-        m, nq = q.shape
+    def rows_function(self) -> ca.Function:
+        """The inverse dynamics mapped over ``ROWS_CHUNK`` samples: ``(q, qd, qdd (nq, ROWS_CHUNK), p) -> (nq, ROWS_CHUNK)``,
+        built once per model (building a map costs about half a call)."""
         mapped = self.functions.get("inverse_dynamics_rows")
         if mapped is None:
             mapped = self.functions["inverse_dynamics_rows"] = self._mech("inverse_dynamics").map(ROWS_CHUNK)
+        return mapped
+
+    def inverse_dynamics_rows(self, q, qd, qdd, mapped: ca.Function | None = None) -> np.ndarray:
+        """:meth:`inverse_dynamics` for rows of samples, each array shape (m, nq) -> (m, nq).
+
+        Evaluated in chunks of ``ROWS_CHUNK`` by :meth:`rows_function`, or by ``mapped``, a
+        function of the same signature (e.g. its compiled copy).
+        """
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, qd, qdd))
+        m, nq = q.shape
+        mapped = mapped if mapped is not None else self.rows_function()
         out = np.empty((m, nq))
         for start in range(0, m, ROWS_CHUNK):
             stop = min(m, start + ROWS_CHUNK)
