@@ -12,95 +12,22 @@ efforts (N m or N), ``B`` is the actuation selection matrix and ``D`` the viscou
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Callable, Literal, Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
 
 from planner.dynamics.chain import Chain
 from planner.dynamics.compiled import compile_chain
+from planner.dynamics.families import Family, ListParam, Param, check_value
 from planner.errors import ModelError, UnknownModelError
 
-Bound = Literal["any", "positive", "nonnegative"]
 ROWS_CHUNK = 1024  # samples per call of the mapped inverse dynamics (Model.inverse_dynamics_rows)
 
 
-@dataclass(frozen=True)
-class Param:
-    """One scalar parameter of a model family.
-
-    Attributes:
-        name: parameter name as used in problem files.
-        default: default value.
-        doc: meaning and unit.
-        bound: ``positive`` (> 0), ``nonnegative`` (>= 0) or ``any`` (finite).
-    """
-
-    name: str
-    default: float
-    doc: str
-    bound: Bound = "any"
-
-
-@dataclass(frozen=True)
-class ListParam:
-    """A per-link list parameter (``planar_chain``); its length fixes the number of links."""
-
-    name: str
-    default: tuple[float, ...]
-    doc: str
-    bound: Bound = "any"
-    optional: bool = False  # when left out: zeros of the chain's length
-
-
-@dataclass(frozen=True)
-class Family:
-    """A registered model family.
-
-    Attributes:
-        name: registry name.
-        description: one line for listings.
-        params: parameter specifications, in parameter-vector order.
-        kind: ``mechanical`` (a chain) or ``ode`` (explicit ``xdot = f(x, u, p)``).
-        build: mechanical: ``build(p, structure) -> (Chain, actuated joint indices)`` where ``p``
-            maps names to SX; ode: ``f(x, u, p) -> xdot``.
-        nx, nu: state and input size of an ``ode`` family.
-        state_names, input_names: labels of an ``ode`` family.
-        joint_names: names of a mechanical family's joints, base to tip (default ``joint1..n``);
-            an actuator takes the name of the joint it drives.
-    """
-
-    name: str
-    description: str
-    params: tuple[Param | ListParam, ...]
-    kind: Literal["mechanical", "ode"]
-    build: Callable
-    nx: int = 0
-    nu: int = 0
-    state_names: tuple[str, ...] = ()
-    input_names: tuple[str, ...] = ()
-    options: tuple[str, ...] = ()  # structural, non-numeric parameters (e.g. ``actuated``)
-    check: Callable[[dict], None] | None = None  # physical consistency of the values; raises ModelError
-    joint_names: tuple[str, ...] = ()
-
-
 _REGISTRY: dict[str, Family] = {}
-
-
-def _check_value(fieldname: str, value, bound: Bound) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ModelError(fieldname, f"expected a number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ModelError(fieldname, f"must be finite, got {v}")
-    if bound == "positive" and not v > 0:
-        raise ModelError(fieldname, f"must be > 0, got {v}")
-    if bound == "nonnegative" and not v >= 0:
-        raise ModelError(fieldname, f"must be >= 0, got {v}")
-    return v
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,7 +205,7 @@ def _flatten(family: Family, params: Mapping) -> tuple[list[str], list[float], t
         fname = f"model.params.{spec.name}"
         if isinstance(spec, Param):
             names.append(spec.name)
-            values.append(_check_value(fname, params.get(spec.name, spec.default), spec.bound))
+            values.append(check_value(fname, params.get(spec.name, spec.default), spec.bound))
             continue
         if spec.name not in params and spec.optional:
             continue
@@ -290,7 +217,7 @@ def _flatten(family: Family, params: Mapping) -> tuple[list[str], list[float], t
         lengths[spec.name] = len(raw)
         for k, v in enumerate(raw):
             names.append(f"{spec.name}[{k}]")
-            values.append(_check_value(f"{fname}[{k}]", v, spec.bound))
+            values.append(check_value(f"{fname}[{k}]", v, spec.bound))
     if lengths:
         first, n = next(iter(lengths.items()))
         for key, m in lengths.items():
