@@ -1,15 +1,16 @@
 """Mesh refinement (``transcription.tol``) and ``solver.starts``: accuracy, objective and time.
 
-Run: ``python -m bench.bench_refine [--random 50] [--quick] [--hp-only]``.  Writes bench/results/refine.md.
+Run: ``python -m bench.bench_refine [--random 50] [--seeds 4] [--quick] [--hp-only]``.  Writes bench/results/refine.md.
 Every solve is in this process with ``COLLOCATE_COMPILE=off`` (NLPs built in memory, no
 background compiles competing for the cores), wall-clock seconds.
 
 1. The Drake-benchmark acrobot (Spong's parameters, b1 = b2 = 0.1, T free in [2, 6] s,
    |u| <= 8 N m, cost int u^2 + T, Hermite–Simpson N = 100): the fixed mesh, refined to
    ``tol = 1e-3`` (the largest defect on the dense grid <= 0.1 % of the torque limit), and
-   ``solver.starts = 8`` on top; against the best of ``--random`` random starts (random final
-   time, smooth random joint paths, random efforts within the limit) solved on the fixed mesh,
-   the ``TOP`` lowest of which are then refined to the same tol (equal accuracy).
+   ``solver.starts = 8`` on top (and with ``--seeds`` other start sequences); against the best of
+   ``--random`` random starts (random final time, smooth random joint paths, random efforts within
+   the limit), each solved as one start of ``solver.starts`` is: the fixed mesh, then refined to
+   the same tol (equal accuracy).
 2. Double integrator minimum time (|u| <= 1, 1 m rest to rest, N = 21: the switch at t = 1 lies
    between knots), every scheme, fixed mesh and refined: the error in T (exact: 2).
 3. A bang-bang minimum-time arm motion (arm2, |tau| <= 40 N m, rest to rest, no other cost), its
@@ -38,7 +39,6 @@ from bench.report import RESULTS, write_result  # noqa: E402
 from planner import bind, load_problem, parse_problem, solve  # noqa: E402 - after the compile mode
 
 HP_HEADING = "## hp (Radau p-refinement) against h-only (max_degree = degree)"
-TOP = 5  # random starts refined (the lowest fixed-mesh objectives)
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 PI = math.pi
 
@@ -83,7 +83,7 @@ def _rounds(sol, degree: bool = False) -> str:
                        for r in sol.stats.rounds) or "-"
 
 
-def acrobot_section(n_random: int) -> list[str]:
+def acrobot_section(n_random: int, seeds: int = 1) -> list[str]:
     rows = ["| run | status | objective | T s | max defect / torque limit | passed | mesh rounds: N (defect) | "
             "iterations | time s |", "|---|---|---|---|---|---|---|---|---|"]
     runs = {}
@@ -98,30 +98,39 @@ def acrobot_section(n_random: int) -> list[str]:
     rows += ["", "starts = 8: " + ", ".join(f"{s.label}: {s.objective:.5g}" + ("*" if s.chosen else "")
                                              + ("" if s.passed else " (not passed)")
                                              for s in best8.stats.starts if s.objective is not None), ""]
+    if seeds > 1:  # the same starts = 8 with other Halton sequences: how much the answer depends on the draw
+        from planner.collocation import attempts
+        own = attempts.START_SEED
+        others = []
+        try:
+            for seed in range(1, seeds):
+                attempts.START_SEED = seed
+                sol, dt = _timed(acrobot(1e-3, starts=8))
+                others.append((seed, sol, dt))
+        finally:
+            attempts.START_SEED = own
+        rows += ["starts = 8 with other start seeds (planner.collocation.attempts.START_SEED; the shipped one is 0): "
+                 + "; ".join(f"seed {seed}: {sol.objective:.6g}{'' if sol.verification.passed else ' (not passed)'}, "
+                             f"{dt:.0f} s" for seed, sol, dt in others), ""]
     if n_random:
         rng = np.random.default_rng(11)
-        found, total = [], 0.0
-        for _ in range(n_random):  # each random start on the fixed mesh ...
-            sol, dt = _timed(acrobot(guess=random_guess(rng)))
+        refined, total = [], 0.0
+        for _ in range(n_random):  # each random start solved as a start of solver.starts is: first mesh, then refined
+            sol, dt = _timed(acrobot(1e-3, guess=random_guess(rng)))
             total += dt
-            if sol.ok:
-                found.append(sol)
-        refined = []
-        for sol in sorted(found, key=lambda s: s.objective)[:TOP]:  # ... the best TOP refined to tol = 1e-3
-            tr = sol.trajectory
-            guess = {"t": tr.t.tolist(), "T": sol.final_time, "q": tr.q.tolist(), "qd": tr.qd.tolist(),
-                     "tau": tr.tau.tolist()}
-            again, dt = _timed(acrobot(1e-3, guess=guess))
-            total += dt
-            if again.ok and again.verification.passed:
-                refined.append(again.objective)
+            if sol.ok and sol.verification.passed:
+                refined.append(sol.objective)
         best = min(refined) if refined else float("nan")
         gap = (best8.objective - best) / best
-        rows += [f"{n_random} random starts on the fixed mesh: {len(found)} converged (objectives "
-                 f"{min(s.objective for s in found):.5g} to {max(s.objective for s in found):.5g}); the best {TOP} "
-                 f"refined to tol = 1e-3: best verified objective {best:.6g}; {total:.0f} s in all.",
+        rows += [f"{n_random} random starts, each refined to tol = 1e-3 (as every start of solver.starts is): "
+                 f"{len(refined)} passed, objectives {min(refined):.5g} to {max(refined):.5g}, "
+                 f"{sum(o <= 1.05 * best for o in refined)} within 5 % of the best; best verified objective "
+                 f"{best:.6g}; {total:.0f} s in all.",
                  f"starts = 8 against that best: {100 * gap:+.2f} % ({'within' if gap <= 0.05 else 'NOT within'} 5 %).",
                  ""]
+        if seeds > 1:
+            rows += ["Other start seeds against it: " + ", ".join(
+                f"seed {seed} {100 * (sol.objective - best) / best:+.1f} %" for seed, sol, _ in others), ""]
     return rows
 
 
@@ -374,6 +383,7 @@ def shipped_section() -> list[str]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--random", type=int, default=50, help="random starts of the acrobot (0: skip)")
+    parser.add_argument("--seeds", type=int, default=1, help="also run starts = 8 with start seeds 1 .. SEEDS - 1")
     parser.add_argument("--quick", action="store_true", help="skip the shipped problems")
     parser.add_argument("--hp-only", action="store_true",
                         help="run only the hp section and replace it in the existing results file")
@@ -389,7 +399,7 @@ def main() -> int:
     parts = ["# Mesh refinement and multi-start", "",
              f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
              "COLLOCATE_COMPILE=off (in-memory NLPs); wall-clock seconds, one run.", "",
-             "## Drake-benchmark acrobot (N = 100)", "", *acrobot_section(args.random),
+             "## Drake-benchmark acrobot (N = 100)", "", *acrobot_section(args.random, args.seeds),
              "## Double integrator minimum time, N = 21 (switch between knots)", "", *double_integrator_section(), "",
              "## Bang-bang minimum-time arm (arm2, |tau| <= 40 N m)", "", *arm_section(),
              HP_HEADING, "", *hp_section()]

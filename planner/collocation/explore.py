@@ -86,7 +86,7 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
         label, w0 = diverse_starts(make_setup(bound, deadline_at, mesh), count)[index - 1]
         if deadline_at is not None and time.monotonic() >= deadline_at:
             return StartRun(index, label, reason="the deadline passed before it began")
-        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0, retry=False)
+        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0)
     if bound.problem.transcription.tol is not None:
         sol = refine(bound, sol, fn, deadline_at, started)
     return StartRun(index, label, sol)

@@ -58,8 +58,8 @@ from planner.verify import dense_grid
 SAFETY = 0.5       # aim at SAFETY * tol, so that the prediction's error does not cost a round
 MAX_GROWTH = 4.0   # a round at most multiplies N by this
 MAX_SPLIT = 8.0    # ... and divides an interval into at most this many
-MAX_COARSE = 4.0   # an interval never becomes longer than MAX_COARSE / N0 of the horizon
-MAX_MERGE = 2.0    # ... nor more than MAX_MERGE times longer in one round (a coarse region invites new optima)
+MAX_COARSE = 2.0   # an interval never becomes longer than MAX_COARSE / N0 of the horizon
+MAX_MERGE = 1.5    # ... nor more than MAX_MERGE times longer in one round (a coarse region invites new optima)
 N_STEP = 10        # a grown N is a multiple of this (fewer distinct compiled structures)
 SATURATED = 0.01   # an effort within 1 % of its range from a limit is at that limit
 SWITCH_SHRINK = 10.0
