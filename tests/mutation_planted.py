@@ -1,0 +1,172 @@
+"""Faults planted by hand: the mutants mutmut cannot make, and the re-planting of the ones it made.
+
+mutmut 3 leaves every decorated function unmutated (``functools.lru_cache``, ``property``: its
+trampoline cannot wrap them) and never mutates module-level constants, so verify's integrators
+(``_interval_rhs``, ``_rk4_step``, ``_interval_integrator``, ``_chain``, all ``lru_cache``),
+its accuracy constants and Radau's scheme get no mutant from it.  This script plants each fault
+of :data:`FAULTS` (an exact text replacement in one file, which must occur exactly once) in a
+scratch copy of the tree, runs the tests named for it, and reports it killed (the tests fail) or
+survived.  The same list re-plants a mutmut survivor that a new test kills: the test is run on
+the mutant, since an "after" mutmut run is not always repeated (docs/testing.md).
+
+    python tests/mutation_planted.py                 # every fault
+    python tests/mutation_planted.py --group verify  # one group
+    python tests/mutation_planted.py --only rk4      # the faults whose id contains "rk4"
+
+The unplanted copy runs every fault's tests first: a fault counts as killed only when those
+tests pass without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from tests.mutation_run import ROOT, copy_tree  # noqa: E402
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One planted fault: ``old`` replaced by ``new`` in ``file``; ``tests`` (pytest arguments) should fail."""
+
+    id: str
+    group: str
+    file: str
+    old: str
+    new: str
+    tests: tuple[str, ...]
+    why: str  # the wrong answer the fault gives
+
+
+V = "planner/verify.py"
+VT = ("tests/test_verify.py", "tests/test_verify_faults.py")
+
+FAULTS: list[Fault] = [
+    # --- verify: the lru_cache'd integrators mutmut skips ------------------------------------
+    Fault("rhs_no_h", "verify", V, "[h * ode(x, u, p_model)]", "[ode(x, u, p_model)]", VT,
+          "the interval's dynamics in local time not scaled by its length h"),
+    Fault("rhs_effort_degree", "verify", V, "for k in range(degree + 1))", "for k in range(degree))", VT,
+          "the effort polynomial's top coefficient dropped"),
+    Fault("rhs_effort_power", "verify", V, "c[:, k] * s**k", "c[:, k] * s**(k + 1)", VT,
+          "the effort polynomial evaluated one power too high"),
+    Fault("rk4_k2_time", "verify", V, "k2 = f(x + ds / 2 * k1, s + ds / 2, p)", "k2 = f(x + ds / 2 * k1, s, p)", VT,
+          "RK4's second stage takes the effort at the step's start"),
+    Fault("rk4_weights", "verify", V, "(k1 + 2 * k2 + 2 * k3 + k4)", "(k1 + k2 + 2 * k3 + 2 * k4)", VT,
+          "RK4 weights of a different (inconsistent) rule"),
+    Fault("rk4_k4_stage", "verify", V, "k4 = f(x + ds * k3, s + ds, p)", "k4 = f(x + ds * k2, s + ds, p)", VT,
+          "RK4's last stage from the second stage (order 2)"),
+    Fault("cvodes_tolerance", "verify", V, '{"abstol": 1e-11, "reltol": 1e-11,', '{"abstol": 1e-4, "reltol": 1e-4,', VT,
+          "the CVODES path at tolerances 1e-4"),
+    Fault("cvodes_grid", "verify", V, "np.linspace(0.0, 1.0, per + 1)[1:].tolist()",
+          "np.linspace(0.0, 1.0, per + 1)[:-1].tolist()", VT,
+          "the CVODES outputs one dense point early (the interval's end never reached)"),
+    Fault("rk4_output_slice", "verify", V, "X[:, substeps - 1::substeps]", "X[:, ::substeps]", VT,
+          "the RK4 outputs taken one step before each dense point"),
+    Fault("rk4_step_times", "verify", V, "ca.DM(np.arange(m) / m).T", "ca.DM(np.arange(1, m + 1) / m).T", VT,
+          "each RK4 step evaluates the effort one step late"),
+    Fault("chain_end_state", "verify", V, "[X[:, -1], X]", "[X[:, 0], X]", VT,
+          "the open loop carries on from each interval's first dense point, not its end"),
+    Fault("rk4_max_substeps", "verify", V, "RK4_MAX_SUBSTEPS = 16", "RK4_MAX_SUBSTEPS = 2", VT,
+          "step doubling stops after one doubling (CVODES for everything)"),
+    Fault("sim_atol", "verify", V, "SIM_ATOL = 1e-9", "SIM_ATOL = 1e-3", VT,
+          "RK4 accepted at an error estimate of 1e-3"),
+    Fault("sim_rtol", "verify", V, "SIM_RTOL = 1e-3", "SIM_RTOL = 1.0", VT,
+          "RK4 accepted when its error estimate is as large as the error it reports"),
+    Fault("limit_rtol", "verify", V, "LIMIT_RTOL = 1e-6", "LIMIT_RTOL = 1e-3", VT,
+          "limits held within 0.1 %"),
+    Fault("dense_per_interval", "verify", V, "DENSE_PER_INTERVAL = 10", "DENSE_PER_INTERVAL = 2", VT,
+          "two dense points per interval"),
+    Fault("min_dense", "verify", V, "MIN_DENSE = 2001", "MIN_DENSE = 11", VT,
+          "a dense grid of 11 points on a one-interval trajectory"),
+    Fault("default_defect_tol", "verify", V, "DEFAULT_DEFECT_TOL = 1e-3", "DEFAULT_DEFECT_TOL = 1e-1", VT,
+          "a default defect tolerance of 10 % of the actuator range"),
+    # --- collocation: the "not killed" survivors of docs/testing.md, re-planted -------------------
+    Fault("multistart_97", "collocation", "planner/collocation/attempts.py", "then_fix=True)", "then_fix=None)",
+          ("tests/test_collocation_relax.py",), "the relaxed answer (another T) returned as the fixed-T answer"),
+    Fault("run_attempts_49", "collocation", "planner/collocation/attempts.py",
+          'r, st, dt = _ipopt(setup, np.array(r["x"]).ravel(), setup.lo, setup.hi, setup.weights)',
+          "r, st, dt = _ipopt(setup, None, setup.lo, setup.hi, setup.weights)",
+          ("tests/test_collocation_relax.py",), "the fixed-T re-solve started from no point"),
+    Fault("bounds_for_1", "collocation", "planner/collocation/setup.py", "if T_bounds == self.T_bounds:",
+          "if T_bounds != self.T_bounds:",
+          ("tests/test_collocation_relax.py::test_a_fixed_time_problem_whose_first_starts_fail_is_solved_through_the_time_relaxation",),
+          "the relaxation solved within the fixed-T bounds"),
+    Fault("bounds_for_1_unit", "collocation", "planner/collocation/setup.py", "if T_bounds == self.T_bounds:",
+          "if T_bounds != self.T_bounds:",
+          ("tests/test_collocation_relax.py::test_the_relaxations_bounds_free_the_final_time_only",),
+          "the relaxation solved within the fixed-T bounds"),
+    Fault("switching_times_97", "collocation", "planner/collocation/refine.py",
+          "out.append(float(at[0]))\n                continue", "out.append(float(at[0]))\n                break",
+          ("tests/test_collocation_switches.py",), "the switches after an actuator's first jump at a mesh point lost"),
+    Fault("on_knot_1", "collocation", "planner/collocation/refine.py", "return bool(np.min(np.abs(br - s)) < 1e-12)",
+          "return bool(None)", ("tests/test_collocation_switches.py",),
+          "a switch on a mesh point never recognised (bracketed again, reported unresolved)"),
+]
+
+
+def _run(tree: Path, tests: tuple[str, ...], timeout: float) -> tuple[int, str, float]:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(PYTHONPATH=str(tree), CI="true")
+    started = time.monotonic()
+    try:
+        out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests],
+                             cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return -1, "timeout", time.monotonic() - started
+    lines = out.stdout.strip().splitlines()
+    failed = [line for line in lines if line.startswith(("FAILED", "ERROR"))]
+    first = failed[0] if failed else (lines[-1] if lines else "")
+    return out.returncode, first[:160], time.monotonic() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--group", default=None)
+    parser.add_argument("--only", default=None, help="the faults whose id contains this text")
+    parser.add_argument("--timeout", type=float, default=600.0, help="seconds for one fault's tests")
+    args = parser.parse_args(argv)
+    faults = [f for f in FAULTS if (args.group is None or f.group == args.group)
+              and (args.only is None or args.only in f.id)]
+    if not faults:
+        parser.error("no fault matches")
+    tree = Path(tempfile.mkdtemp(prefix="planted-"))
+    survived = 0
+    try:
+        copy_tree(tree)
+        for tests in dict.fromkeys(f.tests for f in faults):
+            code, line, dt = _run(tree, tests, args.timeout)
+            if code != 0:
+                print(f"the unplanted tree fails {' '.join(tests)} ({line}): nothing to judge", flush=True)
+                return 2
+        print(f"{'fault':22s} {'verdict':9s} {'s':>6s}  first failure", flush=True)
+        for f in faults:
+            path = tree / f.file
+            original = path.read_text("utf-8")
+            if original.count(f.old) != 1:
+                print(f"{f.id:22s} {'STALE':9s} {'':>6s}  {f.old!r} occurs {original.count(f.old)} times in {f.file}")
+                survived += 1
+                continue
+            path.write_text(original.replace(f.old, f.new), "utf-8")
+            try:
+                code, line, dt = _run(tree, f.tests, args.timeout)
+            finally:
+                path.write_text(original, "utf-8")
+            verdict = "killed" if code not in (0, 4, 5) else "SURVIVED"
+            survived += verdict != "killed"
+            print(f"{f.id:22s} {verdict:9s} {dt:6.1f}  {line if verdict == 'killed' else f.why}", flush=True)
+    finally:
+        shutil.rmtree(tree, ignore_errors=True)
+    print(f"\n{len(faults) - survived} of {len(faults)} planted faults killed")
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
