@@ -59,15 +59,16 @@ def test_an_exactly_integrable_motion_is_accepted_by_rk4_at_the_first_doubling()
     assert np.max(sims.local) < 1e-13 and sims.final_error < 1e-13
 
 
-def test_the_local_error_on_a_fast_system_is_the_independent_integrations_to_the_accuracy_rk4_promises():
-    """A fast pendulum (l = 1 cm: 31 rad/s) returned as standing still 0.5 rad off its hanging
+@pytest.mark.parametrize("off", [0.5, 1e-4])
+def test_the_local_error_on_a_fast_system_is_the_independent_integrations_to_the_accuracy_rk4_promises(off):
+    """A fast pendulum (l = 1 cm: 31 rad/s) returned as standing still ``off`` rad from its hanging
     rest for 60 s on 3 intervals: the returned state is wrong, so the local error is the swing
-    the simulation finds, about 15.5 rad/s.  RK4 with 2 steps per dense point errs by 0.5 % of it
-    here; the step doubling must go on until its estimate is within SIM_RTOL = 0.1 % of the error
-    reported, so every interval's local error is CVODES's (tolerances 1e-12) to 1e-3
-    relative.  Rules out an RK4 result accepted on an estimate as large as the error it reports,
-    or on an absolute bound of 1e-3."""
-    T, N, off = 60.0, 3, 0.5
+    the simulation finds, about 31 off rad/s (15.5 and 3.1e-3).  RK4 with 2 steps per dense point
+    errs by 0.5 % of it here; the step doubling must go on until its estimate is within SIM_RTOL =
+    0.1 % of the error reported (or SIM_ATOL = 1e-9), so every interval's local error is CVODES's
+    (tolerances 1e-12) to 1e-3 relative.  Rules out an RK4 result accepted on an estimate as large
+    as the error it reports, or (the small swing) on an absolute bound of 1e-3."""
+    T, N = 60.0, 3
     bound = bind({"model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.01, "b": 0.0}},
                   "initial": {"q": [-np.pi / 2 + off], "qd": [0.0]}, "final": {"q": [-np.pi / 2 + off], "qd": [0.0]},
                   "horizon": {"T": T}, "cost": {"effort": 1.0}})
@@ -83,7 +84,7 @@ def test_the_local_error_on_a_fast_system_is_the_independent_integrations_to_the
                        dense.t[1:per + 1].tolist(), {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 10**6})
     xs = np.array(cv(x0=dense.x[0])["xf"]).T
     truth = [float(np.max(np.abs(xs - dense.x[1:per + 1])))] * N
-    assert truth[0] > 15.0  # the swing the returned (still) state misses
+    assert truth[0] > 25.0 * off  # the swing the returned (still) state misses
     assert sims.method != "RK4, 2 steps per dense point"
     assert np.allclose(sims.local, truth, rtol=verify_mod.SIM_RTOL, atol=0.0)
 
@@ -238,3 +239,42 @@ def test_an_ode_models_defect_is_relative_to_its_largest_rate_and_its_local_erro
     assert v.interval_state_errors[3] == pytest.approx(delta * (1 - np.exp(-a * h)) / a, rel=1e-9)
     assert max(v.interval_state_errors[:3] + v.interval_state_errors[4:]) < 1e-12
 
+
+
+def _linear_ode(a: float, T: float, N: int, x: float, u: float):
+    """The ODE model xdot = -a x + u returned as x and u constant on N intervals of [0, T]."""
+    from planner.dynamics import list_models, register_ode_model
+
+    if "decay_ode" not in list_models():
+        register_ode_model("decay_ode", lambda x, u, p: -p["a"] * x + u, nx=1, nu=1, params={"a": 1.0})
+    bound = bind({"model": {"name": "decay_ode", "params": {"a": a}}, "initial": {"q": [x]}, "final": {"q": [x]},
+                  "horizon": {"T": T}, "cost": {"effort": 1.0}})
+    br = np.linspace(0.0, T, N + 1)
+    xp = PiecewisePolynomial(br, local_coeffs([[x]], br))
+    return bound, CollocationTrajectory(T, br, "test", xp, xp, PiecewisePolynomial(br, local_coeffs([[u]], br)),
+                                        second_order=False)
+
+
+def test_an_open_loop_that_overflows_is_reported_as_diverged():
+    """xdot = 50 x + u from x = 0 with u = 1e-12 for 20 s: x(T) = 1e-12 / 50 (exp(1000) - 1)
+    overflows, while each 0.5 s interval's local error stays finite (about 1.4e-3).  Verification
+    says the open loop diverged and reports no drift.  Rules out the divergence reported silently."""
+    bound, fn = _linear_ode(-50.0, 20.0, 40, 0.0, 1e-12)
+    v = verify(bound, fn)
+    assert v.final_state_error is None and v.max_local_state_error is not None
+    assert "open-loop simulation diverged or stopped early (reported, not judged)" in v.notes, v.notes
+
+
+def test_a_time_function_without_pieces_is_integrated_to_its_tolerance_of_1e_10():
+    """xdot = -2 x + 0.5 from x = 1, returned as staying at 1 for 3 s, given as a bare time function
+    (no effort pieces: the generic DOP853 path at tolerances 1e-10): the drift at T is
+    |exp(-6) + 0.25 (1 - exp(-6)) - 1| exactly, to 1e-9 (a stable linear ODE keeps the global error
+    within ten times the tolerance).  Rules out the generic path at a looser absolute tolerance
+    (scipy's default 1e-6 leaves an error of 5e-9 here)."""
+    bound, fn = _linear_ode(2.0, 3.0, 3, 1.0, 0.5)
+    plain = SimpleNamespace(final_time=fn.final_time, breakpoints=fn.breakpoints, interpolation="plain",
+                            evaluate=fn.evaluate)
+    exact = abs(np.exp(-6.0) + 0.25 * (1.0 - np.exp(-6.0)) - 1.0)
+    v = verify(bound, plain)
+    assert v.max_local_state_error is None
+    assert v.final_state_error == pytest.approx(exact, abs=1e-9)
