@@ -27,6 +27,16 @@ def test_scheme_names_resolve_and_bad_ones_are_refused():
             radau(degree)
 
 
+
+def test_an_unknown_method_is_refused_by_its_name():
+    """"euler", "radaux" and "gauss5" (six characters ending in a digit, like "radau5") are refused
+    as unknown transcriptions, naming the method.  Rules out a name that merely ends in digits
+    taken for a Radau degree, a crash on a non-numeric degree, and a refusal that does not say
+    which name it refuses."""
+    for bad in ("euler", "radaux", "gauss5"):
+        with pytest.raises(ValueError, match=f"^unknown transcription '{bad}'$"):
+            get_scheme(bad)
+
 def test_radau_points_are_the_radau_iia_nodes():
     assert np.allclose(radau(1).points, [1.0])
     assert np.allclose(radau(2).points, [1 / 3, 1.0])
