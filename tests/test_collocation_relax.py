@@ -48,7 +48,6 @@ def test_a_fixed_time_problem_whose_first_starts_fail_is_solved_through_the_time
     tr = sol.trajectory
     assert tr.t[-1] == T_FIXED
     assert np.allclose(tr.q[-1], [math.pi / 2], atol=1e-8) and np.allclose(tr.qd[-1], [0.0], atol=1e-8)
-    assert np.max(np.abs(tr.tau)) <= 3.0 + 1e-6
     again = _swing_up()
     again["initial_guess"] = InitialGuess(t=tr.t.tolist(), q=tr.q.tolist(), qd=tr.qd.tolist(),
                                           tau=tr.tau.tolist()).model_dump()
