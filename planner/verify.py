@@ -150,8 +150,7 @@ def _dense(bound: Bound, fn: TimeFunction):
     t = dense_grid(fn)
     q, qd, qdd, tau = fn.evaluate(t)
     if model.kind == "mechanical":
-        pieces = getattr(fn, "tau_pieces", None)
-        lib = library(model, pieces()[1].shape[1] - 1, _per_interval(np.asarray(fn.breakpoints))) if pieces else None
+        lib = _library_for(model, fn)
         forces = model.inverse_dynamics_rows(q, qd, qdd, mapped=lib["verify_id_rows"] if lib else None)
         residual = forces - tau @ np.asarray(model.B, dtype=float).T
         scale = effort_scale(bound, tau, forces)
@@ -387,6 +386,19 @@ def prepare(model, degree: int, intervals: int) -> bool:
     """
     per = max(DENSE_PER_INTERVAL, int(np.ceil(MIN_DENSE / max(1, intervals))))
     return library(model, degree, per, wait=True) is not None
+
+
+def _library_for(model, fn: TimeFunction) -> dict[str, ca.Function] | None:
+    """:func:`library` of a time function's structure (``None`` off, or without usable effort pieces:
+    the simulation reports those itself)."""
+    pieces = getattr(fn, "tau_pieces", None)
+    if cache.mode() == "off" or pieces is None:
+        return None
+    try:
+        degree = pieces()[1].shape[1] - 1
+    except Exception:  # noqa: BLE001 - no library then; _simulate reports why the pieces fail
+        return None
+    return library(model, degree, _per_interval(np.asarray(fn.breakpoints, dtype=float)))
 
 
 def _integrator(model, degree: int, per: int, substeps: int) -> ca.Function:
