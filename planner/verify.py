@@ -326,14 +326,6 @@ LIBRARY_FORMAT = 1  # bump when the compiled verification functions change (part
 _libraries: dict[tuple, tuple] = {}  # (model, degree, per) -> (the key parts, the library or None)
 
 
-def _library_substeps() -> tuple[int, ...]:
-    out, m = [], RK4_SUBSTEPS
-    while m <= RK4_MAX_SUBSTEPS:
-        out.append(m)
-        m *= 2
-    return tuple(out)
-
-
 def library(model, degree: int, per: int, wait: bool = False) -> dict[str, ca.Function] | None:
     """The compiled verification functions of a structure, or ``None`` (use the in-memory ones).
 
@@ -352,7 +344,7 @@ def library(model, degree: int, per: int, wait: bool = False) -> dict[str, ca.Fu
     parts, found = _libraries.get(key, (None, None))
     if found is not None:
         return found
-    subs = _library_substeps()
+    subs = tuple(m for m in (RK4_SUBSTEPS * 2**k for k in range(16)) if m <= RK4_MAX_SUBSTEPS)  # the doubling's
     mech = model.kind == "mechanical"
     names = tuple(f"verify_rk4_{m}" for m in subs) + (("verify_id_rows",) if mech else ())
     if parts is None:
@@ -384,8 +376,7 @@ def prepare(model, degree: int, intervals: int) -> bool:
         degree: the effort polynomials' degree (the scheme's collocation points per interval - 1).
         intervals: the mesh's interval count (it sets the dense points per interval).
     """
-    per = max(DENSE_PER_INTERVAL, int(np.ceil(MIN_DENSE / max(1, intervals))))
-    return library(model, degree, per, wait=True) is not None
+    return library(model, degree, _per_interval(np.linspace(0.0, 1.0, intervals + 1)), wait=True) is not None
 
 
 def _library_for(model, fn: TimeFunction) -> dict[str, ca.Function] | None:
