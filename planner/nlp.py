@@ -428,14 +428,14 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
     return Graph(nlp={"x": w, "p": p, "f": J, "g": g}, layout=layout, grid=grid, g_blocks=g_blocks, X=X, point=point)
 
 
-def make_compiled(key, scheme, gr: Graph, solver, x_full, started: float, source: str, pending=None,
+def make_compiled(key, scheme, gr: Graph, solver, x_full, started: float, source: str,
                   solver_options=None, deadline=None, recipe=None) -> CompiledNLP:
     """The :class:`CompiledNLP` of a graph and its solver (``build_time`` counts from ``started``)."""
     n_g = int(gr.nlp["g"].numel())
     return CompiledNLP(key=key, solver=solver, layout=gr.layout, grid=gr.grid, scheme=scheme, n_g=n_g,
                        g_blocks=gr.g_blocks, build_time=time.perf_counter() - started,
                        n_params=int(gr.nlp["p"].numel()), deadline=deadline, x_full=x_full, source=source,
-                       pending=pending, solver_options=solver_options or {},
+                       solver_options=solver_options or {},
                        recipe=gr.nlp if recipe is None else recipe)
 
 
