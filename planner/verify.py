@@ -383,7 +383,7 @@ def _library_for(model, fn: TimeFunction) -> dict[str, ca.Function] | None:
     """:func:`library` of a time function's structure (``None`` off, or without usable effort pieces:
     the simulation reports those itself)."""
     pieces = getattr(fn, "tau_pieces", None)
-    if cache.mode() == "off" or pieces is None:
+    if pieces is None:
         return None
     try:
         degree = pieces()[1].shape[1] - 1

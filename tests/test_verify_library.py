@@ -51,11 +51,29 @@ def test_a_compiled_verification_reports_the_in_memory_numbers_and_is_loaded_fro
     them changes the local errors, the open-loop drift or the defects by far more than 1e-12."""
     bound, fn, in_memory = solved
     _use_cache(monkeypatch, tmp_path)
+    used = {}  # which functions the verification ran: the library's, not equal in-memory ones
+    model_type, open_loop = type(bound.model), verify._open_loop
+    rows = model_type.inverse_dynamics_rows
+
+    def spy_rows(self, q, qd, qdd, mapped=None):
+        used["id"] = mapped
+        return rows(self, q, qd, qdd, mapped)
+
+    def spy_open_loop(F, x0, P):
+        used["F"] = F
+        return open_loop(F, x0, P)
+
+    monkeypatch.setattr(model_type, "inverse_dynamics_rows", spy_rows)
+    monkeypatch.setattr(verify, "_open_loop", spy_open_loop)
     compiled = _report(verify.verify(bound, fn))
+    monkeypatch.setattr(model_type, "inverse_dynamics_rows", rows)
+    monkeypatch.setattr(verify, "_open_loop", open_loop)
     (entry,) = cache.entries(tmp_path, ("fns",))
     lib = verify.library(bound.model, 2, verify._per_interval(np.asarray(fn.breakpoints)))
     assert lib is not None and set(lib) == {"verify_rk4_1", "verify_rk4_2", "verify_rk4_4", "verify_rk4_8",
                                             "verify_rk4_16", "verify_id_rows"}
+    assert used["id"] is lib["verify_id_rows"]  # the dense defect came from the compiled inverse dynamics
+    assert any(used["F"] is f for f in lib.values())  # and the simulations from a compiled integrator
     for name in ("defects", "local"):
         assert compiled[name] == pytest.approx(in_memory[name], rel=1e-12, abs=1e-14)
     assert compiled["final"] == pytest.approx(in_memory["final"], rel=1e-12, abs=1e-14)
