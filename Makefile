@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: setup demo test bench mutate clean
+.PHONY: setup demo test bench mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -45,6 +45,10 @@ MUTATE_ARGS ?=
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,mutate]"
 	$(BIN)/python tests/mutation_run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
+
+# the faults mutmut cannot make (decorated functions, module constants), planted by hand
+mutate-planted: $(STAMP)
+	$(BIN)/python tests/mutation_planted.py $(PLANTED_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache mutants
