@@ -120,11 +120,95 @@ def test_prebuild_compiles_the_verification_library_of_the_problems_mesh(tmp_pat
     verification of N = 20 intervals needs: 101 dense points per interval (2001 points in all)."""
     from planner.collocation import prebuild
 
-    _use_cache(monkeypatch, tmp_path)
+    _use_cache(monkeypatch, tmp_path, mode="auto")  # a worker's default: prebuild must still wait for gcc
     bound = bind(CARTPOLE)
     prebuild(bound)
     assert len(cache.entries(tmp_path, ("fns",))) == 1
-    monkeypatch.setenv("COLLOCATE_COMPILE", "auto")  # now only a present entry can be found
+    assert verify.prepare(bound.model, 2, 20) is True  # found: reported as there
     verify._libraries.clear()
     assert verify.library(bound.model, 2, 101) is not None
     assert cache.clear() == 2 and cache.entries(tmp_path) == []  # `collocate cache clear` removes it too
+
+
+def _chain_answer(links: int):
+    """A small planar_chain point-to-point motion (N = 10, trapezoidal) solved in memory."""
+    bound = bind({"name": f"chain{links}", "model": {"name": "planar_chain",
+                                                     "params": {"masses": [1.0] * links, "lengths": [0.5] * links,
+                                                                "coms": [0.25] * links, "inertias": [0.02] * links}},
+                  "initial": {"q": [0.0] * links, "qd": [0.0] * links},
+                  "final": {"q": [0.3] * links, "qd": [0.0] * links}, "horizon": {"T": 1.0},
+                  "cost": {"effort": 1.0}, "transcription": {"method": "trapezoidal", "N": 10, "coarse_start": "off"}})
+    return bound, solve_once(bound, None, None, None)[1]
+
+
+def test_each_structure_gets_its_own_library_in_one_process(tmp_path, monkeypatch):
+    """Two chains of the same family (2 and 3 links: same name, effort degree and dense points) and
+    the cart-pole on two meshes (N = 20 and 40: other dense points), verified in one process with
+    the library: every answer's numbers are its in-memory ones, from four entries.  Rules out a
+    library key or entry name that leaves out the structure or the mesh (one structure's
+    integrator would run on another's states and fail or give other errors)."""
+    monkeypatch.setenv("COLLOCATE_COMPILE", "off")
+    cart20 = bind(CARTPOLE)
+    data40 = {**CARTPOLE, "transcription": {**CARTPOLE["transcription"], "N": 40}}
+    cart40 = bind(data40)
+    cases = [_chain_answer(2), _chain_answer(3), (cart20, solve_once(cart20, None, None, None)[1]),
+             (cart40, solve_once(cart40, None, None, None)[1])]
+    verify._libraries.clear()
+    expected = [_report(verify.verify(b, fn)) for b, fn in cases]
+    _use_cache(monkeypatch, tmp_path)
+    for (b, fn), want in zip(cases, expected):
+        got = _report(verify.verify(b, fn))
+        assert got["local"] == pytest.approx(want["local"], rel=1e-12, abs=1e-14)
+        assert got["defects"] == pytest.approx(want["defects"], rel=1e-12, abs=1e-14)
+        assert got["final"] == pytest.approx(want["final"], rel=1e-12, abs=1e-14)
+    assert len(cache.entries(tmp_path, ("fns",))) == 4
+
+
+def test_an_ode_model_and_a_time_function_without_pieces_verify_with_compilation_on(tmp_path, monkeypatch):
+    """An explicit ODE model has no inverse dynamics: its library holds the integrators only (a
+    library that asks for an inverse dynamics fails for it, and one that lists it cannot load).  A
+    third-party time function without effort pieces has no library at all, and is still verified."""
+    from types import SimpleNamespace
+
+    from planner.dynamics import list_models, register_ode_model
+    from planner.piecewise import PiecewisePolynomial
+    from planner.trajectory import CollocationTrajectory
+
+    if "decay_ode" not in list_models():
+        register_ode_model("decay_ode", lambda x, u, p: -p["a"] * x + u, nx=1, nu=1, params={"a": 1.0})
+    bound = bind({"model": {"name": "decay_ode", "params": {"a": 0.5}}, "initial": {"q": [1.0]},
+                  "final": {"q": [1.0]}, "horizon": {"T": 1.0}, "cost": {"effort": 1.0}})
+    br = np.linspace(0.0, 1.0, 9)
+    x = PiecewisePolynomial(br, np.tile([[[1.0]]], (8, 1, 1)))
+    u = PiecewisePolynomial(br, np.tile([[[0.5 + 0.1]], [[0.0]]], (8, 1, 1)).reshape(8, 2, 1))  # 0.1 above hold
+    fn = CollocationTrajectory(1.0, br, "test", x, x, u, second_order=False)
+    monkeypatch.setenv("COLLOCATE_COMPILE", "off")
+    verify._libraries.clear()
+    want = _report(verify.verify(bound, fn))
+    _use_cache(monkeypatch, tmp_path)
+    got = _report(verify.verify(bound, fn))
+    lib = verify.library(bound.model, 1, verify._per_interval(br))
+    assert lib is not None and "verify_id_rows" not in lib
+    assert got["local"] == pytest.approx(want["local"], rel=1e-12, abs=1e-15) and max(got["local"]) > 1e-3
+    plain = SimpleNamespace(final_time=1.0, breakpoints=br, interpolation="plain", evaluate=fn.evaluate)
+    v = verify.verify(bound, plain)
+    assert v.max_local_state_error is None and v.final_state_error is not None
+
+
+def test_auto_mode_answers_at_once_and_loads_the_library_once_the_background_compile_is_done(
+        solved, tmp_path, monkeypatch):
+    """COLLOCATE_COMPILE=auto (the default): a missing library is left to a detached compiler and
+    this call runs the in-memory functions (a library call that waited for gcc would put the
+    compile in a solve's verification time); once the entry exists a later call loads it."""
+    import time
+
+    bound, fn, in_memory = solved
+    _use_cache(monkeypatch, tmp_path, mode="auto")
+    per = verify._per_interval(np.asarray(fn.breakpoints))
+    assert verify.library(bound.model, 2, per) is None
+    assert cache.entries(tmp_path, ("fns",)) == []  # not compiled in this call
+    deadline = time.monotonic() + 240.0
+    while not cache.entries(tmp_path, ("fns",)) or any(tmp_path.glob("gen_*.c")):
+        assert time.monotonic() < deadline, "the detached compile did not finish"
+        time.sleep(0.2)
+    assert verify.library(bound.model, 2, per) is not None
