@@ -204,11 +204,47 @@ def test_auto_mode_answers_at_once_and_loads_the_library_once_the_background_com
 
     bound, fn, in_memory = solved
     _use_cache(monkeypatch, tmp_path, mode="auto")
+    started = []
+    compile_entry = cache.compile_entry
+
+    def counted(source, target, wait):
+        started.append(wait)
+        return compile_entry(source, target, wait)
+
+    monkeypatch.setattr(cache, "compile_entry", counted)
     per = verify._per_interval(np.asarray(fn.breakpoints))
     assert verify.library(bound.model, 2, per) is None
     assert cache.entries(tmp_path, ("fns",)) == []  # not compiled in this call
+    assert verify.library(bound.model, 2, per) is None and started == [False]  # one detached compile, not two
     deadline = time.monotonic() + 240.0
     while not cache.entries(tmp_path, ("fns",)) or any(tmp_path.glob("gen_*.c")):
         assert time.monotonic() < deadline, "the detached compile did not finish"
         time.sleep(0.2)
     assert verify.library(bound.model, 2, per) is not None
+
+
+def test_a_wait_compiles_now_even_while_a_background_compile_of_the_entry_runs(solved, tmp_path, monkeypatch):
+    """A worker's prebuild after this process left the same entry to a detached compiler: the
+    wait compiles it now (both write by rename, so either whole library may win)."""
+    bound, fn, _ = solved
+    _use_cache(monkeypatch, tmp_path, mode="auto")
+    per = verify._per_interval(np.asarray(fn.breakpoints))
+    assert verify.library(bound.model, 2, per) is None
+    assert verify.library(bound.model, 2, per, wait=True) is not None
+
+
+def test_function_library_is_none_with_compilation_off_or_without_a_compiler(tmp_path, monkeypatch):
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    make = lambda: [ca.Function("twice", [x], [2 * x])]  # noqa: E731
+    monkeypatch.setenv("COLLOCATE_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("COLLOCATE_COMPILE", "off")
+    assert cache.function_library(("t", "off"), ("twice",), make, wait=True) is None
+    monkeypatch.setenv("COLLOCATE_COMPILE", "sync")
+    monkeypatch.setattr(cache, "compiler_available", lambda: False)
+    assert cache.function_library(("t", "no compiler"), ("twice",), make, wait=True) is None
+    assert list(tmp_path.iterdir()) == []  # nothing written either time
+    monkeypatch.setattr(cache, "compiler_available", lambda: True)
+    lib = cache.function_library(("t", "on"), ("twice",), make, wait=True)
+    assert float(lib["twice"](3.0)) == 6.0
