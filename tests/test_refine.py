@@ -320,9 +320,12 @@ def test_diverse_starts_spread_the_final_time_over_the_horizon_and_are_the_same_
     s = setup.nlp.grid.times(None)
     line = -PI / 2 + PI * s
     basis = np.sin(np.outer(s, PI * np.arange(1, START_MODES + 1)))  # the modes on the grid
+    largest = 0.0
     for _, w in first:
         amps = np.linalg.lstsq(basis, lay.view(w, "X")[0] - line, rcond=None)[0]
         assert np.all(np.abs(amps) <= PI / np.arange(1, START_MODES + 1) + 1e-9)
+        largest = max(largest, float(np.max(np.abs(amps))))
+    assert largest > 1.0  # the starts do swing (not straight lines over other final times)
     assert diverse_starts(setup, 1) == []
 
 
@@ -341,3 +344,56 @@ def test_with_a_tolerance_every_start_is_refined_and_the_answer_is_the_best_refi
     assert sol.objective == pytest.approx(min(s.objective for s in done))
     coarse = solve(dict(data, transcription={"method": "hermite_simpson", "N": 20}, solver={"starts": 1}))
     assert not coarse.verification.passed or coarse.verification.max_relative_defect > 1e-4
+
+
+def test_a_prismatic_joints_start_reach_is_its_travel_or_half_its_range_and_a_revolute_joints_pi():
+    """The cart-pole (cart prismatic, pole revolute): with |x| <= 2 m the cart's reach is half its
+    4 m range, without limits its 1 m travel, with no travel and no limits 0.1 m; the pole's is pi
+    every time.  Rules out a reach from the sum of the limits, a revolute joint taken for the
+    prismatic one, or no floor (a start that never moves the cart)."""
+    from planner.collocation.attempts import start_reach
+    from planner.problem import bind
+
+    def cartpole(final_x: float, limits: dict) -> dict:
+        return dict(model={"name": "cartpole"}, initial={"q": [0.0, -PI / 2], "qd": [0.0, 0.0]},
+                    final={"q": [final_x, PI / 2], "qd": [0.0, 0.0]}, horizon={"T": 2.0},
+                    limits={"tau_max": [20.0], **limits}, cost={"effort": 1.0})
+
+    limited = {"q_min": [-2.0, "free"], "q_max": [2.0, "free"]}
+    assert start_reach(bind(cartpole(1.0, limited))) == pytest.approx([2.0, PI])
+    assert start_reach(bind(cartpole(1.0, {}))) == pytest.approx([1.0, PI])
+    assert start_reach(bind(cartpole(0.0, {}))) == pytest.approx([0.1, PI])
+    shifted = {"q_min": [-0.5, "free"], "q_max": [3.0, "free"]}  # span 3.5 (half 1.75), not the sum 2.5
+    assert start_reach(bind(cartpole(1.2, shifted))) == pytest.approx([1.75, PI])
+
+
+def test_a_start_index_outside_the_starts_is_refused_and_a_start_after_the_deadline_is_missing_with_why():
+    """solver.starts = 3: start 3 is refused by name (not an IndexError from inside); a diverse
+    start asked for after its deadline is not run and says so, with its label; the K starts of
+    best_of_starts pass that deadline on (every diverse start missing, the usual one answered)."""
+    import time
+
+    from planner.collocation.explore import best_of_starts, solve_start
+    from planner.problem import bind
+
+    bound = bind(_pendulum_swing(starts=3, N=20))
+    with pytest.raises(ValueError, match="start 3 of solver.starts = 3"):
+        solve_start(bound, 3)
+    past = time.monotonic() - 1.0
+    missing = solve_start(bound, 1, deadline_at=past)
+    assert missing.solution is None and missing.label.startswith("modes 1 over T")
+    assert missing.reason == "the deadline passed before it began"
+    sol = best_of_starts(bound, None, past)
+    assert [s.status for s in sol.stats.starts][1:] == ["timeout", "timeout"]
+    assert all("the deadline passed" in s.label for s in sol.stats.starts[1:])
+
+
+def test_the_usual_start_of_k_starts_takes_the_warm_start():
+    """solver.starts = 2 warm-started with the answer of the same problem: the usual start
+    converges at once from its multipliers (at most 3 iterations), the diverse one does not."""
+    data = _pendulum_swing(starts=1, N=20)
+    first = solve(data)
+    again = solve(dict(data, solver={"starts": 2}), warm_start=first)
+    usual = again.stats.starts[0]
+    assert usual.label == "usual start" and usual.objective == pytest.approx(first.objective, rel=1e-7)
+    assert again.stats.iterations - solve(dict(data, solver={"starts": 2})).stats.iterations < 0

@@ -114,34 +114,41 @@ START_MODES = 3  # sine modes per joint in a diverse start
 START_SEED = 0   # the scrambled Halton sequence's seed: the same K starts on every run
 
 
-def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
-    """``count - 1`` labelled start points besides the usual first start (``solver.starts``).
-
-    Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
-    and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
-    mode k (``A`` = pi rad on a revolute joint; on a prismatic one the larger of its boundary
-    distance and half its finite range, at least 0.1 m), with the efforts that follow that motion.
-    The final times and amplitudes are the first points of a scrambled Halton sequence (seed
-    ``START_SEED``): spread evenly over the whole box, and the same on every run.  Measured on the
-    Drake-benchmark acrobot (docs/accuracy.md): the earlier fixed swing shapes ended 30-40 %
-    above the best optimum, these pump-shaped paths within 5 %.
-    """
-    bound, nlp = setup.bound, setup.nlp
-    T_lo, T_hi = setup.T_bounds
+def start_reach(bound) -> np.ndarray:
+    """The largest first-mode amplitude of a diverse start per joint, shape (nq,) (empty for an ODE
+    model): pi rad on a revolute joint; on a prismatic one the larger of its boundary distance and
+    half its finite range, at least 0.1 m."""
     model = bound.model
     nq = model.nq if model.kind == "mechanical" else 0
-    if count <= 1:
-        return []
-    from scipy.stats import qmc  # scipy.stats takes seconds to import: only a K-start solve pays it
-
-    points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random(count - 1)
     reach = np.full(nq, np.pi)
     for j in range(nq):
         if model.joint_types[j] == "prismatic":
             span = bound.q_max[j] - bound.q_min[j]
             dist = abs(bound.xf[j] - bound.x0[j]) if np.isfinite(bound.xf[j] - bound.x0[j]) else 0.0
             reach[j] = max(dist, 0.5 * span if np.isfinite(span) else 0.0, 0.1)
-    per_mode = reach[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
+    return reach
+
+
+def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
+    """``count - 1`` labelled start points besides the usual first start (``solver.starts``).
+
+    Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
+    and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
+    mode k (``A``: :func:`start_reach`), with the efforts that follow that motion.
+    The final times and amplitudes are the first points of a scrambled Halton sequence (seed
+    ``START_SEED``): spread evenly over the whole box, and the same on every run.  Measured on the
+    Drake-benchmark acrobot (docs/accuracy.md): with ``solver.starts = 8`` the answer is 5.8-7.1 %
+    above the best of 50 refined random starts, over four seeds.
+    """
+    bound, nlp = setup.bound, setup.nlp
+    T_lo, T_hi = setup.T_bounds
+    nq = len(start_reach(bound))
+    if count <= 1:
+        return []
+    from scipy.stats import qmc  # scipy.stats takes seconds to import: only a K-start solve pays it
+
+    points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random(count - 1)
+    per_mode = start_reach(bound)[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
     out = []
     for i, u in enumerate(points):
         T = T_lo + (T_hi - T_lo) * float(u[0])
@@ -179,4 +186,4 @@ def run_attempts(setup: Setup, w0: np.ndarray, *, retry: bool = True, outcome: O
     return out
 
 
-__all__ = ["Attempt", "Outcome", "multistart", "diverse_starts", "run_attempts", "status_of"]
+__all__ = ["Attempt", "Outcome", "multistart", "start_reach", "diverse_starts", "run_attempts", "status_of"]
