@@ -365,6 +365,9 @@ def test_a_prismatic_joints_start_reach_is_its_travel_or_half_its_range_and_a_re
     assert start_reach(bind(cartpole(0.0, {}))) == pytest.approx([0.1, PI])
     shifted = {"q_min": [-0.5, "free"], "q_max": [3.0, "free"]}  # span 3.5 (half 1.75), not the sum 2.5
     assert start_reach(bind(cartpole(1.2, shifted))) == pytest.approx([1.75, PI])
+    free_end = cartpole(1.0, {})
+    free_end["final"]["q"] = ["free", PI / 2]  # a free final cart position has no travel to measure
+    assert start_reach(bind(free_end)) == pytest.approx([0.1, PI])
 
 
 def test_a_start_index_outside_the_starts_is_refused_and_a_start_after_the_deadline_is_missing_with_why():
@@ -397,3 +400,20 @@ def test_the_usual_start_of_k_starts_takes_the_warm_start():
     usual = again.stats.starts[0]
     assert usual.label == "usual start" and usual.objective == pytest.approx(first.objective, rel=1e-7)
     assert again.stats.iterations - solve(dict(data, solver={"starts": 2})).stats.iterations < 0
+
+
+def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
+    """A diverse start given a non-uniform mesh (a refined warm start's) is laid out and solved on
+    it: its answer's intervals are that mesh's (rules out a mesh taken for the deadline)."""
+    from planner.collocation.explore import solve_start
+    from planner.problem import bind
+
+    data = _pendulum_swing(starts=2, N=20)
+    data["transcription"]["tol"] = 0.5  # a mesh-parameter structure, met on the first mesh (no round moves it)
+    bound = bind(data)
+    mesh = np.r_[np.full(10, 0.03), np.full(10, 0.07)]
+    run = solve_start(bound, 1, mesh=mesh)
+    assert run.solution is not None and run.solution.ok
+    t = np.asarray(run.solution.knots.t)
+    br = t[np.asarray(run.solution.knots.interval_starts)] / t[-1]
+    assert np.diff(br) == pytest.approx(mesh, abs=1e-12)  # interval_starts holds the end knot too
