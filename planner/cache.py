@@ -170,9 +170,9 @@ def clear() -> int:
     """Delete every entry (and leftover temporary files); returns how many entries were removed."""
     d = cache_dir()
     n = 0
+    entry_prefixes = tuple(f"{p}-" for p in _PREFIXES)
     if d.is_dir():
         for f in d.iterdir():
-            entry_prefixes = tuple(f"{p}-" for p in _PREFIXES)
             if f.name.startswith((*entry_prefixes, *(f".{p}" for p in entry_prefixes), "gen_")):
                 is_entry = f.name.startswith(entry_prefixes) and f.name.endswith(_SUFFIX)
                 try:

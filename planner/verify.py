@@ -10,7 +10,8 @@
 3. **Local state error** per interval: from the returned state at the interval's start, the
    returned efforts are integrated over that interval only (fixed-step RK4 whose step is halved
    until its step-doubling error estimate is below 1e-9 or 0.1 % of the error it measures, on every
-   interval; CVODES at tolerances 1e-11 when that does not settle) and compared with the returned state at the interval's interior dense points and its end.  Local,
+   interval; CVODES at tolerances 1e-11 when that does not settle) and compared with the
+   returned state at the interval's interior dense points and its end.  Local,
    so it measures the interpolant and not the system's stability.
 4. **Open-loop drift**: the returned efforts applied from the returned initial state over the
    whole horizon.  An unstable system (a swing-up held upright) diverges open-loop however
@@ -331,8 +332,8 @@ def library(model, degree: int, per: int, wait: bool = False) -> dict[str, ca.Fu
 
     One disk-cache entry (:func:`planner.cache.function_library`) per model structure, effort
     degree and dense points per interval: the RK4 interval integrators of every substep count the
-    step doubling may use (``rk4_<M>``) and, for a mechanical model, the inverse dynamics mapped
-    over ``ROWS_CHUNK`` samples (``id_rows``).  The same functions as in memory, compiled:
+    step doubling may use (``verify_rk4_<M>``) and, for a mechanical model, the inverse dynamics
+    mapped over ``ROWS_CHUNK`` samples (``verify_id_rows``).  The same functions as in memory, compiled:
     verification of a cached structure then costs milliseconds.  A missing entry is compiled in
     the background (``auto``) or now (``sync``, ``wait``); meanwhile the in-memory functions run.
     """

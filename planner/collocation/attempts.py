@@ -142,13 +142,14 @@ def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
     """
     bound, nlp = setup.bound, setup.nlp
     T_lo, T_hi = setup.T_bounds
-    nq = len(start_reach(bound))
     if count <= 1:
         return []
     from scipy.stats import qmc  # scipy.stats takes seconds to import: only a K-start solve pays it
 
+    reach = start_reach(bound)
+    nq = len(reach)
     points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random(count - 1)
-    per_mode = start_reach(bound)[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
+    per_mode = reach[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
     out = []
     for i, u in enumerate(points):
         T = T_lo + (T_hi - T_lo) * float(u[0])

@@ -41,7 +41,7 @@ class StartRun:
 
     Attributes:
         index: the start's number, 0 (the usual start) to K - 1.
-        label: what the start was (e.g. ``swing +1.57 rad x 1 over T = 3.25 s``).
+        label: what the start was (e.g. ``modes 3 over T = 3.396 s``).
         solution: its solution, ``None`` when it did not run or its result was lost.
         status: a missing start's status (``timeout``: not run or not finished by the deadline;
             ``error``: lost, e.g. its worker died).

@@ -169,12 +169,10 @@ def prebuild(bound: Bound) -> int:
         How many NLPs were built (0 when all were cached already).
     """
     bounds = [bound] + ([coarse_bound(bound)] if uses_coarse_start(bound.problem) else [])
-    built = 0
-    for b in bounds:
-        built += not compiled_nlp(b, wait=True)[1]
-    effort_degree = compiled_nlp(bound)[0].grid.f_idx.shape[1] - 1  # its collocation points per interval - 1
+    compiled = [compiled_nlp(b, wait=True) for b in bounds]
+    effort_degree = compiled[0][0].grid.f_idx.shape[1] - 1  # its collocation points per interval - 1
     prepare(bound.model, effort_degree, bound.problem.transcription.N)
-    return built
+    return sum(not hit for _, hit in compiled)
 
 
 def rebuild_collocation(bound: Bound, solution: Solution) -> CollocationTrajectory | None:
