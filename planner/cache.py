@@ -9,7 +9,10 @@ An entry is a shared library compiled (by a C compiler, ``gcc`` by default) from
 generates for an NLP's functions (``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad``, ``nlp_grad_f``,
 ``nlp_jac_g``, ``nlp_hess_l`` and the read-out ``x_full``).  IPOPT is then created from the
 library (``casadi.nlpsol(name, "ipopt", path)``), so a process that finds the entry skips the
-symbolic derivatives and the compilation; the iteration callback stays in Python.
+symbolic derivatives and the compilation; the iteration callback stays in Python.  Next to it a
+sidecar ``nlp-*.json`` holds the structure's :class:`planner.layout.Shape` (layout, constraint
+blocks, sizes), so loading does not rebuild the symbolic graph either (a missing or unreadable
+sidecar: the graph is built once and the sidecar written).
 
 - Where: ``$COLLOCATE_CACHE_DIR``, else the user cache directory (``platformdirs`` when
   installed, else ``$XDG_CACHE_HOME/collocate`` or ``~/.cache/collocate``).  A directory that
@@ -29,6 +32,7 @@ symbolic derivatives and the compilation; the iteration callback stays in Python
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -42,7 +46,8 @@ import casadi as ca
 
 from planner import nlp as nlp_mod
 from planner.dynamics import Model
-from planner.nlp import CompiledNLP, Graph, StructureKey
+from planner.layout import Shape
+from planner.nlp import CompiledNLP, StructureKey
 from planner.transcription import Scheme
 
 FORMAT = 1  # bump when the generated functions or their order change
@@ -51,6 +56,7 @@ CFLAGS = (*os.environ.get("COLLOCATE_CFLAGS", "-O1").split(), "-fPIC", "-shared"
 NLP_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 MODES = ("auto", "sync", "off")
 _SUFFIX = ".so"
+_SHAPE_SUFFIX = ".json"  # an NLP entry's sidecar (shape_path)
 _PREFIXES = ("nlp", "fns")  # NLP entries, function libraries
 _compiling: set[Path] = set()  # function libraries this process started a detached compile of
 
@@ -143,11 +149,12 @@ def compile_entry(source: Path, target: Path, wait: bool) -> subprocess.Popen | 
 
 
 def discard(path: Path) -> None:
-    """Remove a corrupt or stale entry (another process may have removed it first)."""
-    try:
-        path.unlink()
-    except OSError:
-        pass
+    """Remove a corrupt or stale entry and its sidecar (another process may have removed them first)."""
+    for f in (path, path.with_suffix(_SHAPE_SUFFIX)):
+        try:
+            f.unlink()
+        except OSError:
+            pass
 
 
 def entries(directory: Path | None = None, prefixes: tuple[str, ...] = _PREFIXES) -> list[Path]:
@@ -189,22 +196,57 @@ def entry_of(key: StructureKey, model: Model, scheme: Scheme, directory: Path | 
     return entry_path(digest(repr(key), repr(scheme.points), point.serialize(), nlp_mod.SOURCE_DIGEST), directory)
 
 
-def _load(key: StructureKey, scheme: Scheme, gr: Graph, path, solver_options: dict, started: float):
+def _load(key: StructureKey, scheme: Scheme, shape: Shape, path, solver_options: dict, started: float):
     """The NLP from a disk entry, or ``None`` (a corrupt or stale entry is deleted)."""
-    n_g, n_p = int(gr.nlp["g"].numel()), int(gr.nlp["p"].numel())
     try:
-        deadline = nlp_mod.DeadlineCallback(gr.layout.size, n_g, n_p)
+        deadline = nlp_mod.DeadlineCallback(shape.layout.size, shape.n_g, shape.n_p)
         solver = ca.nlpsol("collocation", key.solver, str(path), dict(solver_options, iteration_callback=deadline))
         x_full = ca.external("x_full", str(path))
-        ok = (solver.size_in("x0") == (gr.layout.size, 1) and solver.size_in("p") == (n_p, 1)
-              and solver.size_in("lbg") == (n_g, 1) and x_full.size_out(0) == gr.X.shape)
+        ok = (solver.size_in("x0") == (shape.layout.size, 1) and solver.size_in("p") == (shape.n_p, 1)
+              and solver.size_in("lbg") == (shape.n_g, 1) and x_full.size_out(0) == shape.x_shape)
     except RuntimeError:
         ok = False
     if not ok:
         discard(path)
         return None
-    return nlp_mod.make_compiled(key, scheme, gr, solver, x_full, started, "disk", solver_options=solver_options,
-                                 deadline=deadline, recipe=str(path))
+    return nlp_mod.make_compiled(key, scheme, shape, solver, x_full, started, "disk", str(path),
+                                 solver_options=solver_options, deadline=deadline)
+
+
+def shape_path(path: Path) -> Path:
+    """The sidecar of an NLP entry: its :class:`planner.layout.Shape` as JSON."""
+    return path.with_suffix(_SHAPE_SUFFIX)
+
+
+def _read_shape(path: Path, scheme: Scheme, N: int) -> Shape | None:
+    """The shape stored next to an entry, or ``None`` (missing or unreadable: the caller rebuilds the graph)."""
+    try:
+        return Shape.from_data(json.loads(shape_path(path).read_text()), scheme, N)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def _write_shape(path: Path, shape: Shape) -> None:
+    """Store a shape next to an entry, atomically (unique temporary name, then rename); a failed write is ignored."""
+    target = shape_path(path)
+    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        tmp.write_text(json.dumps(shape.to_data()))
+        os.replace(tmp, target)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
+def _load_entry(key: StructureKey, model: Model, scheme: Scheme, path: Path, solver_options: dict, started: float):
+    """:func:`_load` of an existing entry with its stored shape, or with the graph's (then stored)."""
+    shape = _read_shape(path, scheme, key.N)
+    if shape is not None:  # sizes that do not match delete both files: the caller rebuilds the entry
+        return _load(key, scheme, shape, path, solver_options, started)
+    shape = nlp_mod.graph_of(key, model, scheme, ca.MX).shape
+    nlp = _load(key, scheme, shape, path, solver_options, started)
+    if nlp is not None:
+        _write_shape(path, shape)
+    return nlp
 
 
 def _compile_now(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, path: Path,
@@ -220,7 +262,12 @@ def _compile_now(key: StructureKey, model: Model, scheme: Scheme, solver_options
     except (OSError, RuntimeError):
         return None
     compile_entry(source, path, wait=True)
-    return _load(key, scheme, gr, path, solver_options, started) if path.exists() else None
+    if not path.exists():
+        return None
+    nlp = _load(key, scheme, gr.shape, path, solver_options, started)
+    if nlp is not None:
+        _write_shape(path, gr.shape)
+    return nlp
 
 
 def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, wait: bool = False,
@@ -244,7 +291,7 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
     started = time.perf_counter()
     path = entry_of(key, model, scheme, directory)
     if path.exists():
-        nlp = _load(key, scheme, nlp_mod.graph_of(key, model, scheme, ca.MX), path, solver_options, started)
+        nlp = _load_entry(key, model, scheme, path, solver_options, started)
         if nlp is not None:
             return nlp
     if wait or m == "sync":
@@ -261,9 +308,7 @@ def refreshed(nlp: CompiledNLP, model: Model) -> CompiledNLP:
     """``nlp`` itself, or its compiled library once a background compile of it has finished."""
     if nlp.pending is None or not nlp.pending.exists():
         return nlp
-    started = time.perf_counter()
-    gr = nlp_mod.graph_of(nlp.key, model, nlp.scheme, ca.MX)
-    loaded = _load(nlp.key, nlp.scheme, gr, nlp.pending, nlp.solver_options, started)
+    loaded = _load_entry(nlp.key, model, nlp.scheme, nlp.pending, nlp.solver_options, time.perf_counter())
     if loaded is None:
         nlp.pending = None
         return nlp

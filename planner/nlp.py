@@ -37,6 +37,7 @@ import numpy as np
 from planner.constraints import add_variables, constraint_rows
 from planner.costs import Point, Totals, objective, parameter_slices, running_features
 from planner.dynamics import Model
+from planner.layout import Grid, Layout, Shape
 from planner.transcription import Scheme
 
 
@@ -44,7 +45,7 @@ def _source_digest() -> str:
     """A hash of the code that writes the graph (this module, the cost terms, the constraint blocks, the schemes)."""
     here = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    sources = [here / name for name in ("nlp.py", "costs.py", "cost_specs.py", "constraints.py", "path_constraints.py")]
+    sources = [here / name for name in ("nlp.py", "layout.py", "costs.py", "cost_specs.py", "constraints.py", "path_constraints.py")]
     for f in [*sources, *sorted((here / "task_space").glob("*.py")), *sorted((here / "transcription").glob("*.py"))]:
         h.update(f.read_bytes())
     return h.hexdigest()
@@ -75,91 +76,6 @@ class StructureKey:
     def digest(self) -> str:
         """A short stable name of the structure (and of the code that writes its graph)."""
         return hashlib.sha256((repr(self) + SOURCE_DIGEST).encode()).hexdigest()[:16]
-
-
-class Layout:
-    """Named blocks of a flat decision vector."""
-
-    def __init__(self) -> None:
-        self.blocks: dict[str, tuple[int, tuple[int, int]]] = {}
-        self.columns: dict[str, np.ndarray] = {}
-        self.size = 0
-
-    def add(self, name: str, rows: int, cols: int, of_columns: np.ndarray | None = None) -> None:
-        """Add a block; ``of_columns``: which columns of a wider array :meth:`pack` takes."""
-        self.blocks[name] = (self.size, (rows, cols))
-        if of_columns is not None:
-            self.columns[name] = np.asarray(of_columns, dtype=int)
-        self.size += rows * cols
-
-    def view(self, vec, name: str):
-        """The block ``name`` of ``vec`` (SX or NumPy), shaped (rows, cols) column-major."""
-        start, (rows, cols) = self.blocks[name]
-        part = vec[start:start + rows * cols]
-        if isinstance(part, np.ndarray):
-            return part.reshape((cols, rows)).T
-        return ca.reshape(part, rows, cols)
-
-    def pack(self, **arrays: np.ndarray) -> np.ndarray:
-        """Flat vector from blocks (missing blocks are zero)."""
-        out = np.zeros(self.size)
-        for name, arr in arrays.items():
-            if name in self.blocks:
-                start, (rows, cols) = self.blocks[name]
-                arr = np.asarray(arr, dtype=float)
-                if name in self.columns and arr.ndim == 2 and arr.shape[1] != cols:
-                    arr = arr[:, self.columns[name]]
-                out[start:start + rows * cols] = np.asarray(arr, dtype=float).reshape(rows, cols).T.ravel()
-        return out
-
-
-@dataclass
-class Grid:
-    """Index sets of a scheme on N intervals.
-
-    Attributes:
-        M: number of grid points (state variables per component).
-        f_grid: grid index of each collocation point, shape (Mf,).
-        state_idx: grid indices of the state points of each interval, shape (N, ns), start first.
-        f_idx: indices into the collocation points of each interval's points, shape (N, s).
-        local_times: local time of each grid point within its interval, shape (M,).
-    """
-
-    M: int
-    f_grid: np.ndarray
-    state_idx: np.ndarray
-    f_idx: np.ndarray
-    grid_s: np.ndarray  # grid point times in units of h: k + local
-
-    @classmethod
-    def make(cls, scheme: Scheme, N: int) -> "Grid":
-        ns = len(scheme.state_points)
-        step = ns - 1
-        M = N * step + 1
-        state_idx = np.arange(N)[:, None] * step + np.arange(ns)[None, :]
-        s = scheme.n_points
-        if scheme.includes_start:
-            f_grid = np.arange(M)
-            f_idx = state_idx.copy()
-        else:
-            f_grid = np.arange(1, M)
-            f_idx = np.arange(N)[:, None] * s + np.arange(s)[None, :]
-        grid_s = (np.arange(N)[:, None] + np.asarray(scheme.state_points)[None, :-1]).ravel()
-        grid_s = np.append(grid_s, N)
-        return cls(M, f_grid, state_idx, f_idx, grid_s)
-
-    def times(self, fractions: np.ndarray | None = None) -> np.ndarray:
-        """Every grid point's time as a fraction of T, shape (M,): uniform, or on a mesh of
-        interval ``fractions`` (shape (N,), summing to 1)."""
-        N = self.state_idx.shape[0]
-        if fractions is None:
-            return self.grid_s / N
-        frac = np.asarray(fractions, dtype=float)
-        starts = np.concatenate([[0.0], np.cumsum(frac)[:-1]])
-        k = np.minimum(np.floor(self.grid_s).astype(int), N - 1)
-        out = starts[k] + (self.grid_s - k) * frac[k]
-        out[-1] = 1.0
-        return out
 
 
 class DeadlineCallback(ca.Callback):
@@ -274,6 +190,12 @@ class Graph:
     g_blocks: dict[str, slice]
     X: object  # states at every grid point (nx, M)
     point: ca.Function  # the per-point function mapped over the mesh
+
+    @property
+    def shape(self) -> Shape:
+        """Its layout, grid, constraint blocks and sizes (what a loaded library needs besides its functions)."""
+        return Shape(layout=self.layout, grid=self.grid, g_blocks=self.g_blocks, n_g=int(self.nlp["g"].numel()),
+                     n_p=int(self.nlp["p"].numel()), x_shape=tuple(int(v) for v in self.X.shape))
 
 
 def point_function(key: StructureKey, model: Model) -> ca.Function:
@@ -428,15 +350,14 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
     return Graph(nlp={"x": w, "p": p, "f": J, "g": g}, layout=layout, grid=grid, g_blocks=g_blocks, X=X, point=point)
 
 
-def make_compiled(key, scheme, gr: Graph, solver, x_full, started: float, source: str,
-                  solver_options=None, deadline=None, recipe=None) -> CompiledNLP:
-    """The :class:`CompiledNLP` of a graph and its solver (``build_time`` counts from ``started``)."""
-    n_g = int(gr.nlp["g"].numel())
-    return CompiledNLP(key=key, solver=solver, layout=gr.layout, grid=gr.grid, scheme=scheme, n_g=n_g,
-                       g_blocks=gr.g_blocks, build_time=time.perf_counter() - started,
-                       n_params=int(gr.nlp["p"].numel()), deadline=deadline, x_full=x_full, source=source,
-                       solver_options=solver_options or {},
-                       recipe=gr.nlp if recipe is None else recipe)
+def make_compiled(key, scheme, shape: Shape, solver, x_full, started: float, source: str, recipe,
+                  solver_options=None, deadline=None) -> CompiledNLP:
+    """The :class:`CompiledNLP` of a structure's shape and its solver (``build_time`` counts from
+    ``started``; ``recipe``: the graph dict or the library path the solver was made from)."""
+    return CompiledNLP(key=key, solver=solver, layout=shape.layout, grid=shape.grid, scheme=scheme, n_g=shape.n_g,
+                       g_blocks=shape.g_blocks, build_time=time.perf_counter() - started,
+                       n_params=shape.n_p, deadline=deadline, x_full=x_full, source=source,
+                       solver_options=solver_options or {}, recipe=recipe)
 
 
 def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, graph: str = "sx") -> CompiledNLP:
@@ -454,7 +375,7 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
     started = time.perf_counter()
     gr = graph_of(key, model, scheme, ca.SX if graph == "sx" else ca.MX)
     solver, x_full, deadline = in_memory(key, gr, solver_options)
-    return make_compiled(key, scheme, gr, solver, x_full, started, graph, solver_options=solver_options,
+    return make_compiled(key, scheme, gr.shape, solver, x_full, started, graph, gr.nlp, solver_options=solver_options,
                          deadline=deadline)
 
 

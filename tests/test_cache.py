@@ -84,6 +84,61 @@ def test_a_corrupt_entry_is_rebuilt(compiled_entry, cache_dir):
     assert ca.external("x_full", str(cache_dir / compiled_entry.name)).n_in() == 2  # a whole library again
 
 
+def _graph_shape(problem):
+    from planner.collocation.setup import scheme_of, structure_key
+    from planner.nlp import graph_of
+    from planner.problem import Problem, bind
+    bound = bind(Problem.model_validate(problem))
+    scheme = scheme_of(bound)
+    key, _ = structure_key(bound, scheme)
+    return graph_of(key, bound.model, scheme, ca.MX).shape, scheme, key.N
+
+
+def test_a_loaded_entry_stores_its_shape_and_the_next_load_does_not_build_the_graph(compiled_entry, cache_dir,
+                                                                                    monkeypatch):
+    from planner import nlp as nlp_mod
+    from planner.layout import Shape
+    cache_dir.mkdir()
+    shutil.copy(compiled_entry, cache_dir / compiled_entry.name)  # the library alone, no sidecar
+    first = planner.solve(PENDULUM)
+    sidecar = cache.shape_path(cache_dir / compiled_entry.name)
+    assert first.ok and _source_of(PENDULUM) == "disk" and sidecar.exists()
+    truth, scheme, N = _graph_shape(PENDULUM)
+    stored = Shape.from_data(__import__("json").loads(sidecar.read_text()), scheme, N)
+    assert stored.layout.blocks == truth.layout.blocks and stored.layout.size == truth.layout.size
+    assert {k: v.tolist() for k, v in stored.layout.columns.items()} == \
+        {k: v.tolist() for k, v in truth.layout.columns.items()}
+    assert stored.g_blocks == truth.g_blocks and (stored.n_g, stored.n_p, stored.x_shape) == \
+        (truth.n_g, truth.n_p, truth.x_shape)
+    assert np.array_equal(stored.grid.f_grid, truth.grid.f_grid)
+    CACHE.clear()  # a fresh process: the library and its sidecar only
+
+    def no_graph(*args, **kwargs):
+        raise AssertionError("the graph was built although the entry's shape is stored")
+
+    monkeypatch.setattr(nlp_mod, "graph_of", no_graph)
+    again = planner.solve(PENDULUM)
+    assert again.ok and _source_of(PENDULUM) == "disk"
+    assert abs(again.objective - first.objective) < 1e-12 * abs(first.objective)
+    assert np.array_equal(again.multipliers.x, first.multipliers.x)
+
+
+@pytest.mark.parametrize("damage", ["garbage", "wrong sizes"])
+def test_a_damaged_shape_sidecar_is_rebuilt_with_its_entry(compiled_entry, cache_dir, damage):
+    import json
+    cache_dir.mkdir()
+    entry = cache_dir / compiled_entry.name
+    shutil.copy(compiled_entry, entry)
+    truth, _, _ = _graph_shape(PENDULUM)
+    data = truth.to_data()
+    data["n_g"] += 1
+    cache.shape_path(entry).write_text("{not json" if damage == "garbage" else json.dumps(data))
+    sol = planner.solve(PENDULUM)
+    assert sol.ok and _source_of(PENDULUM) == "disk"
+    assert json.loads(cache.shape_path(entry).read_text()) == truth.to_data()  # a true sidecar again
+    assert ca.external("x_full", str(entry)).n_in() == 2
+
+
 def test_an_unwritable_cache_directory_means_no_caching_not_a_failure(tmp_path, monkeypatch):
     blocker = tmp_path / "a_file"
     blocker.write_text("")

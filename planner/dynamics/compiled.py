@@ -36,11 +36,15 @@ def compile_chain(chain: Chain, actuated: Sequence[int], p: ca.SX) -> tuple[dict
     for col, joint in enumerate(actuated):
         B[joint, col] = 1.0
     damp = chain.damping() * qd
-    tau = chain.rnea(q, qd, qdd) + damp
+    rigid = chain.rnea(q, qd, qdd)
+    tau = rigid + damp
     zero = ca.SX.zeros(n, 1)
     bias = ca.substitute(tau, qdd, zero)
-    grav = chain.rnea(q, zero, zero)
-    cor = chain.rnea(q, qd, zero, gravity=False)
+    # one recursion: with qdd = 0 it is c(q, qd) + g(q) (gravity enters as a base acceleration,
+    # linearly), with qd = qdd = 0 it is g(q); two more passes of the recursion cost a fresh
+    # process 10-20 ms of Python (tests/test_dynamics*.py check both against pin)
+    grav = ca.substitute(rigid, ca.vertcat(qd, qdd), ca.SX.zeros(2 * n, 1))
+    cor = ca.substitute(rigid, qdd, zero) - grav
     mass = ca.jacobian(tau, qdd)  # exact: the inverse dynamics are linear in qdd
     qdd_fd = ca.solve(mass, ca.DM(B) @ u - bias)
     kin = 0.5 * ca.dot(qd, mass @ qd)
