@@ -43,7 +43,7 @@ PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 PI = math.pi
 
 
-def acrobot(tol: float | None = None, starts: int = 1, guess: dict | None = None) -> dict:
+def acrobot(tol: float | None = None, starts: int = 1, guess: dict | None = None, screen: int | None = None) -> dict:
     """The Drake-benchmark acrobot as problem data."""
     data = dict(name="acrobot_drake", model={"name": "acrobot", "params": {"b1": 0.1, "b2": 0.1}},
                 initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]}, final={"q": [PI / 2, 0.0], "qd": [0.0, 0.0]},
@@ -52,6 +52,8 @@ def acrobot(tol: float | None = None, starts: int = 1, guess: dict | None = None
                 solver={"tol": 1e-8, "starts": starts, "max_wall_time": 600}, output={"dt": 0.01})
     if guess is not None:
         data["initial_guess"] = guess
+    if screen is not None:
+        data["solver"]["screen"] = screen
     return data
 
 
@@ -88,6 +90,7 @@ def acrobot_section(n_random: int, seeds: int = 1) -> list[str]:
             "iterations | time s |", "|---|---|---|---|---|---|---|---|---|"]
     runs = {}
     for label, data in (("fixed mesh N = 100", acrobot()), ("tol = 1e-3", acrobot(1e-3)),
+                        ("tol = 1e-3, starts = 8, screen = 1", acrobot(1e-3, starts=8, screen=1)),
                         ("tol = 1e-3, starts = 8", acrobot(1e-3, starts=8))):
         sol, dt = _timed(data)
         runs[label] = (sol, dt)
@@ -95,9 +98,12 @@ def acrobot_section(n_random: int, seeds: int = 1) -> list[str]:
         rows.append(f"| {label} | {sol.status.value} | {sol.objective:.6g} | {sol.final_time:.4f} | "
                     f"{v.max_relative_defect:.2e} | {v.passed} | {_rounds(sol)} | {sol.stats.iterations} | {dt:.1f} |")
     best8 = runs["tol = 1e-3, starts = 8"][0]
-    rows += ["", "starts = 8: " + ", ".join(f"{s.label}: {s.objective:.5g}" + ("*" if s.chosen else "")
-                                             + ("" if s.passed else " (not passed)")
-                                             for s in best8.stats.starts if s.objective is not None), ""]
+    plain8 = runs["tol = 1e-3, starts = 8, screen = 1"][0]
+    for label, sol in (("starts = 8, screen = 1", plain8), ("starts = 8 (screen = 4, the default)", best8)):
+        rows += ["", f"{label}: " + ", ".join(f"{s.label}: {s.objective:.5g}" + ("*" if s.chosen else "")
+                                              + ("" if s.passed else " (not passed)")
+                                              for s in sol.stats.starts if s.objective is not None)]
+    rows += [""]
     if seeds > 1:  # the same starts = 8 with other Halton sequences: how much the answer depends on the draw
         from planner.collocation import attempts
         own = attempts.START_SEED
@@ -126,7 +132,8 @@ def acrobot_section(n_random: int, seeds: int = 1) -> list[str]:
                  f"{len(refined)} passed, objectives {min(refined):.5g} to {max(refined):.5g}, "
                  f"{sum(o <= 1.05 * best for o in refined)} within 5 % of the best; best verified objective "
                  f"{best:.6g}; {total:.0f} s in all.",
-                 f"starts = 8 against that best: {100 * gap:+.2f} % ({'within' if gap <= 0.05 else 'NOT within'} 5 %).",
+                 f"starts = 8 against that best: {100 * gap:+.2f} % ({'within' if gap <= 0.05 else 'NOT within'} 5 %); "
+                 f"with screen = 1: {100 * (plain8.objective - best) / best:+.2f} %.",
                  ""]
         if seeds > 1:
             rows += ["Other start seeds against it: " + ", ".join(

@@ -79,10 +79,11 @@ class StructureKey:
 
 
 class DeadlineCallback(ca.Callback):
-    """IPOPT's per-iteration callback: stops the solve once ``deadline`` (time.monotonic) passes.
+    """IPOPT's per-iteration callback: stops the solve once ``deadline`` (time.monotonic) passes,
+    or after ``max_iter`` iterations when that is set (a screening solve of ``solver.screen``).
 
-    The deadline is set before each call, so one compiled solver serves any time budget (the
-    budget is not a solver option, so it is not part of the cache key).
+    Both are set before each call (:meth:`arm`), so one compiled solver serves any time budget
+    and iteration cap (neither is a solver option, so neither is part of the cache key).
     """
 
     def __init__(self, nx: int, ng: int, np_: int) -> None:
@@ -90,7 +91,16 @@ class DeadlineCallback(ca.Callback):
         self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
         self.deadline = float("inf")
         self.expired = False
+        self.max_iter: int | None = None
+        self.capped = False  # stopped by max_iter
+        self._calls = 0
         self.construct("deadline", {})
+
+    def arm(self, deadline: float, max_iter: int | None = None) -> None:
+        """Set the deadline and the iteration cap of the next solve."""
+        self.deadline, self.max_iter = deadline, max_iter
+        self.expired = self.capped = False
+        self._calls = 0
 
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
@@ -111,6 +121,10 @@ class DeadlineCallback(ca.Callback):
     def eval(self, arg):
         if time.monotonic() > self.deadline:
             self.expired = True
+            return [1]
+        self._calls += 1  # IPOPT calls it at iteration 0, 1, ...
+        if self.max_iter is not None and self._calls > self.max_iter:
+            self.capped = True
             return [1]
         return [0]
 

@@ -225,6 +225,11 @@ class Solver(_Strict):
                                     "horizon with joint paths of sine modes, the same on every run), each "
                                     "mesh-refined when transcription.tol is set, and return the best verified "
                                     "answer; every start's objective is listed in stats.starts")
+    screen: int = Field(default=4, ge=1, le=16,
+                        description="with solver.starts > 1: each start after the usual one solves this many "
+                                    "candidate starts on the first mesh (at most 300 iterations each) and "
+                                    "continues, refined, from the one with the lowest converged objective; "
+                                    "1: one candidate per start")
 
 
 class InitialGuess(_Strict):

@@ -410,6 +410,7 @@ def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
 
     data = _pendulum_swing(starts=2, N=20)
     data["transcription"]["tol"] = 0.5  # a mesh-parameter structure, met on the first mesh (no round moves it)
+    data["solver"]["screen"] = 1  # the first candidate (another one's first mesh does not meet tol = 0.5)
     bound = bind(data)
     mesh = np.r_[np.full(10, 0.03), np.full(10, 0.07)]
     run = solve_start(bound, 1, mesh=mesh)
@@ -417,3 +418,53 @@ def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
     t = np.asarray(run.solution.knots.t)
     br = t[np.asarray(run.solution.knots.interval_starts)] / t[-1]
     assert np.diff(br) == pytest.approx(mesh, abs=1e-12)  # interval_starts holds the end knot too
+
+
+def test_a_screened_start_continues_from_its_lowest_converged_candidate_and_counts_every_candidates_work():
+    """solver.starts = 3, solver.screen = 3: start 1 owns candidates 1, 3 and 5 of the sequence
+    (start 2 owns 2, 4 and 6).  Each candidate solved alone from its own start point with at most
+    SCREEN_MAX_ITER iterations; the start's answer is the lowest converged objective among its
+    three, its label names that candidate, and its iterations are the sum of the three.  Rules out
+    screening the wrong candidates, keeping the first or the worst one, and counting one
+    candidate's work only."""
+    from planner.collocation.attempts import diverse_starts
+    from planner.collocation.explore import SCREEN_MAX_ITER, solve_start
+    from planner.collocation.setup import make_setup
+    from planner.collocation.solver import solve_once
+    from planner.problem import bind
+
+    data = _pendulum_swing(starts=3, N=20)
+    data["solver"]["screen"] = 3
+    bound = bind(data)
+    pool = diverse_starts(make_setup(bound), 3, 3)
+    assert len(pool) == 6
+    alone = []
+    for label, w0 in pool[0::2]:  # start 1's candidates
+        sol, _ = solve_once(bound, None, None, None, start=lambda setup, w0=w0: w0, retry=False,
+                            max_iter=SCREEN_MAX_ITER)
+        alone.append((label, sol))
+    converged = [(label, sol) for label, sol in alone if sol.ok]
+    assert converged
+    best_label, best = min(converged, key=lambda ls: ls[1].objective)
+    run = solve_start(bound, 1)
+    assert run.label.startswith(best_label + " (best first-mesh objective of 3")
+    assert run.solution.objective == pytest.approx(best.objective, rel=1e-9)
+    assert run.solution.stats.iterations == sum(sol.stats.iterations for _, sol in alone)
+    other = solve_start(bound, 2)
+    assert other.label.split(" (")[0] in [label for label, _ in pool[1::2]]
+
+
+def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations():
+    """A candidate that needs more iterations than the cap stops there, with status
+    ``max_iterations``, and the same start without a cap converges (rules out a cap that is not
+    applied, or one that outlives its solve)."""
+    from planner.collocation.solver import solve_once
+    from planner.problem import bind
+
+    bound = bind(_pendulum_swing(N=20))
+    free, _ = solve_once(bound, retry=False)
+    assert free.ok and free.stats.iterations > 3
+    capped, _ = solve_once(bound, retry=False, max_iter=3)
+    assert capped.status.value == "max_iterations" and capped.stats.iterations <= 3
+    again, _ = solve_once(bound, retry=False)
+    assert again.ok and again.stats.iterations == free.stats.iterations

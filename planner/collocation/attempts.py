@@ -62,11 +62,10 @@ class Attempt:
     duals: tuple[np.ndarray, np.ndarray] | None = None  # (lam_x, lam_g): a primal-dual warm start
 
 
-def _ipopt(setup: Setup, w0, lo, hi, weights, duals=None) -> tuple[dict, dict, float]:
+def _ipopt(setup: Setup, w0, lo, hi, weights, duals=None, max_iter: int | None = None) -> tuple[dict, dict, float]:
     nlp = setup.nlp
     started = time.perf_counter()
-    nlp.deadline.deadline = setup.deadline
-    nlp.deadline.expired = False
+    nlp.deadline.arm(setup.deadline, max_iter)
     args = dict(x0=np.clip(w0, lo, hi), lbx=lo, ubx=hi, lbg=setup.lbg, ubg=setup.ubg, p=setup.params_with(weights))
     solver = nlp.solver
     if duals is not None:
@@ -74,7 +73,10 @@ def _ipopt(setup: Setup, w0, lo, hi, weights, duals=None) -> tuple[dict, dict, f
         args.update(lam_x0=duals[0], lam_g0=duals[1])
     res = solver(**args)
     st = dict(solver.stats())
-    if nlp.deadline.expired or st.get("return_status") == "User_Requested_Stop":
+    if nlp.deadline.capped and not nlp.deadline.expired:
+        st["return_status"] = "Maximum_Iterations_Exceeded"
+        st["success"] = False
+    elif nlp.deadline.expired or st.get("return_status") == "User_Requested_Stop":
         st["return_status"] = "Maximum_WallTime_Exceeded"
         st["success"] = False
     return res, st, time.perf_counter() - started
@@ -129,8 +131,9 @@ def start_reach(bound) -> np.ndarray:
     return reach
 
 
-def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
-    """``count - 1`` labelled start points besides the usual first start (``solver.starts``).
+def diverse_starts(setup: Setup, count: int, per_start: int = 1) -> list[tuple[str, np.ndarray]]:
+    """``(count - 1) * per_start`` labelled start points besides the usual first start
+    (``solver.starts`` = count, ``solver.screen`` = per_start).
 
     Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
     and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
@@ -148,7 +151,7 @@ def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
 
     reach = start_reach(bound)
     nq = len(reach)
-    points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random(count - 1)
+    points = qmc.Halton(d=1 + nq * START_MODES, scramble=True, seed=START_SEED).random((count - 1) * per_start)
     per_mode = reach[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
     out = []
     for i, u in enumerate(points):
@@ -160,22 +163,24 @@ def diverse_starts(setup: Setup, count: int) -> list[tuple[str, np.ndarray]]:
 
 
 def run_attempts(setup: Setup, w0: np.ndarray, *, retry: bool = True, outcome: Outcome | None = None,
-                 duals: tuple[np.ndarray, np.ndarray] | None = None) -> Outcome:
+                 duals: tuple[np.ndarray, np.ndarray] | None = None, max_iter: int | None = None) -> Outcome:
     """Run IPOPT from ``w0`` and, when ``retry`` and it fails, from the other starts of :func:`multistart`.
 
     The first converged attempt wins; a timeout ends the attempts.  Counts add to ``outcome`` when
-    one is given (the coarse stage's iterations count in the total).
+    one is given (the coarse stage's iterations count in the total).  ``max_iter`` caps each
+    attempt's iterations below ``solver.max_iter`` (a screening solve; the status is then
+    ``max_iterations``).
     """
     out = outcome if outcome is not None else Outcome()
     for attempt in multistart(setup, w0, duals):
         if time.monotonic() > setup.deadline:
             break
         lo, hi = setup.bounds_for(attempt.T_bounds)
-        r, st, dt = _ipopt(setup, attempt.w0, lo, hi, attempt.weights, attempt.duals)
+        r, st, dt = _ipopt(setup, attempt.w0, lo, hi, attempt.weights, attempt.duals, max_iter)
         out.solve_time += dt
         out.iterations += int(st.get("iter_count", 0) or 0)
         if attempt.then_fix and st.get("success"):
-            r, st, dt = _ipopt(setup, np.array(r["x"]).ravel(), setup.lo, setup.hi, setup.weights)
+            r, st, dt = _ipopt(setup, np.array(r["x"]).ravel(), setup.lo, setup.hi, setup.weights, max_iter=max_iter)
             out.solve_time += dt
             out.iterations += int(st.get("iter_count", 0) or 0)
         status, message = status_of(st.get("return_status", ""), bool(st.get("success")))

@@ -6,6 +6,13 @@ the usual one (the problem's guess, the warm start, or the coarse start); starts
 with sine modes).  The answer is the lowest objective among the starts whose verification passed,
 else among the converged ones; ``stats.starts`` lists every start's status and objective.
 
+With ``solver.screen = S > 1`` (the default, 4) each diverse start is the best of S candidates:
+start i solves candidates i, i + K - 1, i + 2 (K - 1), ... of the same sequence on the first mesh
+(one attempt each, at most ``SCREEN_MAX_ITER`` iterations) and continues from the one with the
+lowest converged objective.  Measured on that acrobot (docs/accuracy.md): the 32 first Halton
+candidates' first-mesh objectives range from 46.2 to 373; the lowest refined to 47.2, while the
+first 7 candidates alone refine to 49.6 at best.
+
 A start is a whole solve: its first mesh and then, with ``transcription.tol``, its own mesh
 refinement, so the starts are ranked by answers of the requested accuracy.  Ranking them on the
 first mesh and refining only the best misleads where that mesh is coarse: on the Drake-benchmark
@@ -33,6 +40,7 @@ from planner.problem import Bound
 from planner.solution import Solution, StartResult, Status
 
 USUAL_START = "usual start"
+SCREEN_MAX_ITER = 300  # iterations a candidate of solver.screen may take on the first mesh
 
 
 @dataclass
@@ -83,13 +91,42 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
         label = USUAL_START
         sol, fn = solve_once(bound, warm_start, deadline_at, mesh)
     else:
-        label, w0 = diverse_starts(make_setup(bound, deadline_at, mesh), count)[index - 1]
+        screen = bound.problem.solver.screen
+        candidates = diverse_starts(make_setup(bound, deadline_at, mesh), count, screen)[index - 1::count - 1]
         if deadline_at is not None and time.monotonic() >= deadline_at:
-            return StartRun(index, label, reason="the deadline passed before it began")
-        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0)
+            return StartRun(index, candidates[0][0], reason="the deadline passed before it began")
+        label = sol = fn = None
+        if screen > 1:
+            label, sol, fn = _screened(bound, candidates, deadline_at, mesh)
+        if sol is None:  # no screening, or no candidate converged within the cap: the first, with retries
+            label, w0 = candidates[0]
+            sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0)
     if bound.problem.transcription.tol is not None:
         sol = refine(bound, sol, fn, deadline_at, started)
     return StartRun(index, label, sol)
+
+
+def _screened(bound: Bound, candidates: list, deadline_at: float | None, mesh: np.ndarray | None):
+    """``(label, solution, time function)`` of the candidate with the lowest converged objective on
+    the first mesh (each solved once, at most ``SCREEN_MAX_ITER`` iterations), its work counting
+    the others'; ``(None, None, None)`` when none converged."""
+    best, tried, iterations, solve_time = None, [], 0, 0.0
+    for label, w0 in candidates:
+        if deadline_at is not None and time.monotonic() >= deadline_at:
+            break
+        sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup, w0=w0: w0, retry=False,
+                             max_iter=SCREEN_MAX_ITER)
+        iterations += int(sol.stats.iterations or 0)
+        solve_time += sol.stats.solve_time
+        tried.append(f"{sol.objective:.6g}" if sol.ok and sol.objective is not None else sol.status.value)
+        if sol.ok and sol.objective is not None and (best is None or sol.objective < best[1].objective):
+            best = (label, sol, fn)
+    if best is None:
+        return None, None, None
+    label, sol, fn = best
+    sol.stats.iterations, sol.stats.solve_time = iterations, solve_time  # every candidate's work
+    sol.message += f"; chosen on the first mesh among {len(tried)} candidates ({', '.join(tried)})"
+    return f"{label} (best first-mesh objective of {len(tried)})", sol, fn
 
 
 def _rank(sol: Solution) -> tuple:

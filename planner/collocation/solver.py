@@ -137,7 +137,7 @@ def _package(setup: Setup, outcome: Outcome, extra_build: float) -> tuple[Soluti
 
 def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None,
                mesh: np.ndarray | None = None, start: Callable[[Setup], np.ndarray] | None = None,
-               retry: bool = True) -> tuple[Solution, CollocationTrajectory | None]:
+               retry: bool = True, max_iter: int | None = None) -> tuple[Solution, CollocationTrajectory | None]:
     """One solve on one mesh: ``(solution, its time function or None)``.
 
     Args:
@@ -148,6 +148,7 @@ def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: fl
         start: ``start(setup) -> w0``, the start point (a refinement round, one of K starts)
             instead of the problem's guess, the warm start or the coarse start.
         retry: when the first start fails, try the other starts of the multi-start.
+        max_iter: an iteration cap below ``solver.max_iter`` (a screening solve of ``solver.screen``).
     """
     setup = make_setup(bound, deadline_at, mesh)
     outcome = Outcome()
@@ -155,7 +156,7 @@ def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: fl
         w0, coarse_build, duals = start(setup), 0.0, None
     else:
         w0, coarse_build, duals = _start_point(setup, warm_start, outcome)
-    run_attempts(setup, w0, outcome=outcome, duals=duals, retry=retry)
+    run_attempts(setup, w0, outcome=outcome, duals=duals, retry=retry, max_iter=max_iter)
     return _package(setup, outcome, coarse_build)
 
 
