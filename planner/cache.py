@@ -276,9 +276,16 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
 
     ``COLLOCATE_COMPILE=off`` (or no writable cache directory, or no compiler): the in-memory SX
     build of :func:`planner.nlp.build_nlp`.  A disk entry: loaded (a few ms).  A missing entry:
-    ``sync`` (or ``wait``) compiles it now and loads it; ``auto`` builds in memory for this
-    process and calls ``background()`` to have another process compile the entry (the returned
-    NLP's ``pending`` names it, so :func:`refreshed` can swap it in later).
+    ``sync`` (or ``wait``) compiles it now and loads it; ``auto`` builds the MX graph in memory
+    for this process and calls ``background()`` to have another process compile the entry (the
+    returned NLP's ``pending`` names it, so :func:`refreshed` can swap it in later).
+
+    Why MX, not SX, while the library compiles: the library is generated from that MX graph, and
+    CasADi's virtual machine evaluates it to the same bits as the compiled code, so a query
+    answered before the compile finished and one answered after it end in the same local optimum
+    (from the SX expression they did not: random acrobot starts ended in 57.41 against 61.37 and
+    51.57 against 64.00, docs/performance.md).  It is also the faster first solve where iterations
+    are few (the MX graph builds in 0.09-0.15 s against SX's 0.2-0.5 s; each iteration is slower).
 
     Args:
         wait: compile a missing entry now (the service's prewarm).
@@ -298,8 +305,9 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
         nlp = _compile_now(key, model, scheme, solver_options, path, started)
         if nlp is not None:
             return nlp
-    nlp = nlp_mod.build_nlp(key, model, scheme, solver_options, "sx")
-    if m == "auto" and not wait and background is not None and background():
+    compiling = m == "auto" and not wait and background is not None
+    nlp = nlp_mod.build_nlp(key, model, scheme, solver_options, "mx" if compiling else "sx")
+    if compiling and background():
         nlp.pending = path
     return nlp
 

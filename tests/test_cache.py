@@ -204,11 +204,16 @@ def test_neighbour_query_warm_started_with_multipliers_converges_in_few_iteratio
 def test_default_mode_solves_in_memory_and_a_detached_process_fills_the_cache(cache_dir, monkeypatch):
     monkeypatch.setenv("COLLOCATE_COMPILE", "auto")
     first = planner.solve(PENDULUM)
-    assert first.ok and _source_of(PENDULUM) == "sx"  # this process did not wait for a compiler
+    assert first.ok and _source_of(PENDULUM) == "mx"  # this process did not wait for a compiler
     deadline = time.monotonic() + 240.0
     while not cache.entries(cache_dir, ("nlp",)) or any(cache_dir.glob("gen_*.c")):
         assert time.monotonic() < deadline, "the detached compile did not finish"
         time.sleep(0.2)
     again = planner.solve(PENDULUM)  # the same process swaps its in-memory NLP for the library
     assert _source_of(PENDULUM) == "disk"
-    assert again.objective == pytest.approx(first.objective, rel=1e-7)
+    # the in-memory MX graph is the library's own: the same bits before and after the compile, so a
+    # multimodal problem cannot change its local optimum when the library arrives (an SX build
+    # differs in the last digits: 9.533340592028447 against 9.533340592028445 on bench_drake's pendulum)
+    assert again.objective == first.objective
+    assert np.array_equal(again.multipliers.x, first.multipliers.x)
+    assert np.array_equal(again.multipliers.lam_g, first.multipliers.lam_g)
