@@ -421,12 +421,13 @@ def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
 
 
 def test_a_screened_start_continues_from_its_lowest_converged_candidate_and_counts_every_candidates_work():
-    """solver.starts = 3, solver.screen = 3: start 1 owns candidates 1, 3 and 5 of the sequence
-    (start 2 owns 2, 4 and 6).  Each candidate solved alone from its own start point with at most
-    SCREEN_MAX_ITER iterations; the start's answer is the lowest converged objective among its
-    three, its label names that candidate, and its iterations are the sum of the three.  Rules out
-    screening the wrong candidates, keeping the first or the worst one, and counting one
-    candidate's work only."""
+    """solver.starts = 3, solver.screen = 4: start 1 owns candidates 1, 3, 5, 7 of the sequence and
+    start 2 owns 2, 4, 6, 8.  Each candidate solved alone from its own start point with at most
+    SCREEN_MAX_ITER iterations; a start's answer is the lowest converged objective among its four
+    (on this pendulum the 4th and the 3rd of them, after infeasible and worse ones), its label
+    names that candidate, and its iterations are the sum of the four.  Rules out screening the
+    wrong candidates, keeping the first, the last or the worst one, and counting one candidate's
+    work only."""
     from planner.collocation.attempts import diverse_starts
     from planner.collocation.explore import SCREEN_MAX_ITER, solve_start
     from planner.collocation.setup import make_setup
@@ -434,24 +435,26 @@ def test_a_screened_start_continues_from_its_lowest_converged_candidate_and_coun
     from planner.problem import bind
 
     data = _pendulum_swing(starts=3, N=20)
-    data["solver"]["screen"] = 3
+    data["solver"]["screen"] = 4
     bound = bind(data)
-    pool = diverse_starts(make_setup(bound), 3, 3)
-    assert len(pool) == 6
-    alone = []
-    for label, w0 in pool[0::2]:  # start 1's candidates
-        sol, _ = solve_once(bound, None, None, None, start=lambda setup, w0=w0: w0, retry=False,
-                            max_iter=SCREEN_MAX_ITER)
-        alone.append((label, sol))
-    converged = [(label, sol) for label, sol in alone if sol.ok]
-    assert converged
-    best_label, best = min(converged, key=lambda ls: ls[1].objective)
-    run = solve_start(bound, 1)
-    assert run.label.startswith(best_label + " (best first-mesh objective of 3")
-    assert run.solution.objective == pytest.approx(best.objective, rel=1e-9)
-    assert run.solution.stats.iterations == sum(sol.stats.iterations for _, sol in alone)
-    other = solve_start(bound, 2)
-    assert other.label.split(" (")[0] in [label for label, _ in pool[1::2]]
+    pool = diverse_starts(make_setup(bound), 3, 4)
+    assert len(pool) == 8
+    chosen_positions = []
+    for index in (1, 2):
+        alone = []
+        for label, w0 in pool[index - 1::2]:
+            sol, _ = solve_once(bound, None, None, None, start=lambda setup, w0=w0: w0, retry=False,
+                                max_iter=SCREEN_MAX_ITER)
+            alone.append((label, sol))
+        converged = [(k, label, sol) for k, (label, sol) in enumerate(alone) if sol.ok]
+        assert 0 < len(converged) < 4  # some candidates fail: the screen has something to choose
+        position, best_label, best = min(converged, key=lambda kls: kls[2].objective)
+        chosen_positions.append(position)
+        run = solve_start(bound, index)
+        assert run.label.startswith(best_label + " (best first-mesh objective of 4")
+        assert run.solution.objective == pytest.approx(best.objective, rel=1e-9)
+        assert run.solution.stats.iterations == sum(sol.stats.iterations for _, sol in alone)
+    assert chosen_positions == [3, 2]  # neither the first candidate nor always the last
 
 
 def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations():

@@ -139,9 +139,12 @@ def diverse_starts(setup: Setup, count: int, per_start: int = 1) -> list[tuple[s
     and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
     mode k (``A``: :func:`start_reach`), with the efforts that follow that motion.
     The final times and amplitudes are the first points of a scrambled Halton sequence (seed
-    ``START_SEED``): spread evenly over the whole box, and the same on every run.  Measured on the
-    Drake-benchmark acrobot (docs/accuracy.md): with ``solver.starts = 8`` the answer is 5.8-7.1 %
-    above the best of 50 refined random starts, over four seeds.
+    ``START_SEED``): spread evenly over the whole box, and the same on every run.  With
+    ``per_start`` = S (``solver.screen``) the sequence has S points per diverse start, and start i
+    takes points i, i + K - 1, ... (:func:`planner.collocation.explore.solve_start`); its first
+    ``count - 1`` points are those of S = 1.  Measured on the Drake-benchmark acrobot
+    (docs/accuracy.md): with ``solver.starts = 8`` the answer is 3.5 / 5.8 / 7.1 / 5.8 % above the
+    best of 50 refined random starts for seeds 0-3 with S = 4 (7.1 / 5.8 / 7.1 / 7.1 % with S = 1).
     """
     bound, nlp = setup.bound, setup.nlp
     T_lo, T_hi = setup.T_bounds
