@@ -124,6 +124,9 @@ class CostTerm:
         structure: ``structure(entry, model) -> hashable``: the part of a weighted entry that shapes
             the graph (a task-space term's frame); it joins the NLP's key, and the term's callables
             receive it: ``integrand(point, model, structure)``, ``total(totals, structure)``.
+        uniform_mesh: the term is written in the uniform interval ``T / N`` (:attr:`Totals.h`), so
+            a weighted problem refines by raising N uniformly, never non-uniformly
+            (:func:`planner.collocation.setup.uniform_only`).
     """
 
     name: str
@@ -138,6 +141,7 @@ class CostTerm:
     coefficients: Callable[[Any, Model], np.ndarray] | None = None
     always: bool = False
     structure: Callable[[Any, Model], Any] | None = None
+    uniform_mesh: bool = False
 
     def __post_init__(self) -> None:
         if (self.integrand is None) == (self.total is None):
@@ -329,9 +333,10 @@ for _term in (
              always=True),
     CostTerm("acceleration", "weight of the integral of |qdd|^2", models=MECHANICAL,
              integrand=lambda pt: ca.sumsqr(pt.qdd), always=True),
-    CostTerm("torque_rate", "weight of the integral of |dtau/dt|^2", total=_torque_rate, always=True),
+    CostTerm("torque_rate", "weight of the integral of |dtau/dt|^2", total=_torque_rate, always=True,
+             uniform_mesh=True),
     CostTerm("jerk", "weight of the integral of |d qdd/dt|^2 of the scheme's acceleration polynomial",
-             models=MECHANICAL, total=_jerk),
+             models=MECHANICAL, total=_jerk, uniform_mesh=True),
     CostTerm("effort_l1", "weight of the integral of sum |tau_i| (N m s), through slack variables",
              total=_l1_effort),
     CostTerm("state", "running state tracking: integral of sum_i w_i (x_i - r_i)^2", spec=StateTracking,
@@ -347,7 +352,7 @@ for _term in (
 register_term(CostTerm(
     "custom", "weights of the model's custom cost terms by name (registered from Python; default: their own)",
     spec=dict, total=_custom_features, size=lambda model: len(model_costs(model.name)),
-    coefficients=_custom_coefficients))
+    coefficients=_custom_coefficients, uniform_mesh=True))
 
 
 def cost_terms() -> tuple[CostTerm, ...]:

@@ -471,3 +471,21 @@ def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations
     assert capped.status.value == "max_iterations" and capped.stats.iterations <= 3
     again, _ = solve_once(bound, retry=False)
     assert again.ok and again.stats.iterations == free.stats.iterations
+
+
+@pytest.mark.parametrize("term", ["torque_rate", "jerk"])
+def test_a_cost_term_written_in_the_uniform_interval_keeps_a_refined_mesh_uniform(term):
+    """The torque-rate and jerk terms use the uniform interval T / N: weighted, they keep the mesh
+    uniform (refinement raises N); unweighted they do not.  The flagged terms are exactly these
+    and the custom terms (rules out a flag lost or set on a pointwise term such as effort)."""
+    from planner.collocation.setup import uniform_only
+    from planner.costs import cost_terms
+    from planner.problem import bind
+
+    data = _pendulum_swing(N=20)
+    data["transcription"]["tol"] = 1e-3
+    data["cost"][term] = 0.1
+    assert uniform_only(bind(data)) == f"the {term} cost term assumes a uniform mesh"
+    data["cost"][term] = 0.0
+    assert uniform_only(bind(data)) is None
+    assert {t.name for t in cost_terms() if t.uniform_mesh} == {"torque_rate", "jerk", "custom"}

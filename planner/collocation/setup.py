@@ -14,7 +14,7 @@ import numpy as np
 
 from planner.cache import load_or_build, refreshed
 from planner.constraints import fill_bounds, mesh_dependent, structure_extras
-from planner.costs import check_terms, compiled_terms, parameter_slices, weights
+from planner.costs import check_terms, compiled_terms, cost_terms, parameter_slices, weights
 from planner.errors import ProblemError
 from planner.nlp import CACHE, CompiledNLP, StructureKey
 from planner.problem import Bound, Problem, bind
@@ -58,24 +58,22 @@ def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
     return key, opts
 
 
-# terms written for a uniform mesh (they use the interval length T / N, see planner.costs.Totals.h)
-_UNIFORM_TERMS = ("torque_rate", "jerk", "custom")
-
-
 def uniform_only(bound: Bound) -> str | None:
     """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
 
     The constraint blocks that are not pointwise (:attr:`planner.constraints.ConstraintBlock.pointwise`:
-    jerk, waypoints, boundary accelerations, custom path rows) and the torque-rate, jerk and custom
-    cost terms are written in the uniform interval ``T / N``; their problems refine by raising N uniformly.
+    jerk, waypoints, boundary accelerations, custom path rows) and the cost terms flagged
+    :attr:`planner.costs.CostTerm.uniform_mesh` (torque rate, jerk, custom) are written in the uniform
+    interval ``T / N``; their problems refine by raising N uniformly.
     """
     model = bound.model
     blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
     if blocks:
         return f"the {blocks[0]} constraint block assumes a uniform mesh"
     w = weights(bound.problem.cost, model)
+    uniform = {term.name for term in cost_terms() if term.uniform_mesh}
     for name, sl in parameter_slices(model).items():
-        if name in _UNIFORM_TERMS and np.any(w[sl] != 0):
+        if name in uniform and np.any(w[sl] != 0):
             return f"the {name} cost term assumes a uniform mesh"
     return None
 
