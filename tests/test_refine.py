@@ -489,3 +489,18 @@ def test_a_cost_term_written_in_the_uniform_interval_keeps_a_refined_mesh_unifor
     data["cost"][term] = 0.0
     assert uniform_only(bind(data)) is None
     assert {t.name for t in cost_terms() if t.uniform_mesh} == {"torque_rate", "jerk", "custom"}
+
+
+def test_one_starts_candidates_are_its_slice_of_the_whole_sequence():
+    """diverse_starts(..., start=i) builds exactly points i, i + K - 1, ... of the full sequence,
+    the same labels and start points (rules out another slice or other points)."""
+    from planner.collocation.attempts import diverse_starts
+    from planner.collocation.setup import make_setup
+    from planner.problem import bind
+
+    setup = make_setup(bind(_pendulum_swing(starts=4, N=20)))
+    pool = diverse_starts(setup, 4, 3)
+    for i in (1, 2, 3):
+        mine = diverse_starts(setup, 4, 3, start=i)
+        assert [label for label, _ in mine] == [label for label, _ in pool[i - 1::3]]
+        assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(mine, pool[i - 1::3]))

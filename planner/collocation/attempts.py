@@ -131,9 +131,10 @@ def start_reach(bound) -> np.ndarray:
     return reach
 
 
-def diverse_starts(setup: Setup, count: int, per_start: int = 1) -> list[tuple[str, np.ndarray]]:
+def diverse_starts(setup: Setup, count: int, per_start: int = 1, start: int | None = None) -> list[tuple[str, np.ndarray]]:
     """``(count - 1) * per_start`` labelled start points besides the usual first start
-    (``solver.starts`` = count, ``solver.screen`` = per_start).
+    (``solver.starts`` = count, ``solver.screen`` = per_start); with ``start`` = i (1 to count - 1)
+    only that start's ``per_start`` points (points i, i + count - 1, ...), the others not built.
 
     Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
     and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
@@ -158,6 +159,8 @@ def diverse_starts(setup: Setup, count: int, per_start: int = 1) -> list[tuple[s
     per_mode = reach[:, None] / np.arange(1, START_MODES + 1)[None, :]  # (nq, M)
     out = []
     for i, u in enumerate(points):
+        if start is not None and i % (count - 1) != start - 1:
+            continue
         T = T_lo + (T_hi - T_lo) * float(u[0])
         amps = (2.0 * u[1:].reshape(nq, START_MODES) - 1.0) * per_mode
         label = (f"modes {i + 1} over T = {T:.4g} s" if nq else f"straight line over T = {T:.4g} s")

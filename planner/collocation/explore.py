@@ -92,7 +92,7 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
         sol, fn = solve_once(bound, warm_start, deadline_at, mesh)
     else:
         screen = bound.problem.solver.screen
-        candidates = diverse_starts(make_setup(bound, deadline_at, mesh), count, screen)[index - 1::count - 1]
+        candidates = diverse_starts(make_setup(bound, deadline_at, mesh), count, screen, start=index)
         if deadline_at is not None and time.monotonic() >= deadline_at:
             return StartRun(index, candidates[0][0], reason="the deadline passed before it began")
         label = sol = fn = None
