@@ -498,9 +498,74 @@ def test_one_starts_candidates_are_its_slice_of_the_whole_sequence():
     from planner.collocation.setup import make_setup
     from planner.problem import bind
 
-    setup = make_setup(bind(_pendulum_swing(starts=4, N=20)))
-    pool = diverse_starts(setup, 4, 3)
-    for i in (1, 2, 3):
-        mine = diverse_starts(setup, 4, 3, start=i)
-        assert [label for label, _ in mine] == [label for label, _ in pool[i - 1::3]]
-        assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(mine, pool[i - 1::3]))
+    acrobot = dict(_pendulum_swing(starts=4, N=20), model={"name": "acrobot"},
+                   initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]}, final={"q": [PI / 2, 0.0], "qd": [0.0, 0.0]},
+                   limits={"tau_max": [8.0]})
+    for data in (_pendulum_swing(starts=4, N=20), acrobot):  # one joint and two
+        setup = make_setup(bind(data))
+        pool = diverse_starts(setup, 4, 3)
+        assert len(pool) == 9
+        for i in (1, 2, 3):
+            mine = diverse_starts(setup, 4, 3, start=i)
+            assert [label for label, _ in mine] == [label for label, _ in pool[i - 1::3]]
+            assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(mine, pool[i - 1::3]))
+
+
+def test_the_screen_passes_its_deadline_and_cap_sums_its_solve_time_and_lists_failed_candidates(monkeypatch):
+    """Start 1 of starts = 3, screen = 4 (the pendulum of the test above): every screening solve
+    gets the start's deadline and the cap; the start's solve time is the sum of its candidates';
+    the message lists each candidate, a failed one by its status.  With a cap of 3 iterations no
+    candidate converges and the start falls back to its first candidate with the retry chain.
+    Rules out a screen without deadline or cap, a solve time of one candidate, and failed
+    candidates left out of the message."""
+    import time as time_mod
+
+    from planner.collocation import explore
+    from planner.problem import bind
+
+    data = _pendulum_swing(starts=3, N=20)
+    data["solver"]["screen"] = 4
+    bound = bind(data)
+    calls = []
+    real = explore.solve_once
+
+    def recording(*args, **kwargs):
+        sol, fn = real(*args, **kwargs)
+        calls.append((args[2], kwargs.get("max_iter"), kwargs.get("retry", True), sol.stats.solve_time, sol.status.value))
+        return sol, fn
+
+    monkeypatch.setattr(explore, "solve_once", recording)
+    deadline = time_mod.monotonic() + 600.0
+    run = explore.solve_start(bound, 1, deadline_at=deadline)
+    assert len(calls) == 4 and all(c[0] == deadline and c[1] == explore.SCREEN_MAX_ITER and c[2] is False
+                                   for c in calls)
+    assert run.solution.stats.solve_time == pytest.approx(sum(c[3] for c in calls), rel=1e-12)
+    listed = run.solution.message.split("chosen on the first mesh among 4 candidates (")[1].split(")")[0].split(", ")
+    assert len(listed) == 4 and listed[2] == calls[2][4] == "infeasible"
+
+    calls.clear()
+    monkeypatch.setattr(explore, "SCREEN_MAX_ITER", 3)
+    capped = explore.solve_start(bound, 1, deadline_at=deadline)
+    assert [c[4] for c in calls] == ["max_iterations"] * 4 + ["optimal"]
+    assert all(c[1] == 3 for c in calls[:4]) and calls[4][1] is None and calls[4][2] is True  # the fallback
+    first_label, first_w0 = explore.diverse_starts(explore.make_setup(bound), 3, 4, start=1)[0]
+    assert capped.label == first_label and capped.solution.ok
+    alone, _ = real(bound, None, None, None, start=lambda setup: first_w0)  # that candidate, not the usual start
+    assert capped.solution.objective == pytest.approx(alone.objective, rel=1e-9)
+    assert capped.solution.stats.iterations == alone.stats.iterations  # the same path (the fallback's own work)
+
+
+def test_a_diverse_start_whose_deadline_passed_is_missing_under_its_first_candidates_label():
+    """Rules out a missing start labelled by another candidate or without its reason."""
+    import time as time_mod
+
+    from planner.collocation import explore
+    from planner.problem import bind
+
+    data = _pendulum_swing(starts=3, N=20)
+    data["solver"]["screen"] = 4
+    bound = bind(data)
+    pool = explore.diverse_starts(explore.make_setup(bound), 3, 4)
+    run = explore.solve_start(bound, 2, deadline_at=time_mod.monotonic() - 1.0)
+    assert run.solution is None and run.label == pool[1][0]
+    assert run.reason == "the deadline passed before it began"
