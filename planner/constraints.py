@@ -393,7 +393,7 @@ def _path_structure(bound, scheme):
 def _path_rows(tot: Totals, value) -> ca.SX:
     f = path_function(tot.model)
     if f is None:
-        return ca.SX(0, 1)
+        return type(tot.T)(0, 1)
     Mf = tot.U.shape[1]
     M = tot.X.shape[1]
     t_row = ca.DM(tot.f_times).T * tot.h

@@ -231,7 +231,7 @@ def _custom_features(tot: Totals) -> ca.SX:
     model = tot.model
     terms = model_costs(model.name)
     if not terms:
-        return ca.SX(0, 1)
+        return type(tot.T)(0, 1)
     t, x, u = ca.SX.sym("t"), ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu)
     p, table = param_table(model)
     Mf = tot.U.shape[1]
@@ -306,12 +306,12 @@ def _jerk(tot: Totals) -> ca.SX:
 def _l1_effort(tot: Totals) -> ca.SX:
     """Integral of sum |u_i| through slacks ``S >= |U|`` (the slack rows are planner.constraints')."""
     if "S" not in tot.blocks:  # the term is not weighted, so the slacks were not made
-        return ca.SX(0)
+        return 0 * tot.T
     return tot.quadrature(ca.sum1(tot.blocks["S"]))
 
 
 def _squares(v: ca.SX) -> ca.SX:
-    return ca.vertcat(v ** 2, v, ca.SX(1))
+    return ca.vertcat(v ** 2, v, 1)  # a plain 1: v may be SX or MX (the graph's own type)
 
 
 _TERMS: Registry[CostTerm] = Registry("cost term", "cost")

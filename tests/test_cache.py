@@ -217,3 +217,26 @@ def test_default_mode_solves_in_memory_and_a_detached_process_fills_the_cache(ca
     assert again.objective == first.objective
     assert np.array_equal(again.multipliers.x, first.multipliers.x)
     assert np.array_equal(again.multipliers.lam_g, first.multipliers.lam_g)
+
+
+def test_every_shipped_collocation_problem_builds_its_mx_graph():
+    """The MX graph is what a library is generated from and what auto mode solves in memory: each
+    shipped collocation problem builds it and its solver.  Rules out SX-only code in a cost term or
+    constraint block (the final-state cost mixed an SX constant into the MX graph, so
+    point_mass_lqr failed whenever it was compiled)."""
+    from planner.collocation.setup import scheme_of, structure_key
+    from planner.nlp import build_nlp
+    from planner.problem import bind
+
+    built = []
+    for path in sorted((Path(__file__).resolve().parent.parent / "problems").glob("*.toml")):
+        problem = planner.load_problem(path)
+        if not problem.method.startswith("collocation"):
+            continue
+        bound = bind(problem)
+        scheme = scheme_of(bound)
+        key, opts = structure_key(bound, scheme)
+        nlp = build_nlp(key, bound.model, scheme, opts, "mx")
+        assert nlp.source == "mx" and nlp.layout.size > 0, path.name
+        built.append(path.stem)
+    assert "point_mass_lqr" in built and len(built) >= 12
