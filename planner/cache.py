@@ -196,8 +196,10 @@ def entry_of(key: StructureKey, model: Model, scheme: Scheme, directory: Path | 
     return entry_path(digest(repr(key), repr(scheme.points), point.serialize(), nlp_mod.SOURCE_DIGEST), directory)
 
 
-def _load(key: StructureKey, scheme: Scheme, shape: Shape, path, solver_options: dict, started: float):
-    """The NLP from a disk entry, or ``None`` (a corrupt or stale entry is deleted)."""
+def _load(key: StructureKey, scheme: Scheme, shape: Shape, path, solver_options: dict, started: float,
+          store_shape: bool = False):
+    """The NLP from a disk entry, or ``None`` (a corrupt or stale entry is deleted); with
+    ``store_shape`` a loaded entry's sidecar is (re)written from ``shape``."""
     try:
         deadline = nlp_mod.DeadlineCallback(shape.layout.size, shape.n_g, shape.n_p)
         solver = ca.nlpsol("collocation", key.solver, str(path), dict(solver_options, iteration_callback=deadline))
@@ -209,6 +211,8 @@ def _load(key: StructureKey, scheme: Scheme, shape: Shape, path, solver_options:
     if not ok:
         discard(path)
         return None
+    if store_shape:
+        _write_shape(path, shape)
     return nlp_mod.make_compiled(key, scheme, shape, solver, x_full, started, "disk", str(path),
                                  solver_options=solver_options, deadline=deadline)
 
@@ -242,11 +246,8 @@ def _load_entry(key: StructureKey, model: Model, scheme: Scheme, path: Path, sol
     shape = _read_shape(path, scheme, key.N)
     if shape is not None:  # sizes that do not match delete both files: the caller rebuilds the entry
         return _load(key, scheme, shape, path, solver_options, started)
-    shape = nlp_mod.graph_of(key, model, scheme, ca.MX).shape
-    nlp = _load(key, scheme, shape, path, solver_options, started)
-    if nlp is not None:
-        _write_shape(path, shape)
-    return nlp
+    return _load(key, scheme, nlp_mod.graph_of(key, model, scheme, ca.MX).shape, path, solver_options, started,
+                 store_shape=True)
 
 
 def _compile_now(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, path: Path,
@@ -262,12 +263,7 @@ def _compile_now(key: StructureKey, model: Model, scheme: Scheme, solver_options
     except (OSError, RuntimeError):
         return None
     compile_entry(source, path, wait=True)
-    if not path.exists():
-        return None
-    nlp = _load(key, scheme, gr.shape, path, solver_options, started)
-    if nlp is not None:
-        _write_shape(path, gr.shape)
-    return nlp
+    return _load(key, scheme, gr.shape, path, solver_options, started, store_shape=True) if path.exists() else None
 
 
 def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, wait: bool = False,
