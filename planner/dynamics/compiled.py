@@ -40,11 +40,11 @@ def compile_chain(chain: Chain, actuated: Sequence[int], p: ca.SX) -> tuple[dict
     tau = rigid + damp
     zero = ca.SX.zeros(n, 1)
     bias = ca.substitute(tau, qdd, zero)
-    # one recursion: with qdd = 0 it is c(q, qd) + g(q) (gravity enters as a base acceleration,
-    # linearly), with qd = qdd = 0 it is g(q); two more passes of the recursion cost a fresh
-    # process 10-20 ms of Python (tests/test_dynamics*.py check both against pin)
+    # one recursion: with qdd = 0 it is c(q, qd) + g(q) (+ damping in bias; gravity enters as a
+    # base acceleration, linearly), with qd = qdd = 0 it is g(q); two more passes of the recursion
+    # cost a fresh process 10-20 ms of Python (tests/test_dynamics*.py check both against pin)
     grav = ca.substitute(rigid, ca.vertcat(qd, qdd), ca.SX.zeros(2 * n, 1))
-    cor = ca.substitute(rigid, qdd, zero) - grav
+    cor = bias - damp - grav
     mass = ca.jacobian(tau, qdd)  # exact: the inverse dynamics are linear in qdd
     qdd_fd = ca.solve(mass, ca.DM(B) @ u - bias)
     kin = 0.5 * ca.dot(qd, mass @ qd)
