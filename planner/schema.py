@@ -212,6 +212,9 @@ class Transcription(_Strict):
         return v
 
 
+SCREEN_MAX_ITER = 300  # iterations a candidate of solver.screen may take on the first mesh
+
+
 class Solver(_Strict):
     """NLP solver settings."""
 
@@ -227,7 +230,7 @@ class Solver(_Strict):
                                     "answer; every start's objective is listed in stats.starts")
     screen: int = Field(default=4, ge=1, le=16,
                         description="with solver.starts > 1: each start after the usual one solves this many "
-                                    "candidate starts on the first mesh (at most 300 iterations each) and "
+                                    f"candidate starts on the first mesh (at most {SCREEN_MAX_ITER} iterations each) and "
                                     "continues, refined, from the one with the lowest converged objective; "
                                     "1: one candidate per start")
 

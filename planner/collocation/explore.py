@@ -37,10 +37,10 @@ from planner.collocation.refine import refine
 from planner.collocation.setup import make_setup
 from planner.collocation.solver import solve_once
 from planner.problem import Bound
+from planner.schema import SCREEN_MAX_ITER
 from planner.solution import Solution, StartResult, Status
 
 USUAL_START = "usual start"
-SCREEN_MAX_ITER = 300  # iterations a candidate of solver.screen may take on the first mesh
 
 
 @dataclass
