@@ -20,6 +20,12 @@ Run: ``python -m bench.bench_service [--repeats 30] [--quick]``.  Writes bench/r
   (the same, in the worker) and through a 2-worker service (the starts fanned out, one part per
   worker at a time, then a gather part); the minimum of the repeats, and the objectives, which
   must agree.  ``--only starts`` runs this section alone.
+- *re-plans*: the Drake-benchmark problems (bench/bench_drake.py, N = 100), through a 1-worker
+  service whose structures are built: the neighbour (initial angles + 0.05 rad) sent cold, sent
+  naming the first answer (``warm_start``), and solved in-process with ``warm_start=`` the
+  in-process first answer; then a controller's chain of re-plans, each from the last answer with
+  the angles moved 0.02 rad further.  Medians of the repeats.  ``--only replan`` runs this
+  section alone (written to service_replan.md).
 Every ratio is against the in-process baseline measured in the same run.
 """
 
@@ -267,6 +273,78 @@ def starts_lines(K: int, rows: list) -> list[str]:
     return lines
 
 
+def replan_case(repeats: int, chain: int = 10) -> list[dict]:
+    """Re-plans through a 1-worker service against cold requests and in-process warm starts."""
+    from bench.bench_drake import neighbour, problems
+
+    def moved(data: dict, dq: float) -> dict:
+        out = json.loads(json.dumps(data))
+        out["initial"]["q"] = [q + dq for q in out["initial"]["q"]]
+        return out
+
+    rows = []
+    for data in problems(100).values():  # compiled into the disk cache first, as --prewarm does
+        prebuild(planner.bind(planner.parse_problem(data)))
+    server = Server(1)
+    try:
+        with PlannerClient(server.endpoint) as client:
+            client.wait_for_instances(1, 10)
+            for name, data in problems(100).items():
+                near = neighbour(data)
+                client.plan(data, 300)  # builds the structure in the worker
+                first = client.plan_detailed(data, 300)
+                cold, warm, it_cold, it_warm = [], [], [], []
+                for _ in range(repeats):
+                    c = client.plan_detailed(near, 300)
+                    w = client.plan_detailed(near, 300, warm_start=first)
+                    assert w.meta.extra.get("warm_start") == "used", w.meta.extra
+                    cold.append(c.round_trip_s)
+                    warm.append(w.round_trip_s)
+                    it_cold.append(c.solution.stats.iterations)
+                    it_warm.append(w.solution.stats.iterations)
+                local_first = planner.solve(data)
+                local = []
+                for _ in range(repeats):
+                    started = time.perf_counter()
+                    sol = planner.solve(near, warm_start=local_first)
+                    local.append(time.perf_counter() - started)
+                steps, step_its, last = [], [], first
+                for k in range(1, chain + 1):
+                    step = client.plan_detailed(moved(data, 0.02 * k), 300, warm_start=last)
+                    assert step.meta.extra.get("warm_start") == "used", step.meta.extra
+                    steps.append(step.round_trip_s)
+                    step_its.append(step.solution.stats.iterations)
+                    last = step
+                rows.append({"name": name, "cold": statistics.median(cold), "warm": statistics.median(warm),
+                             "local": statistics.median(local), "it_cold": int(np.median(it_cold)),
+                             "it_warm": int(np.median(it_warm)), "it_local": sol.stats.iterations,
+                             "chain": statistics.median(steps), "chain_its": step_its,
+                             "obj_warm": w.solution.objective, "obj_cold": c.solution.objective,
+                             "obj_local": sol.objective, "passed": w.solution.verification.passed,
+                             "passed_cold": c.solution.verification.passed})
+    finally:
+        server.close()
+    return rows
+
+
+def replan_lines(rows: list[dict], repeats: int, chain: int) -> list[str]:
+    lines = ["", "## Re-plans (`warm_start` = an earlier answer's request id), 1 worker, N = 100",
+             "", f"Neighbour = initial angles + 0.05 rad, median of {repeats} round trips; chain = {chain} re-plans in "
+             "a row, each from the last answer with the angles 0.02 rad further (median round trip, and each "
+             "step's iterations).", "",
+             "| problem | cold round trip s (its.) | re-plan round trip s (its.) | **re-plan / cold** | in-process "
+             "warm start s (its.) | re-plan / in-process | chain s | chain iterations | objective cold; re-plan; "
+             "in-process | verified: cold; re-plan |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['name']} | {r['cold']:.3f} ({r['it_cold']}) | {r['warm']:.3f} ({r['it_warm']}) | "
+                     f"{r['warm'] / r['cold']:.2f} | {r['local']:.3f} ({r['it_local']}) | {r['warm'] / r['local']:.2f} | "
+                     f"{r['chain']:.3f} | {', '.join(map(str, r['chain_its']))} | {r['obj_cold']:.6g}; "
+                     f"{r['obj_warm']:.6g}; {r['obj_local']:.6g} | {'yes' if r['passed_cold'] else 'no'}; "
+                     f"{'yes' if r['passed'] else 'no'} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="round trips per measurement (default: 30)")
@@ -274,10 +352,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
     parser.add_argument("--starts", type=int, default=4, help="solver.starts of the starts case (default: 4)")
     parser.add_argument("--starts-repeats", type=int, default=2, help="repeats of the starts case (default: 2)")
-    parser.add_argument("--only", choices=["starts"], help="run only this section (written to service_starts.md)")
+    parser.add_argument("--only", choices=["starts", "replan"],
+                        help="run only this section (written to service_starts.md or service_replan.md)")
     args = parser.parse_args(argv)
     repeats, batch = (5, 6) if args.quick else (args.repeats, args.batch)
     load_before = os.getloadavg()[0]
+    replan_repeats, chain = (2, 4) if args.quick else (5, 10)
+    if args.only == "replan":
+        rows = replan_case(replan_repeats, chain)
+        text = "\n".join(["# Service benchmark: re-plans", "",
+                          f"`python -m bench.bench_service --only replan` on {platform.machine()}, {os.cpu_count()} "
+                          f"cores, {time.strftime('%Y-%m-%d')}; 1-minute load average {load_before:.2f} before, "
+                          f"{os.getloadavg()[0]:.2f} after."] + replan_lines(rows, replan_repeats, chain) + [""])
+        write_result("service_replan.md", text)
+        print(text)
+        return 0
     if args.only == "starts":
         rows = starts_case(args.starts, args.starts_repeats)
         text = "\n".join(["# Service benchmark: solver.starts", "",
@@ -314,6 +403,7 @@ def main(argv: list[str] | None = None) -> int:
     enc = encoding_costs(max(3, repeats // 5))
     rows_deadline, recovery = deadlines(args.quick)
     rows_starts = starts_case(args.starts, 1 if args.quick else args.starts_repeats)
+    rows_replan = replan_case(replan_repeats, chain)
     load_after = os.getloadavg()[0]
 
     inproc_ms = median_ms(base_tiny)
@@ -376,6 +466,7 @@ def main(argv: list[str] | None = None) -> int:
     for answered, replaced, what in recovery:
         lines.append(f"| {answered:.3f} | {replaced:.2f} | {what} |")
     lines += starts_lines(args.starts, rows_starts)
+    lines += replan_lines(rows_replan, replan_repeats, chain)
     lines.append("")
     text = "\n".join(lines)
     write_result("service.md", text)

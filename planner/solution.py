@@ -378,6 +378,19 @@ class Solution(_Arrays):
             return State(q[0], qd[0], qdd[0], tau[0])
         return State(q, qd, qdd, tau)
 
+    def warm_point(self) -> "Solution | None":
+        """What a later ``warm_start=`` of this solution reads, without the rest.
+
+        The knots, the multipliers, the mesh rounds and the model are kept; the sampled
+        trajectory, the verification and the problem data are dropped (a service keeps many of
+        these, see ``service.warm``).  ``None`` when this solution cannot start another one: it
+        did not converge, or it has no knots (a retiming answer).
+        """
+        if not self.ok or self.knots is None:
+            return None
+        return self.model_copy(update={"trajectory": None, "verification": Verification(), "spec": None, "extra": {},
+                                       "stats": Stats(rounds=self.stats.rounds)})
+
     def to_json(self, **kwargs) -> str:
         """The JSON text of this solution."""
         return self.model_dump_json(**kwargs)

@@ -81,6 +81,7 @@ class Task:
         budget: seconds the solve may take, from dispatch (NLP build included).
         budget_field: what set the budget (``deadline`` or ``solver.max_wall_time``).
         answer_by: when the scheduler answers ``TIMEOUT`` if the worker has not answered.
+        warm: for a request naming a ``warm_start``: ``used`` or ``unknown`` (:mod:`service.warm`).
     """
 
     task_id: int
@@ -95,6 +96,7 @@ class Task:
     budget: float = 0.0
     budget_field: str = "solver.max_wall_time"
     answer_by: float | None = None
+    warm: str = ""
 
 
 __all__ = ["Answer", "Task"]

@@ -75,6 +75,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--hard-timeout-grace", type=float, default=10.0, metavar="SECONDS",
                    help="a solve still running this long after its budget (deadline or max solve time) has its "
                         "worker killed and is answered TIMEOUT (default: 10)")
+    s.add_argument("--warm-starts", type=int, default=64, metavar="N",
+                   help="answers kept so that a later request can start from one by naming its request_id "
+                        "(warm_start); 0 keeps none (default: 64)")
+    s.add_argument("--warm-start-memory", type=_size, default=64 * 1024 ** 2, metavar="SIZE",
+                   help="memory those answers may take together, e.g. 64M (default: 64M)")
     s.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     lim = serve.add_argument_group("limits")
     lim.add_argument("--max-payload", type=int, default=_LIMIT_DEFAULTS.max_payload_bytes, metavar="BYTES")
@@ -98,6 +103,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     query.add_argument("--encoding", choices=("json", "binary"), default="json",
                        help="reply encoding of the solution (default: json)")
     query.add_argument("--instance", default=None, help="send to this instance only")
+    query.add_argument("--request-id", default=None, help="the request's id (default: a random one)")
+    query.add_argument("--warm-start", default=None, metavar="REQUEST_ID",
+                       help="start from an earlier answer of the instance that gave it (a re-plan; with "
+                            "--instance, that instance); an answer the instance no longer holds is solved cold")
     query.add_argument("--info", choices=("models", "problems", "schema", "health"), default=None,
                        help="print an information key instead of solving")
     _add_zenoh_args(query, "client")
@@ -145,7 +154,8 @@ def run_serve(args: argparse.Namespace) -> int:
                                max_queue=args.max_queue, limits=limits, drain_timeout=args.drain_timeout,
                                hard_timeout_grace=args.hard_timeout_grace,
                                problems_dir=args.problems, plugins=tuple(args.plugin),
-                               prewarm=_prewarm_files(args.prewarm))
+                               prewarm=_prewarm_files(args.prewarm), warm_starts=args.warm_starts,
+                               warm_start_memory=args.warm_start_memory)
         zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
                              config_file=args.zenoh_config)
         server = PlannerServer(config, zconf)
@@ -184,9 +194,11 @@ def run_serve(args: argparse.Namespace) -> int:
 def summarize(result) -> str:
     """A few readable lines about a :class:`~service.client.PlanResult`."""
     sol = result.solution
+    warm = result.meta.extra.get("warm_start")
     lines = [f"{sol.problem or '(problem)'}: {sol.status.value} on instance {result.instance} "
              f"({result.attempts} attempt{'s' if result.attempts != 1 else ''}, "
-             f"round trip {result.round_trip_s:.3f} s, solve {result.meta.solve_s:.3f} s)"]
+             f"round trip {result.round_trip_s:.3f} s, solve {result.meta.solve_s:.3f} s)",
+             f"  request id {result.request_id}" + (f"; warm start: {warm}" if warm else "")]
     if sol.message:
         lines.append(f"  {sol.message}")
     facts = []
@@ -236,7 +248,8 @@ def run_query(args: argparse.Namespace) -> int:
             else:
                 print(text)
             return 0
-        result = client.plan_detailed(problem, args.timeout, encoding=args.encoding, instance=args.instance)
+        result = client.plan_detailed(problem, args.timeout, encoding=args.encoding, instance=args.instance,
+                                      request_id=args.request_id, warm_start=args.warm_start)
     except ServiceError as exc:
         print(f"collocate query: error: {exc.code}: {exc}", file=sys.stderr)
         transient = exc.code in (ErrorCode.UNAVAILABLE.value, ErrorCode.TIMEOUT.value, ErrorCode.BUSY.value,

@@ -216,12 +216,16 @@ class PlannerClient:
         reported = in_flight if now - when <= LOAD_TTL else 0.0
         return max(mine, reported) / workers
 
-    def _choose(self, exclude: set[str]) -> str | None:
+    def _choose(self, exclude: set[str], prefer: str | None = None) -> str | None:
+        """The least loaded live instance not in ``exclude`` (``prefer`` when it is one of them)."""
         now = time.monotonic()
         with self._cond:
             candidates = [i for i in self._alive if i not in exclude]
             if not candidates:
                 return None
+            if prefer in candidates:  # a re-plan goes where its warm start is kept
+                self._outstanding[prefer] += 1
+                return prefer
             if not self._polling and now - self._polled >= LOAD_REFRESH and self._session is not None:
                 self._polling, self._polled = True, now
                 threading.Thread(target=self._refresh_loads, name="collocate-load-poll", daemon=True).start()
@@ -282,7 +286,7 @@ class PlannerClient:
     # -- planning
     def plan(self, problem: ProblemLike, timeout: float = 60.0, *, encoding: str = "json",
              instance: str | None = None, request_id: str | None = None,
-             attempt_timeout: float | None = None) -> Solution | dict:
+             attempt_timeout: float | None = None, warm_start: "PlanResult | str | None" = None) -> Solution | dict:
         """Solve a problem on the service.
 
         Args:
@@ -297,6 +301,10 @@ class PlannerClient:
             attempt_timeout: seconds one instance is given before the request moves to another
                 (default: the whole ``timeout``).  Only useful against instances that hang without
                 dying (a dead one answers nothing at once); it must exceed the solve time.
+            warm_start: a re-plan: the :class:`PlanResult` of an earlier answer (sent to the
+                instance that gave it while it is alive), or that answer's request id.  The solve
+                starts from that answer's primal-dual point when the instance still holds it, else
+                cold; ``PlanResult.meta.extra["warm_start"]`` says which (``used``, ``unknown``).
 
         Returns:
             The :class:`~planner.solution.Solution` (a dict for ``encoding="ros"``); an infeasible
@@ -307,15 +315,22 @@ class PlannerClient:
                 ``TOO_LARGE``, naming the field), no instance answered in time (``TIMEOUT``,
                 ``UNAVAILABLE``), or the service failed (``INTERNAL``).
         """
-        return self.plan_detailed(problem, timeout, encoding=encoding, instance=instance,
-                                  request_id=request_id, attempt_timeout=attempt_timeout).solution
+        return self.plan_detailed(problem, timeout, encoding=encoding, instance=instance, request_id=request_id,
+                                  attempt_timeout=attempt_timeout, warm_start=warm_start).solution
 
     def plan_detailed(self, problem: ProblemLike, timeout: float = 60.0, *, encoding: str = "json",
                       instance: str | None = None, request_id: str | None = None,
-                      attempt_timeout: float | None = None) -> PlanResult:
+                      attempt_timeout: float | None = None,
+                      warm_start: "PlanResult | str | None" = None) -> PlanResult:
         """Like :meth:`plan`, also saying which instance answered, after how many attempts."""
         if not timeout > 0:
             raise ValueError(f"timeout must be > 0, got {timeout}")
+        if isinstance(warm_start, PlanResult):
+            warm_id, prefer = warm_start.request_id, warm_start.instance or None
+        elif warm_start is None or isinstance(warm_start, str):
+            warm_id, prefer = warm_start, None
+        else:
+            raise TypeError(f"warm_start: expected a PlanResult or a request id, got {type(warm_start).__name__}")
         problem = as_problem(problem)
         started = time.monotonic()
         deadline = started + timeout
@@ -337,7 +352,7 @@ class PlannerClient:
                 if instance in busy:
                     busy.clear()
             else:
-                target = self._choose(failed | busy)
+                target = self._choose(failed | busy, prefer)
                 key = self.keys.plan_on(target) if target is not None else None
             if target is None:
                 if busy:  # every live instance is busy: back off, then try them all again
@@ -359,7 +374,8 @@ class PlannerClient:
                 key = self.keys.plan
             budget = remaining if attempt_timeout is None else min(remaining, attempt_timeout)
             margin = min(1.0, 0.1 * budget)
-            payload = make_request(problem, request_id=rid, deadline=max(0.05, budget - margin), encoding=encoding)
+            payload = make_request(problem, request_id=rid, deadline=max(0.05, budget - margin), encoding=encoding,
+                                   warm_start=warm_id)
             attempts += 1
             try:
                 kind, value, elapsed = self._query(key, payload, budget)

@@ -193,6 +193,9 @@ class ServiceConfig:
         prewarm: problem files whose NLPs every worker compiles at start-up, so that the first
             query of those structures only solves.
         startup_timeout: seconds to wait for the workers to come up.
+        warm_starts: answers kept for re-plans that name them (``warm_start``, :mod:`service.warm`);
+            0 keeps none.
+        warm_start_memory: bytes those answers may take together.
     """
 
     prefix: str = DEFAULT_PREFIX
@@ -206,6 +209,8 @@ class ServiceConfig:
     plugins: tuple[str, ...] = ()
     prewarm: tuple[Path, ...] = ()
     startup_timeout: float = 120.0
+    warm_starts: int = 64
+    warm_start_memory: int = 64 * 1024 ** 2
 
     def validate(self) -> "ServiceConfig":
         """Check every setting; return ``self``.
@@ -219,6 +224,11 @@ class ServiceConfig:
             raise ConfigError(f"--workers: expected 1 to 256, got {self.workers!r}")
         if not isinstance(self.max_queue, int) or not 0 <= self.max_queue <= 100_000:
             raise ConfigError(f"--max-queue: expected 0 to 100000, got {self.max_queue!r}")
+        if isinstance(self.warm_starts, bool) or not isinstance(self.warm_starts, int) or not 0 <= self.warm_starts <= 100_000:
+            raise ConfigError(f"--warm-starts: expected 0 to 100000, got {self.warm_starts!r}")
+        if (isinstance(self.warm_start_memory, bool) or not isinstance(self.warm_start_memory, int)
+                or self.warm_start_memory < 0):
+            raise ConfigError(f"--warm-start-memory: expected a size >= 0, got {self.warm_start_memory!r}")
         for name in ("drain_timeout", "hard_timeout_grace", "startup_timeout"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not value >= 0:

@@ -111,13 +111,18 @@ class FanOut:
         index = self.todo.popleft()
         part = (self.task.task_id, index)
         self.running[part] = index
-        return part, dict(self.job, start=index, deadline_at=self.starts_until)
+        job = dict(self.job, start=index, deadline_at=self.starts_until)
+        if index != 0:  # only the usual start begins from a re-plan's warm start
+            job.pop("warm_start", None)
+        return part, job
 
     def gather_job(self, now: float) -> tuple[tuple, dict]:
         """``(part id, job)`` of the gather part (state ``gather`` -> ``gathering``)."""
         self.state = "gathering"
-        return (self.task.task_id, GATHER), dict(self.job, runs=[self.runs[i] for i in range(self.count)],
-                                                 deadline_at=self.gather_by, elapsed=now - self.started)
+        job = dict(self.job, runs=[self.runs[i] for i in range(self.count)], deadline_at=self.gather_by,
+                   elapsed=now - self.started)
+        job.pop("warm_start", None)  # the starts used it
+        return (self.task.task_id, GATHER), job
 
     def send(self, pool, worker, part: tuple, job: dict) -> None:
         """Send a part to an idle worker of ``pool``; one it cannot take goes out again later."""

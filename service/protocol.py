@@ -8,7 +8,7 @@ object in one of two forms:
 
 * envelope: ``{"problem": {...}, "request_id": "a1", "deadline": 30, "encoding": "json"}``;
 * flat: the problem object itself (as in ``problems/*.toml``), optionally with the reserved
-  keys ``request_id``, ``deadline`` and ``encoding`` beside the problem's own fields.
+  keys ``request_id``, ``deadline``, ``encoding`` and ``warm_start`` beside the problem's own fields.
 
 A payload with a top-level ``problem`` key is an envelope; anything else is flat.  The options:
 
@@ -19,6 +19,9 @@ A payload with a top-level ``problem`` key is an envelope; anything else is flat
   solve has at most the remaining time as its budget, NLP build included (see
   :mod:`service.scheduler`).
 * ``encoding``: ``json`` (default), ``binary`` or ``ros`` (see :func:`encode_solution`).
+* ``warm_start``: the ``request_id`` of an earlier answer of the same instance to start from (a
+  re-plan, :mod:`service.warm`); the reply's ``extra["warm_start"]`` says ``used``, or ``unknown``
+  when the instance does not hold that answer and solved cold.
 
 Reply: one sample whose payload is the :class:`~planner.solution.Solution` (JSON text or the
 binary form, or the ROS ``JointTrajectory``-shaped JSON), with a JSON attachment :class:`ReplyMeta`
@@ -45,7 +48,7 @@ from service.encoding import (BINARY_MAGIC, BINARY_MEDIA_TYPE, ENCODINGS, JSON_M
 
 PROTOCOL_VERSION = 1
 DEFAULT_PREFIX = "collocate/v1"
-RESERVED_KEYS = ("request_id", "deadline", "encoding")
+RESERVED_KEYS = ("request_id", "deadline", "encoding", "warm_start")
 ENVELOPE_KEYS = ("problem", "schema_version") + RESERVED_KEYS
 MAX_REQUEST_ID = 128
 
@@ -124,26 +127,29 @@ class Request:
         request_id: the caller's id, or ``None`` (the server then assigns one).
         deadline: seconds the caller will wait, from receipt, or ``None``.
         encoding: ``json``, ``binary`` or ``ros``.
+        warm_start: the request id of an earlier answer to start from, or ``None``.
     """
 
     problem: Problem
     request_id: str | None = None
     deadline: float | None = None
     encoding: str = "json"
+    warm_start: str | None = None
 
 
 def _bad(fieldname: str | None, reason: str, code: ErrorCode = ErrorCode.BAD_REQUEST) -> ServiceError:
     return ServiceError(code, fieldname, reason, retryable=False)
 
 
-def _parse_request_id(value: Any) -> str | None:
+def _parse_request_id(value: Any, name: str = "request_id") -> str | None:
+    """A request id (``request_id``, or the ``warm_start`` that names one)."""
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, (str, int)):
-        raise _bad("request_id", f"expected a string, got {type(value).__name__}")
+        raise _bad(name, f"expected a string, got {type(value).__name__}")
     text = str(value)
     if not 1 <= len(text) <= MAX_REQUEST_ID or not text.isprintable():
-        raise _bad("request_id", f"expected 1 to {MAX_REQUEST_ID} printable characters")
+        raise _bad(name, f"expected 1 to {MAX_REQUEST_ID} printable characters")
     return text
 
 
@@ -220,6 +226,11 @@ def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits
     deadline = _parse_deadline(options.get("deadline"), limits)
     encoding = _parse_encoding(options.get("encoding"))
     try:
+        warm_start = _parse_request_id(options.get("warm_start"), "warm_start")
+    except ServiceError as exc:
+        exc.request_id = request_id
+        raise
+    try:
         bad_text = find_bad_text(problem_data)
     except RecursionError:
         raise _bad(None, "problem nested too deeply") from None
@@ -240,11 +251,11 @@ def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits
     except ServiceError as exc:
         exc.request_id = request_id
         raise
-    return Request(problem=problem, request_id=request_id, deadline=deadline, encoding=encoding)
+    return Request(problem=problem, request_id=request_id, deadline=deadline, encoding=encoding, warm_start=warm_start)
 
 
 def make_request(problem: Problem | Mapping, *, request_id: str | None = None, deadline: float | None = None,
-                 encoding: str = "json") -> bytes:
+                 encoding: str = "json", warm_start: str | None = None) -> bytes:
     """The envelope payload for a problem (what :class:`~service.client.PlannerClient` sends).
 
     Args:
@@ -253,6 +264,7 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
         request_id: optional id echoed in the reply.
         deadline: seconds the caller will wait.
         encoding: ``json``, ``binary`` or ``ros``.
+        warm_start: the request id of an earlier answer of the same instance to start from.
     """
     if isinstance(problem, Problem):
         # what differs from the defaults: an explicit null (e.g. no wall-time limit) survives, a
@@ -269,6 +281,8 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
         envelope["request_id"] = request_id
     if deadline is not None:
         envelope["deadline"] = deadline
+    if warm_start is not None:
+        envelope["warm_start"] = warm_start
     return json.dumps(envelope, allow_nan=True).encode()
 
 

@@ -20,6 +20,10 @@ answered ``ANSWER_SLACK`` + ``ANSWER_SLACK_FRACTION`` x budget later (an uninter
 build), the scheduler answers ``TIMEOUT`` itself, and ``hard_timeout_grace`` after the budget
 the worker is killed: no request holds a worker longer than ``max_solve_time + grace``.
 
+Re-plans (:mod:`service.warm`): every converged answer's warm point is kept by request id in a
+bounded store; a request naming one as ``warm_start`` is dispatched with it, and one naming an
+answer the store does not hold is solved cold (the reply says which).
+
 A ``solver.starts = K`` query on a pool of several workers is fanned out (:mod:`service.fanout`):
 one part per start, then a gather part that makes the answer, within the same budget.  It counts
 for the workers it may hold at admission, and an idle worker goes to the gather parts first,
@@ -44,6 +48,7 @@ from service.fanout import GATHER, FanOut, fans_out, max_held, weight
 from service.limits import estimate_memory
 from service.pool import WorkerEvent, WorkerPool
 from service.protocol import ErrorCode, ReplyMeta, ServiceError, media_type, parse_request
+from service.warm import UNKNOWN, USED, WarmStore
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +85,7 @@ class Scheduler:
         self._weights: dict[int, int] = {}  # task_id -> admission slots, when more than 1 (a fan-out)
         self._next_id = 0
         self._counts: Counter[str] = Counter()
+        self._warm = WarmStore(config.warm_starts, config.warm_start_memory)  # answers kept for re-plans
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
@@ -172,6 +178,7 @@ class Scheduler:
             "running": len(self._running),
             "in_flight": in_flight,
             "counts": counts,
+            "warm_starts": self._warm.snapshot(),
             "worker_processes": [{"pid": w.pid, "state": w.state, "request_id": w.request_id,
                                   "tasks_done": w.tasks_done} for w in workers],
         }
@@ -365,7 +372,12 @@ class Scheduler:
         reserve = min(PACKAGING_RESERVE_MAX, PACKAGING_RESERVE_FRACTION * wall)
         job = {"problem": problem, "encoding": request.encoding, "request_id": task.request_id,
                "deadline_at": now + wall - reserve, "max_horizon": limits.max_horizon, "samples_capped": capped,
-               "size_field": estimate_memory(request.problem)[1]}
+               "size_field": estimate_memory(request.problem)[1], "keep_warm": self._warm.enabled}
+        if request.warm_start is not None:  # a re-plan: start from that answer if this instance holds it
+            blob = self._warm.get(request.warm_start)
+            task.warm = USED if blob is not None else UNKNOWN
+            if blob is not None:
+                job["warm_start"] = blob
         if fans_out(problem, self.config.workers):
             fan = FanOut(task, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
                          gather_by=now + wall - reserve, hard=hard)
@@ -396,6 +408,9 @@ class Scheduler:
     def _answer_done(self, task: Task, event: WorkerEvent, solve_s: float) -> None:
         """Answer a query with a worker's ``done`` event (its solution or its error)."""
         if event.result == "ok":
+            blob = event.info.get("warm")
+            if blob is not None:
+                self._warm.put(task.request_id, blob)
             load = self.load()
             load["in_flight"] -= self._weights.get(task.task_id, 1)  # freed with its answer, before the reply
             meta = ReplyMeta(request_id=task.request_id, instance=self.instance,
@@ -403,6 +418,8 @@ class Scheduler:
                              queued_s=round((task.dispatched or task.received) - task.received, 6),
                              solve_s=round(solve_s, 6), worker=event.pid,
                              extra={"load": load, "status": event.info.get("status")})
+            if task.warm:
+                meta.extra["warm_start"] = task.warm
             self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
                          status=str(event.info.get("status", "")))
         else:

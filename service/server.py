@@ -266,6 +266,7 @@ class PlannerServer:
             "capacity": self.config.capacity,
             "max_queue": self.config.max_queue,
             "counts": snap.get("counts", {}),
+            "warm_starts": snap.get("warm_starts", {}),
             "limits": self.config.limits.to_dict(),
             "listen": self.listen,
             "worker_processes": snap.get("worker_processes", []),

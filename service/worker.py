@@ -26,6 +26,7 @@ from planner.errors import CollocateError
 from planner.problem import bind, load_problem
 from planner.solve import solve
 from service.protocol import ErrorCode, ServiceError, encode_solution
+from service.warm import pack, unpack
 
 DEFAULT_JOB = "service.worker:solve_job"
 JobResult = tuple[str, bytes, dict]
@@ -41,7 +42,9 @@ def solve_job(task: dict) -> JobResult:
             ``samples_capped`` (``output.max_samples`` was lowered to the service's limit).
             A part of a ``solver.starts`` fan-out (:mod:`service.fanout`) also has ``start``
             (solve that start alone) or ``runs`` (the K starts' results: combine them into the
-            answer, ``elapsed`` s after the first start was dispatched).
+            answer, ``elapsed`` s after the first start was dispatched).  A re-plan has
+            ``warm_start`` (a packed earlier answer, :mod:`service.warm`); ``keep_warm`` asks for
+            this answer's warm point back, packed, as ``info["warm"]``.
 
     Returns:
         ``("ok", payload, info)`` with the encoded solution (a start: its pickled
@@ -50,9 +53,10 @@ def solve_job(task: dict) -> JobResult:
         its answer exceeds the service's limits (``TOO_LARGE``).
     """
     rid = task.get("request_id")
+    warm = unpack(task["warm_start"]) if task.get("warm_start") is not None else None
     try:
         if "start" in task:
-            run = solve_start(bind(task["problem"]), task["start"], deadline_at=task.get("deadline_at"))
+            run = solve_start(bind(task["problem"]), task["start"], warm, deadline_at=task.get("deadline_at"))
             return "ok", pickle.dumps(run), {"status": run.solution.status.value if run.solution else run.status}
         if "runs" in task:
             started = time.perf_counter() - task["elapsed"]
@@ -60,7 +64,7 @@ def solve_job(task: dict) -> JobResult:
             solution = combine_starts(runs)  # each start part refined its own mesh
             solution.stats.total_time = time.perf_counter() - started
         else:
-            solution = solve(task["problem"], deadline_at=task.get("deadline_at"))
+            solution = solve(task["problem"], warm_start=warm, deadline_at=task.get("deadline_at"))
     except CollocateError as exc:
         err = ServiceError.from_collocate(exc, request_id=rid)
         if task.get("samples_capped") and exc.field == "output.dt":
@@ -72,7 +76,12 @@ def solve_job(task: dict) -> JobResult:
         return "error", ServiceError(ErrorCode.TOO_LARGE, "limits", f"the retimed motion lasts "
                                      f"{solution.final_time:.4g} s, above this service's limit of {max_horizon:g} s",
                                      retryable=False, request_id=rid).to_bytes(), {}
-    return "ok", encode_solution(solution, task.get("encoding", "json")), {"status": solution.status.value}
+    info = {"status": solution.status.value}
+    if task.get("keep_warm"):
+        blob = pack(solution)
+        if blob is not None:
+            info["warm"] = blob
+    return "ok", encode_solution(solution, task.get("encoding", "json")), info
 
 
 def out_of_memory(exc: BaseException) -> bool:

@@ -295,3 +295,27 @@ def test_a_malformed_reply_error_carries_the_request_id():
     with pytest.raises(ServiceError) as info:
         c.plan(POINT_MASS, 10, request_id="m-1")
     assert (info.value.code, info.value.request_id, info.value.instance) == ("INTERNAL", "m-1", "a")
+
+
+def test_a_re_plan_goes_to_the_instance_that_gave_its_warm_start_and_fails_over_cold():
+    """A ``warm_start`` PlanResult from b sends the re-plan to b although b is the busier, with
+    b's request id as ``warm_start``; when b fails (retryable) the request moves on, still naming
+    it (solved cold there).  A plain request id goes wherever the load says.  Rules out a
+    re-plan sent to an instance that cannot hold its warm start, and a warm start that pins the
+    request to a dead instance."""
+    c = Scripted(("a", "b"), {PLAN.format("a"): [_solved("from a")], PLAN.format("b"): [_solved("from b")]})
+    c.note_load("b", {"in_flight": 5, "workers": 1})
+    first = c.plan_detailed(POINT_MASS, 30)
+    assert first.instance == "a"
+    earlier = client_module.PlanResult(solution=first.solution, instance="b", request_id="from-b", attempts=1,
+                                       round_trip_s=0.1, meta=ReplyMeta(instance="b"))
+    again = c.plan_detailed(POINT_MASS, 30, warm_start=earlier)
+    assert again.instance == "b" and c.sent[-1][1]["warm_start"] == "from-b"
+    by_id = c.plan_detailed(POINT_MASS, 30, warm_start="from-b")
+    assert by_id.instance == "a" and c.sent[-1][1]["warm_start"] == "from-b"
+    c.script[PLAN.format("b")] = [_error(ErrorCode.INTERNAL, "died", True)]
+    moved = c.plan_detailed(POINT_MASS, 30, warm_start=earlier)
+    assert c.keys_asked[-2:] == [PLAN.format("b"), PLAN.format("a")] and moved.instance == "a"
+    assert c.sent[-1][1]["warm_start"] == "from-b"
+    with pytest.raises(TypeError, match="warm_start"):
+        c.plan(POINT_MASS, 30, warm_start=3)

@@ -28,6 +28,7 @@ from service.protocol import ReplyMeta, ServiceError, decode_solution, make_requ
 from tests.fuzz_requests import EXPECTED_CODES, bad_requests
 from tests.test_service_limits import BOMB
 from tests.test_service_protocol import POINT_MASS, _with
+from tests.test_service_warm import PENDULUM, _moved
 from tests.test_service_protocol import _json as FUZZ_JSON
 from tests.test_service_protocol import _keys as FUZZ_KEYS
 
@@ -283,6 +284,28 @@ def test_an_infeasible_problem_is_an_answer(client):
     sol = client.plan(data, 60)
     # the constraints are linear and contradictory: IPOPT detects it (an ERROR would be a crash)
     assert sol.status is Status.INFEASIBLE and "infeasible" in sol.message
+
+
+def test_a_re_plan_that_names_an_earlier_answer_starts_from_it_on_the_instance_that_gave_it(client):
+    """A controller re-plans from 0.05 rad further on, naming its last answer: the same
+    instance solves it from that answer's primal-dual point (``used``), in fewer iterations than
+    the same request cold, to a verified answer.  A request naming an answer the instance does
+    not hold is solved cold (``unknown``); one naming an answer of another model is BAD_REQUEST
+    naming ``warm_start``.  Rules out a warm start lost on the way, a missing one failing the
+    request, and a mismatched one crashing the worker."""
+    first = client.plan_detailed(PENDULUM, 120, request_id="replan-first")
+    assert first.solution.ok and "warm_start" not in first.meta.extra
+    near = client.plan_detailed(_moved(PENDULUM), 120, warm_start=first)
+    cold = client.plan_detailed(_moved(PENDULUM), 120, warm_start="no-such-answer")
+    assert near.meta.extra["warm_start"] == "used" and near.instance == first.instance
+    assert cold.meta.extra["warm_start"] == "unknown"
+    assert near.solution.verification.passed and cold.solution.verification.passed
+    assert near.solution.stats.iterations < cold.solution.stats.iterations
+    health = client.health("svc-a")[0]
+    assert health["warm_starts"]["entries"] >= 3 and health["warm_starts"]["max_entries"] == 64
+    with pytest.raises(ServiceError) as info:
+        client.plan(POINT_MASS, 60, warm_start=first)
+    assert (info.value.code, info.value.field) == ("BAD_REQUEST", "warm_start")
 
 
 # --- bad requests ---------------------------------------------------------------------------------
