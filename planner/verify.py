@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 from planner import cache
 from planner.constraints import dense_checks
+from planner.numeric import call
 from planner.problem import Bound
 from planner.solution import Verification
 from planner.trajectory import TimeFunction
@@ -315,6 +316,12 @@ def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: i
 
 
 @lru_cache(maxsize=32)
+def _mapped(F: ca.Function, n: int) -> ca.Function:
+    """``F`` over n intervals side by side (building a map costs about a call: made once)."""
+    return F.map(n)
+
+
+@lru_cache(maxsize=32)
 def _chain(F: ca.Function, n: int) -> ca.Function:
     """``(x0, P (n_p, n)) -> (end states (nx, n), states (nx, n * per))``: ``F`` over n intervals in a row."""
     x_in = ca.MX.sym("x", F.sparsity_in("x0").size1())
@@ -404,8 +411,8 @@ def _integrator(model, degree: int, per: int, substeps: int) -> ca.Function:
 
 def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
     """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
-    _, xs = _chain(F, P.shape[1])(x0, P)  # (nx, n * per)
-    return np.vstack([np.asarray(x0, dtype=float)[None, :], np.array(xs).T])
+    _, xs = call(_chain(F, P.shape[1]), x0, P)  # (nx, n * per)
+    return np.vstack([np.asarray(x0, dtype=float)[None, :], xs.T])
 
 
 @dataclass
@@ -428,7 +435,12 @@ def _local(model, P: np.ndarray, starts: np.ndarray, ref: np.ndarray, degree: in
     n = P.shape[1]
 
     def run(F):
-        return np.array(F.map(n)(x0=starts.T, p=P)["xf"]).reshape(model.nx, n, per)
+        mapped = _mapped(F, n)
+        if mapped.n_in() == 2:  # (x0, p) -> xf: RK4
+            (xf,) = call(mapped, starts.T, P)  # (nx, n * per)
+        else:  # a CasADi integrator (CVODES) has more inputs
+            xf = np.array(mapped(x0=starts.T, p=P)["xf"])
+        return xf.reshape(model.nx, n, per)
 
     M = RK4_SUBSTEPS
     F = _integrator(model, degree, per, M)

@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("planner", "service", "collocate")
 # what each layer may import, by module prefix (a prefix matches itself and its submodules)
 ALLOWED = {
-    "planner.dynamics": ("planner.dynamics", "planner.errors"),
-    "planner.transcription": ("planner.transcription", "planner.errors"),
+    "planner.dynamics": ("planner.dynamics", "planner.errors", "planner.numeric"),
+    "planner.transcription": ("planner.transcription", "planner.errors", "planner.numeric"),
     "planner": ("planner",),
     "service": ("planner", "service"),
     "collocate": ("planner", "service", "collocate"),

@@ -23,6 +23,7 @@ from planner.dynamics.chain import Chain
 from planner.dynamics.compiled import compile_chain
 from planner.dynamics.families import Family, ListParam, Param, check_value
 from planner.errors import ModelError, UnknownModelError
+from planner.numeric import call
 
 ROWS_CHUNK = 1024  # samples per call of the mapped inverse dynamics (Model.inverse_dynamics_rows)
 
@@ -137,11 +138,11 @@ class Model:
         for start in range(0, m, ROWS_CHUNK):
             stop = min(m, start + ROWS_CHUNK)
             blocks = []
-            for a in (q, qd, qdd):
-                block = np.zeros((nq, ROWS_CHUNK))
-                block[:, : stop - start] = a[start:stop].T
-                blocks.append(block)
-            res = np.array(mapped(*blocks, self.param_values), dtype=float).reshape(nq, ROWS_CHUNK)
+            for a in (q, qd, qdd):  # samples in rows: the column-major memory of (nq, ROWS_CHUNK)
+                block = np.zeros((ROWS_CHUNK, nq))
+                block[: stop - start] = a[start:stop]
+                blocks.append(block.T)
+            (res,) = call(mapped, *blocks, self.param_values)
             out[start:stop] = res[:, : stop - start].T
         return out
 
