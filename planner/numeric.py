@@ -58,4 +58,26 @@ def call(f: ca.Function, *args) -> list[np.ndarray]:
     return [o.T for o in outs]
 
 
-__all__ = ["call"]
+class Repeated:
+    """One dense function called many times in a row (a sequential loop), its inputs and outputs
+    bound to arrays once.
+
+    ``inputs[i]`` and ``outputs[i]`` hold input and output ``i`` transposed: an (r, c) CasADi
+    matrix is a C-ordered (c, r) array, so a column vector is one row.  Write the inputs in
+    place, call :meth:`evaluate`, read the outputs (overwritten by the next call: copy what you
+    keep).  One instance per thread.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        if not _dense_io(f):
+            raise ValueError(f"{f.name()} has sparse inputs or outputs: use call()")
+        self.inputs = [np.zeros(f.size_in(i)[::-1]) for i in range(f.n_in())]
+        self.outputs = [np.zeros(f.size_out(i)[::-1]) for i in range(f.n_out())]
+        self._buf, self.evaluate = f.buffer()
+        for i, a in enumerate(self.inputs):
+            self._buf.set_arg(i, memoryview(a))
+        for i, o in enumerate(self.outputs):
+            self._buf.set_res(i, memoryview(o))
+
+
+__all__ = ["call", "Repeated"]

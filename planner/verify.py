@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 from planner import cache
 from planner.constraints import dense_checks
-from planner.numeric import call
+from planner.numeric import Repeated, call
 from planner.problem import Bound
 from planner.solution import Verification
 from planner.trajectory import TimeFunction
@@ -321,15 +321,6 @@ def _mapped(F: ca.Function, n: int) -> ca.Function:
     return F.map(n)
 
 
-@lru_cache(maxsize=32)
-def _chain(F: ca.Function, n: int) -> ca.Function:
-    """``(x0, P (n_p, n)) -> (end states (nx, n), states (nx, n * per))``: ``F`` over n intervals in a row."""
-    x_in = ca.MX.sym("x", F.sparsity_in("x0").size1())
-    p_in = ca.MX.sym("p", F.sparsity_in("p").size1())
-    X = F(x0=x_in, p=p_in)["xf"]
-    return ca.Function("chain", [x_in, p_in], [X[:, -1], X]).mapaccum("open_loop", n)
-
-
 LIBRARY_FORMAT = 1  # bump when the compiled verification functions change (part of their key)
 _libraries: dict[tuple, tuple] = {}  # (model, degree, per) -> (the key parts, the library or None)
 
@@ -410,9 +401,31 @@ def _integrator(model, degree: int, per: int, substeps: int) -> ca.Function:
 
 
 def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx)."""
-    _, xs = call(_chain(F, P.shape[1]), x0, P)  # (nx, n * per)
-    return np.vstack([np.asarray(x0, dtype=float)[None, :], xs.T])
+    """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx).
+
+    A loop of calls with bound buffers (about 5 us each beyond the integration), not a CasADi
+    ``mapaccum``: that one unrolls n calls into a graph, 7 ms to build for n = 100 in every fresh
+    process and again for every new interval count.
+    """
+    x = np.asarray(x0, dtype=float).copy()
+    n = P.shape[1]
+    blocks = [x[None, :]]
+    if F.n_in() != 2:  # a CasADi integrator (CVODES), rarely used: one ordinary call per interval
+        for k in range(n):
+            xs = np.array(F(x0=x, p=P[:, k])["xf"]).T  # (per, nx)
+            blocks.append(xs)
+            x = xs[-1].copy()
+        return np.vstack(blocks)
+    step = Repeated(F)  # (x0, p) -> xf (nx, per), i.e. inputs (1, nx), (1, n_p) and output (per, nx)
+    x_in, p_in, xs = step.inputs[0], step.inputs[1], step.outputs[0]
+    Pt = np.ascontiguousarray(P.T)
+    x_in[0] = x
+    for k in range(n):
+        p_in[0] = Pt[k]
+        step.evaluate()
+        blocks.append(xs.copy())
+        x_in[0] = xs[-1]
+    return np.vstack(blocks)
 
 
 @dataclass

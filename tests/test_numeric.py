@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from planner.numeric import call
+from planner.numeric import Repeated, call
 
 
 def _function() -> ca.Function:
@@ -51,3 +51,22 @@ def test_a_function_with_sparse_inputs_takes_the_usual_call():
     f = ca.Function("d", [x], [ca.sum1(x)])
     (out,) = call(f, np.diag([1.0, 2.0, 3.0]))
     assert np.array_equal(out, np.array([[1.0, 2.0, 3.0]]))
+
+
+def test_a_repeated_call_reads_its_bound_inputs_and_writes_its_bound_outputs_each_time():
+    """A loop that feeds each output back as the next input gives the usual calls' result.
+    Rules out a buffer bound once but read stale, or outputs written transposed."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 3)
+    f = ca.Function("step", [x, p], [ca.horzcat(x + p[:2], x * p[2])])  # (2, 2)
+    step = Repeated(f)
+    assert [a.shape for a in step.inputs] == [(1, 2), (1, 3)] and step.outputs[0].shape == (2, 2)
+    state, usual = np.array([1.0, -2.0]), np.array([1.0, -2.0])
+    for k in range(5):
+        params = np.array([0.5 * k, 1.0, 1.0 + 0.1 * k])
+        step.inputs[0][0], step.inputs[1][0] = state, params
+        step.evaluate()
+        out = np.array(f(usual, params))
+        assert np.array_equal(step.outputs[0].T, out)
+        state, usual = step.outputs[0][1].copy(), out[:, 1]
+    with pytest.raises(ValueError, match="sparse"):
+        Repeated(ca.Function("d", [ca.SX.sym("y", ca.Sparsity.diag(2))], [ca.SX(1)]))
