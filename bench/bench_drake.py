@@ -23,7 +23,8 @@ Columns (collocate runs each in a fresh process; build + solve + verify, imports
   cache after the empty-cache run);
 - *in memory*: ``COLLOCATE_COMPILE=off`` (the SX build of every earlier release);
 - *repeat* / *neighbour*: in the warm process, the same query again with ``warm_start=`` the first
-  answer, and the initial angles moved by 0.05 rad, warm-started: iterations and time.
+  answer, and the initial angles moved by 0.05 rad, warm-started: iterations and time (the
+  neighbour once more, its warm solver made: the fastest of 3).
 
 Drake, empty cache and cache warm run ``--repeats`` times, alternating, and each keeps its fastest
 run (a shared machine's noise is one-sided); the other columns run once.
@@ -157,9 +158,11 @@ def child(name: str, N: int) -> None:
     t = time.perf_counter()
     near = planner.solve(neighbour(data), warm_start=first)
     t_near = time.perf_counter() - t
-    t = time.perf_counter()
-    near2 = planner.solve(neighbour(data), warm_start=first)  # the warm solver exists now
-    t_near2 = time.perf_counter() - t
+    t_near2 = math.inf
+    for _ in range(3):  # the warm solver exists now; the fastest of 3 (a shared machine's noise is one-sided)
+        t = time.perf_counter()
+        planner.solve(neighbour(data), warm_start=first)
+        t_near2 = min(t_near2, time.perf_counter() - t)
     print(json.dumps({"total": t_first, "build": first.stats.build_time, "solve": first.stats.solve_time,
                       "verify": first.stats.verify_time, "status": first.status.value, "objective": first.objective,
                       "T": first.final_time, "iterations": first.stats.iterations,
