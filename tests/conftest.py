@@ -40,7 +40,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         CACHE.clear()
         models._compile.cache_clear()
         radau.cache_clear()
-        for cached in (verify._interval_rhs, verify._rk4_step, verify._interval_integrator, verify._chain):
+        for cached in (verify._interval_rhs, verify._rk4_step, verify._interval_integrator, verify._mapped):
             cached.cache_clear()
         verify._libraries.clear()
         HERMITE_SIMPSON._cache.clear()

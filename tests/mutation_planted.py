@@ -2,7 +2,7 @@
 
 mutmut 3 leaves every decorated function unmutated (``functools.lru_cache``, ``property``: its
 trampoline cannot wrap them) and never mutates module-level constants, so verify's integrators
-(``_interval_rhs``, ``_rk4_step``, ``_interval_integrator``, ``_chain``, all ``lru_cache``),
+(``_interval_rhs``, ``_rk4_step``, ``_interval_integrator``, ``_mapped``, all ``lru_cache``),
 its accuracy constants and Radau's scheme get no mutant from it.  This script plants each fault
 of :data:`FAULTS` (an exact text replacement in one file, which must occur exactly once) in a
 scratch copy of the tree, runs the tests named for it, and reports it killed (the tests fail) or
@@ -73,7 +73,7 @@ FAULTS: list[Fault] = [
           "the RK4 outputs taken one step before each dense point"),
     Fault("rk4_step_times", "verify", V, "ca.DM(np.arange(m) / m).T", "ca.DM(np.arange(1, m + 1) / m).T", VT,
           "each RK4 step evaluates the effort one step late"),
-    Fault("chain_end_state", "verify", V, "[X[:, -1], X]", "[X[:, 0], X]", VT,
+    Fault("chain_end_state", "verify", V, "x_in[0] = xs[-1]", "x_in[0] = xs[0]", VT,
           "the open loop carries on from each interval's first dense point, not its end"),
     Fault("rk4_max_substeps", "verify", V, "RK4_MAX_SUBSTEPS = 16", "RK4_MAX_SUBSTEPS = 2", VT,
           "step doubling stops after one doubling (CVODES for everything)"),
