@@ -47,15 +47,23 @@ def call(f: ca.Function, *args) -> list[np.ndarray]:
         out = f(*args)
         out = out if isinstance(out, (list, tuple)) else [out]
         return [np.array(o, dtype=float) for o in out]
-    ins = [_column_major(a, f.size_in(i)) for i, a in enumerate(args)]
+    ins = [_column_major(a, f.size_in(i)) for i, a in enumerate(args)]  # alive until evaluated
     outs = [np.empty(f.size_out(i)[::-1]) for i in range(f.n_out())]
+    _buf, evaluate = _bind(f, ins, outs)
+    evaluate()
+    return [o.T for o in outs]
+
+
+def _bind(f: ca.Function, ins: list[np.ndarray], outs: list[np.ndarray]):
+    """A new buffer of ``f`` reading ``ins`` and writing ``outs`` (C-ordered transposes):
+    ``(buffer, evaluate)``.  The buffer keeps raw pointers only: the caller keeps the buffer and
+    the arrays alive for as long as it calls ``evaluate``."""
     buf, evaluate = f.buffer()
     for i, a in enumerate(ins):
         buf.set_arg(i, memoryview(a))
     for i, o in enumerate(outs):
         buf.set_res(i, memoryview(o))
-    evaluate()
-    return [o.T for o in outs]
+    return buf, evaluate
 
 
 class Repeated:
@@ -73,11 +81,7 @@ class Repeated:
             raise ValueError(f"{f.name()} has sparse inputs or outputs: use call()")
         self.inputs = [np.zeros(f.size_in(i)[::-1]) for i in range(f.n_in())]
         self.outputs = [np.zeros(f.size_out(i)[::-1]) for i in range(f.n_out())]
-        self._buf, self.evaluate = f.buffer()
-        for i, a in enumerate(self.inputs):
-            self._buf.set_arg(i, memoryview(a))
-        for i, o in enumerate(self.outputs):
-            self._buf.set_res(i, memoryview(o))
+        self._buf, self.evaluate = _bind(f, self.inputs, self.outputs)
 
 
 __all__ = ["call", "Repeated"]
