@@ -400,6 +400,11 @@ def _integrator(model, degree: int, per: int, substeps: int) -> ca.Function:
     return _interval_integrator(model.f_ode, model.nx, model.nu, degree, per, substeps)
 
 
+def _is_rk4(F: ca.Function) -> bool:
+    """True for an RK4 interval integrator, ``(x0, p) -> xf``; a CasADi integrator (CVODES) has more inputs."""
+    return F.n_in() == 2
+
+
 def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
     """The interval integrator chained over every interval from ``x0``: states (n * per + 1, nx).
 
@@ -410,7 +415,7 @@ def _open_loop(F: ca.Function, x0: np.ndarray, P: np.ndarray) -> np.ndarray:
     x = np.asarray(x0, dtype=float).copy()
     n = P.shape[1]
     blocks = [x[None, :]]
-    if F.n_in() != 2:  # a CasADi integrator (CVODES), rarely used: one ordinary call per interval
+    if not _is_rk4(F):  # CVODES, rarely used: one ordinary call per interval
         for k in range(n):
             xs = np.array(F(x0=x, p=P[:, k])["xf"]).T  # (per, nx)
             blocks.append(xs)
@@ -449,9 +454,9 @@ def _local(model, P: np.ndarray, starts: np.ndarray, ref: np.ndarray, degree: in
 
     def run(F):
         mapped = _mapped(F, n)
-        if mapped.n_in() == 2:  # (x0, p) -> xf: RK4
+        if _is_rk4(F):
             (xf,) = call(mapped, starts.T, P)  # (nx, n * per)
-        else:  # a CasADi integrator (CVODES) has more inputs
+        else:
             xf = np.array(mapped(x0=starts.T, p=P)["xf"])
         return xf.reshape(model.nx, n, per)
 
