@@ -71,10 +71,10 @@ def problems(N: int) -> dict[str, dict]:
     }
 
 
-def neighbour(data: dict) -> dict:
-    """The same problem with every initial angle moved by 0.05 rad."""
+def neighbour(data: dict, dq: float = 0.05) -> dict:
+    """The same problem with every initial angle moved by ``dq`` rad."""
     out = json.loads(json.dumps(data))
-    out["initial"]["q"] = [q + 0.05 for q in out["initial"]["q"]]
+    out["initial"]["q"] = [q + dq for q in out["initial"]["q"]]
     return out
 
 

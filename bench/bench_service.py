@@ -277,11 +277,6 @@ def replan_case(repeats: int, chain: int = 10) -> list[dict]:
     """Re-plans through a 1-worker service against cold requests and in-process warm starts."""
     from bench.bench_drake import neighbour, problems
 
-    def moved(data: dict, dq: float) -> dict:
-        out = json.loads(json.dumps(data))
-        out["initial"]["q"] = [q + dq for q in out["initial"]["q"]]
-        return out
-
     rows = []
     for data in problems(100).values():  # compiled into the disk cache first, as --prewarm does
         prebuild(planner.bind(planner.parse_problem(data)))
@@ -310,7 +305,7 @@ def replan_case(repeats: int, chain: int = 10) -> list[dict]:
                     local.append(time.perf_counter() - started)
                 steps, step_its, last = [], [], first
                 for k in range(1, chain + 1):
-                    step = client.plan_detailed(moved(data, 0.02 * k), 300, warm_start=last)
+                    step = client.plan_detailed(neighbour(data, 0.02 * k), 300, warm_start=last)
                     assert step.meta.extra.get("warm_start") == "used", step.meta.extra
                     steps.append(step.round_trip_s)
                     step_its.append(step.solution.stats.iterations)
