@@ -53,8 +53,9 @@ def modal_guess(bound: Bound, nlp: CompiledNLP, T: float, amplitudes: np.ndarray
     ``q_j(s) += sum_k amplitudes[j, k - 1] sin(k pi s)`` for s = t / T in [0, 1] (every mode is 0
     at both ends, so the boundary positions hold); velocities and accelerations are the motion's
     own (the boundary velocities are left to the solver's bounds), and the efforts are what the
-    actuators would apply to follow it (the least-squares inverse dynamics, clipped to the limits).  A swing-up's local optima differ in how the joints
-    pump; such paths reach them where the straight line never leaves the bottom.  An ODE model
+    actuators would apply to follow it (the least-squares inverse dynamics, clipped to the
+    limits).  A swing-up's local optima differ in how the joints pump; such paths reach them
+    where the straight line never leaves the bottom.  An ODE model
     takes the straight line over ``T``.
 
     Args:
