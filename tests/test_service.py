@@ -100,9 +100,10 @@ def plugin_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def service(plugin_dir):
-    """The shared instance: 2 workers, a 256 KiB payload limit, one plugin model."""
+    """The shared instance: 2 workers, a 256 KiB payload limit, one plugin model, and slow iterations for
+    problems named ``slow-*`` (:mod:`tests.slow_iterations`)."""
     svc = ServiceProcess("svc-a", workers=2, extra=("--max-payload", str(256 * 1024), "--plugin",
-                                                   "collocate_test_plugin"),
+                                                   "collocate_test_plugin", "--plugin", "tests.slow_iterations"),
                          env={"PYTHONPATH": os.pathsep.join([str(plugin_dir), str(ROOT)])})
     svc.wait_ready()
     yield svc
@@ -178,8 +179,10 @@ def _acrobot(n: int | None = None, name: str | None = None) -> dict:
 
 
 def _too_slow(name: str = "too-slow") -> dict:
-    """A solve of seconds that converges (the fixed-time pendulum swing-up, N = 400, no coarse start)."""
-    return _from_file("pendulum_swingup", name, N=400, coarse_start="off")
+    """A solve of seconds on any machine that converges: the fixed-time pendulum swing-up, N = 400, no
+    coarse start (about 275 IPOPT iterations), named ``slow-*`` so that the instance's
+    :mod:`tests.slow_iterations` plugin adds 20 ms to each iteration (at least 5.5 s in all)."""
+    return _from_file("pendulum_swingup", f"slow-{name}", N=400, coarse_start="off")
 
 
 def _without(key: str) -> dict:
@@ -486,11 +489,14 @@ def test_a_short_timeout_ends_as_a_timeout(client):
 
 
 def test_a_warm_solve_stops_at_its_deadline_far_short_of_convergence(client):
-    """Same structure, solved once to convergence, then with a 1 s deadline (0.9 s sent): the
+    """Same structure, solved to convergence (on both workers), then with a 1 s deadline (0.9 s sent): the
     planner stops the solve at the deadline (status timeout, far fewer iterations), or the
-    scheduler answers TIMEOUT for it."""
-    full = client.plan(_too_slow("deadline-full"), timeout=120)
-    assert full.status is Status.OPTIMAL
+    scheduler answers TIMEOUT for it.  The full solve lasts at least 5.5 s on any machine (20 ms
+    per iteration, :func:`_too_slow`), so 1 s cannot reach half of its iterations."""
+    with ThreadPoolExecutor(2) as pool:  # one full solve on each of the two workers: both hold the NLP
+        fulls = list(pool.map(lambda i: client.plan(_too_slow(f"deadline-full-{i}"), timeout=120), range(2)))
+    assert all(full.status is Status.OPTIMAL for full in fulls)
+    full = fulls[0]
     try:
         cut = client.plan(_too_slow("deadline-cut"), timeout=1.0)
     except ServiceError as exc:
@@ -577,7 +583,7 @@ def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, clie
     thread.start()
     busy = _wait(lambda: [w for w in _health(session, "svc-a")["worker_processes"]
                           if w["request_id"] == "slow-kill" and w["state"] == "busy"], 30, "the slow solve to start")
-    os.kill(busy[0]["pid"], signal.SIGKILL)  # at once: on a fast machine the slow solve lasts only seconds
+    os.kill(busy[0]["pid"], signal.SIGKILL)  # the slow-* solve lasts >= 5.5 s on any machine
     other = client.plan(POINT_MASS, 30)  # the other worker keeps answering meanwhile
     assert other.ok
     thread.join(60)

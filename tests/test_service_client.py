@@ -37,8 +37,11 @@ GRACE = 6.0  # the instance's hard-timeout grace: a worker still solving this lo
 
 @pytest.fixture(scope="module")
 def instance():
-    """One instance, one worker, logging at INFO (each answered request is one line)."""
-    svc = ServiceProcess("cli-a", workers=1, extra=("--log-level", "INFO", "--hard-timeout-grace", str(GRACE)))
+    """One instance, one worker, logging at INFO (each answered request is one line), and slow
+    iterations for problems named ``slow-*`` (:mod:`tests.slow_iterations`)."""
+    svc = ServiceProcess("cli-a", workers=1, extra=("--log-level", "INFO", "--hard-timeout-grace", str(GRACE),
+                                                    "--plugin", "tests.slow_iterations"),
+                         env={"PYTHONPATH": str(ROOT)})
     svc.wait_ready()
     yield svc
     assert svc.stop() == 0, svc.log()
@@ -178,15 +181,15 @@ def test_a_ros_encoded_reply_is_the_joint_trajectory_of_the_json_reply(client):
 # --- deadlines reach the worker -------------------------------------------------------------------
 
 def test_a_deadline_stops_the_solve_on_the_worker_not_only_the_waiting(client, instance):
-    """The pendulum swing-up at N = 400 needs hundreds of IPOPT iterations (about 12 s here).
-    With a 2 s deadline the worker's own solve must end at the budget with status timeout: in the
+    """The pendulum swing-up at N = 400 needs about 275 IPOPT iterations, each slowed by 20 ms on
+    this instance (:mod:`tests.slow_iterations`): at least 5.5 s on any machine.  With a 2 s deadline the worker's own solve must end at the budget with status timeout: in the
     reply, or (when the scheduler answered TIMEOUT first) in the worker's late result, logged.
     The same worker then takes the next task: a worker that ignored the deadline would still be
     solving ``GRACE`` s after the budget, and be killed and replaced (a new pid).
 
     Rules out: a deadline that only makes the client or the scheduler give up while the worker
     goes on solving (the audit's wrong answer)."""
-    slow = _from_file("pendulum_swingup", "deadline-worker", N=400, coarse_start="off")
+    slow = _from_file("pendulum_swingup", "slow-deadline-worker", N=400, coarse_start="off")
     # warm the worker's NLP cache, so that the timed request below spends its budget in IPOPT
     try:
         client.plan(slow, 1.0)
