@@ -53,8 +53,8 @@ import numpy as np
 from bench.bench_drake import problems as drake_problems
 from bench.report import write_result
 from planner.collocation.setup import make_setup
-from planner.collocation.start import linear_guess
-from planner.nlp import CACHE
+from planner.collocation.guess import linear_guess
+from planner.nlp.compiled import CACHE
 from planner.problem import Bound, Problem, bind
 from planner.solve import solve
 

@@ -21,10 +21,9 @@ import planner
 from bench.naive_opti import solve_naive
 from bench.report import write_result
 from planner.dynamics import models as _models
-from planner.nlp import CACHE
+from planner.nlp.compiled import CACHE
 from planner.problem import bind
-from planner import verify as _verify
-
+from planner.verify import integrators as verify_integrators
 ROOT = Path(__file__).resolve().parent.parent
 N_COMPARE = 100  # every comparison runs at N = 100, the baseline's published setting
 
@@ -33,7 +32,7 @@ def clear_caches() -> None:
     """Forget every compiled function, as in a fresh process (imports stay)."""
     CACHE.clear()
     _models._compile.cache_clear()
-    _verify._interval_integrator.cache_clear()
+    verify_integrators._interval_integrator.cache_clear()
 
 
 def timed_solve(problem) -> tuple[float, planner.Solution]:
@@ -130,7 +129,7 @@ def compiled_scaling(name: str, Ns: list[int]) -> list[str]:
     import numpy as np
 
     from planner.collocation.setup import make_setup
-    from planner.collocation.start import linear_guess
+    from planner.collocation.guess import linear_guess
 
     rows = ["| N | first build, compiled CPU s | build in memory (SX) CPU s | iterations | per iteration compiled CPU ms | "
             "per iteration in memory CPU ms | build ratio to N=first | per-iteration ratio to N=first |",

@@ -251,7 +251,7 @@ def pmp_minimum_effort(data: dict, near) -> float:
     fs = ca.substitute(f, u, ustar)
     H = ca.sumsqr(ustar) + ca.dot(lam, fs)
     rhs = ca.Function("pmp", [x, lam], [ca.vertcat(fs, -ca.gradient(H, x), ca.sumsqr(ustar))])
-    mech = model.kind == "mechanical"
+    mech = model.mechanical
     nq = model.nq if mech else 0
     lin = ca.Function("lin", [x, u], [B, ca.jacobian(f[nq:], x[nq:])])
     maps: dict = {}
@@ -265,7 +265,7 @@ def pmp_minimum_effort(data: dict, near) -> float:
     x0, xf = np.asarray(bound.x0, dtype=float), np.asarray(bound.xf, dtype=float)
     tr = near.trajectory
     t = np.asarray(tr.t, dtype=float)
-    X = np.hstack([tr.q, tr.qd]).T if model.kind == "mechanical" else np.asarray(tr.q, dtype=float).T
+    X = np.hstack([tr.q, tr.qd]).T if model.mechanical else np.asarray(tr.q, dtype=float).T
     U = np.asarray(tr.tau, dtype=float).T
     L = np.zeros_like(X)
     Jv = []

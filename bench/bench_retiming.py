@@ -33,7 +33,7 @@ import numpy as np
 
 from bench.report import write_result
 import planner
-from planner.nlp import CACHE
+from planner.nlp.compiled import CACHE
 from planner.problem import bind
 from planner.retiming.path import as_toppra_path, problem_path
 from planner.retiming.ruckig_adapter import RESULTS as RUCKIG_RESULTS, WORKING, _calculate

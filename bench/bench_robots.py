@@ -24,12 +24,12 @@ os.environ["COLLOCATE_COMPILE"] = "off"  # in-memory builds: the disk cache woul
 
 from bench.report import write_result  # noqa: E402
 import planner  # noqa: E402 - after the environment is set
-from planner import task_space as _task_space  # noqa: E402
-from planner import verify as _verify  # noqa: E402
+from planner.terms.task_space import obstacles as _obstacles  # noqa: E402
+from planner.verify import integrators as verify_integrators  # noqa: E402
 from planner.dynamics import kinematics as _kinematics  # noqa: E402
 from planner.dynamics import models as _models  # noqa: E402
 from planner.dynamics import urdf as _urdf  # noqa: E402
-from planner.nlp import CACHE  # noqa: E402
+from planner.nlp.compiled import CACHE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,13 +38,13 @@ def clear_caches() -> None:
     """Forget every parsed URDF and compiled function, as in a fresh process (imports stay)."""
     CACHE.clear()
     _models._compile.cache_clear()
-    _verify._interval_integrator.cache_clear()
+    verify_integrators._interval_integrator.cache_clear()
     with _urdf._CACHE_LOCK:
         _urdf._CACHE.clear()
     _kinematics._pose_function.cache_clear()
     _kinematics._stick_function.cache_clear()
-    _task_space._obstacle_function.cache_clear()
-    _task_space._ends_function.cache_clear()
+    _obstacles._obstacle_function.cache_clear()
+    _obstacles._ends_function.cache_clear()
 
 
 def problems() -> list[tuple[str, planner.Problem]]:

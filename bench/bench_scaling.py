@@ -33,9 +33,9 @@ import numpy as np
 
 from bench.bench_drake import problems
 from bench.report import write_result
-from planner.cache import COMPILER, compiler_available
+from planner.nlp.store import COMPILER, compiler_available
 from planner.collocation import prebuild
-from planner.nlp import CACHE
+from planner.nlp.compiled import CACHE
 from planner.problem import Problem, bind
 from planner.solve import solve
 

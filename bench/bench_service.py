@@ -50,7 +50,7 @@ import zenoh
 from bench.report import write_result
 import planner
 from planner.collocation import prebuild
-from planner.solution import Solution, Status, Trajectory
+from planner.results.solution import Solution, Status, Trajectory
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import DEFAULT_PREFIX, decode_solution, encode_solution, make_request

@@ -27,7 +27,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from planner.errors import CollocateError, ProblemError
 from planner.problem import Problem, load_problem, parse_problem, with_overrides
-from planner.solution import Solution
+from planner.results.solution import Solution
 from planner.solve import solve as planner_solve
 
 PROBLEM_SUFFIXES = (".toml", ".json")

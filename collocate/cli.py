@@ -20,9 +20,8 @@ from typing import Callable, Sequence
 import planner
 from collocate import commands
 from collocate.batch import import_plugins
-from planner.cache import register as register_cache_commands
 from planner.errors import CollocateError
-from planner.output import parse_formats
+from planner.results.output import parse_formats
 from service.cli import register as register_service_commands
 
 PROG = "collocate"
@@ -181,7 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("names", nargs="*", metavar="NAME", help="only these models (default: all)")
     p.set_defaults(func=commands.cmd_models)
 
-    register_cache_commands(sub)
+    p = sub.add_parser("cache", help="the disk cache of compiled NLPs: info or clear")
+    p.add_argument("cache_action", choices=["info", "clear"], help="show the cache, or delete its entries")
+    p.set_defaults(func=commands.cmd_cache)
+
     register_service_commands(sub)
     return parser
 

@@ -18,13 +18,14 @@ import planner
 from collocate import render
 from collocate.batch import (Result, Task, default_jobs, expand_paths, load_tasks, member_stem, output_stem,
                              reject_solution_file, run_local, run_remote, run_sweep, sweep_members)
-from planner.check import check_saved
+from planner.verify.saved import check_saved
 from planner.dynamics import model_catalog
 from planner.errors import CollocateError
-from planner.output import TEXT_FORMATS, format_of, read_solution, strip_format, to_text, write_formats
-from planner.plots import DEFAULT_ANIMATION_SIZE, DEFAULT_PLOT_SIZE, animate_solution, plot_solution
+from planner.nlp import store
+from planner.results.output import TEXT_FORMATS, format_of, read_solution, strip_format, to_text, write_formats
+from planner.results.plots import DEFAULT_ANIMATION_SIZE, DEFAULT_PLOT_SIZE, animate_solution, plot_solution
 from planner.problem import load_problem, problem_json_schema
-from planner.solution import Solution, solution_json_schema
+from planner.results.solution import Solution, solution_json_schema
 from service.client import PlannerClient
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 3, 130, 141
@@ -284,6 +285,16 @@ def cmd_problems(args: argparse.Namespace) -> int:
                       render.text(desc[0] if desc else ""))
     render.make_console().print(table)
     return EXIT_OK
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    """``collocate cache info|clear``: the disk cache of compiled NLPs (:mod:`planner.nlp.store`)."""
+    if args.cache_action == "clear":
+        print(f"removed {store.clear()} entries from {store.cache_dir()}")
+        return 0
+    for k, v in store.info().items():
+        print(f"{k}: {v}")
+    return 0
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

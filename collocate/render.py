@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 from collocate.batch import Result
 from planner.errors import CollocateError
-from planner.solution import Verification
+from planner.problem.methods import get_method, method_names
+from planner.results.solution import Verification
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -78,7 +79,7 @@ def solution_summary(result: Result, console: "Console", outputs: Sequence[str] 
     spec = sol.spec or {}
     tr = spec.get("transcription") or {}
     how = sol.method
-    if sol.method.startswith("collocation") and tr:
+    if sol.method in method_names() and get_method(sol.method).transcribes and tr:
         rounds = sol.stats.rounds
         refined = f" -> {rounds[-1].intervals} (refined to tol {tr.get('tol'):.0e})" if rounds and tr.get("tol") else ""
         how += f" ({tr.get('method', '?')}, N = {tr.get('N', '?')}{refined})"

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 import planner
-from planner.constraints import register_path_constraint
+from planner.terms.constraints import register_path_constraint
 from planner.dynamics import list_models, register_ode_model
 
 D_MAX = 0.5

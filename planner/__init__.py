@@ -12,7 +12,7 @@ import logging
 
 from planner.errors import CollocateError, ModelError, ProblemError, UnknownModelError
 from planner.problem import Problem, bind, load_problem, parse_problem, problem_json_schema
-from planner.solution import Solution, Status, Trajectory
+from planner.results.solution import Solution, Status, Trajectory
 from planner.solve import solve
 
 __all__ = ["CollocateError", "ModelError", "ProblemError", "UnknownModelError", "Problem", "bind", "load_problem",

@@ -1,4 +1,4 @@
-"""``solve(problem) -> Solution``: the one entry point; the method comes from :mod:`planner.methods`.
+"""``solve(problem) -> Solution``: the one entry point; the method comes from :mod:`planner.problem.methods`.
 
 Never raises for a problem that is valid but cannot be solved: that is a Solution with a failed
 status.  Invalid input raises :class:`~planner.errors.CollocateError` naming the field (callers
@@ -14,9 +14,9 @@ from typing import Mapping
 import planner.collocation  # noqa: F401 - registers the collocation method
 import planner.retiming  # noqa: F401 - registers toppra, ruckig and collocation+toppra
 from planner.errors import CollocateError
-from planner.methods import get_method
+from planner.problem.methods import get_method
 from planner.problem import Problem, bind, parse_problem
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 
 
 def solve(problem: Problem | Mapping | str, *, warm_start: Solution | None = None,

@@ -5,7 +5,7 @@ Usage::
     from service.client import PlannerClient
 
     with PlannerClient("tcp/127.0.0.1:7447") as client:
-        solution = client.plan(problem, timeout=60)      # a planner.solution.Solution
+        solution = client.plan(problem, timeout=60)      # a planner.results.solution.Solution
         print(solution.status, solution.final_time)
 
 The client watches the instances' liveliness tokens (``<prefix>/alive/<instance>``) and sends
@@ -39,7 +39,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import zenoh
 
 from planner.problem import Problem, load_problem
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from service.config import zenoh_config, validate_prefix
 from service.protocol import (DEFAULT_PREFIX, ErrorCode, Keys, ReplyMeta, ServiceError, decode_reply,
                               make_request)
@@ -295,7 +295,7 @@ class PlannerClient:
             timeout: total seconds to wait, retries included; also sent as the request's deadline.
             encoding: reply encoding, ``json``, ``binary`` (faster for long trajectories) or ``ros``
                 (the answer is then the ``JointTrajectory``-shaped dict of
-                :func:`planner.output.to_ros`; its status is in ``PlanResult.meta.extra["status"]``).
+                :func:`planner.results.output.to_ros`; its status is in ``PlanResult.meta.extra["status"]``).
             instance: send only to this instance (no spreading, no failover).
             request_id: id echoed in the reply (default: a random one).
             attempt_timeout: seconds one instance is given before the request moves to another
@@ -307,7 +307,7 @@ class PlannerClient:
                 cold; ``PlanResult.meta.extra["warm_start"]`` says which (``used``, ``unknown``).
 
         Returns:
-            The :class:`~planner.solution.Solution` (a dict for ``encoding="ros"``); an infeasible
+            The :class:`~planner.results.solution.Solution` (a dict for ``encoding="ros"``); an infeasible
             problem is a solution with that status, not an error.
 
         Raises:

@@ -1,9 +1,9 @@
-"""Reply payload encodings of a :class:`~planner.solution.Solution`: JSON text, a compact binary
+"""Reply payload encodings of a :class:`~planner.results.solution.Solution`: JSON text, a compact binary
 form, or a ROS 2 ``JointTrajectory``-shaped JSON object.
 
 JSON of 10k samples costs ~170 ms to encode and decode; the binary form carries the arrays as raw
 little-endian float64 after a small JSON header, which costs ~0.5 ms.  The ROS form
-(:func:`planner.output.to_ros`, serialized by :func:`planner.output.ros_json`, as ``collocate solve --format ros``) is one-way: it carries the
+(:func:`planner.results.output.to_ros`, serialized by :func:`planner.results.output.ros_json`, as ``collocate solve --format ros``) is one-way: it carries the
 trajectory (``joint_names``, ``points``) but not the status or the verification, which travel in
 the reply's attachment (:class:`~service.protocol.ReplyMeta`, ``extra["status"]``).
 """
@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
-from planner.output import ros_json
-from planner.solution import Solution
+from planner.results.output import ros_json
+from planner.results.solution import Solution
 
 ENCODINGS = ("json", "binary", "ros")
 BINARY_MAGIC = b"CLCB"
@@ -55,7 +55,7 @@ def encode_solution(solution: Solution, encoding: str = "json") -> bytes:
     where the metadata is ``{"solution": <the solution's JSON without its arrays>, "arrays":
     [{"path": ["trajectory", "q"], "shape": [m, nq], "offset": bytes from the data start}]}``.
 
-    ``ros`` is the JSON of :func:`planner.output.to_ros`.
+    ``ros`` is the JSON of :func:`planner.results.output.to_ros`.
 
     Args:
         solution: the solution.

@@ -8,10 +8,10 @@
                            start K-1┘──> gather: combine + encode on one worker ──> answer
 
 Each start part solves one start alone, its mesh refinement included
-(:func:`planner.collocation.explore.solve_start`), and sends back its pickled
-:class:`~planner.collocation.explore.StartRun`; the scheduler keeps those bytes unopened and
+(:func:`planner.collocation.starts.solve_start`), and sends back its pickled
+:class:`~planner.collocation.starts.StartRun`; the scheduler keeps those bytes unopened and
 hands them all to one gather part, which makes the answer with
-:func:`planner.collocation.explore.combine_starts`: the same ranking, ``stats.starts`` list and
+:func:`planner.collocation.starts.combine_starts`: the same ranking, ``stats.starts`` list and
 sums as the sequential path in one process.
 
 Time: the starts' planner stops ``2 R`` before the query's budget ends (``R``: the scheduler's
@@ -28,9 +28,10 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from planner.collocation.explore import StartRun, missing_start
+from planner.collocation.starts import StartRun, missing_start
 from planner.problem import Problem
-from planner.solution import Status
+from planner.problem.methods import get_method
+from planner.results.solution import Status
 from service.answer import Task
 from service.protocol import ErrorCode, ServiceError
 
@@ -38,9 +39,9 @@ GATHER = -1  # the part number of the gather part (start parts are 0 to K - 1)
 
 
 def fans_out(problem: Problem, workers: int) -> bool:
-    """True when a query's starts go to several workers: ``solver.starts`` > 1 on a collocation
-    problem and a pool of more than one worker."""
-    return workers > 1 and problem.method == "collocation" and problem.solver.starts > 1
+    """True when a query's starts go to several workers: ``solver.starts`` > 1 for a method whose
+    starts fan out (:attr:`planner.problem.methods.Method.fans_out`) and a pool of more than one worker."""
+    return workers > 1 and get_method(problem.method).fans_out and problem.solver.starts > 1
 
 
 def max_held(workers: int) -> int:

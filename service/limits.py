@@ -17,6 +17,7 @@ from typing import Any, Mapping
 from pydantic import BaseModel
 
 from planner.problem import PathSpec, Problem, Transcription
+from planner.problem.methods import get_method
 from planner.transcription import get_scheme
 from service.errors import ErrorCode, ServiceError
 
@@ -185,7 +186,7 @@ def estimate_memory(problem: Problem) -> tuple[int, str, str]:
     t_end = None if horizon is None else (horizon.T if horizon.T is not None else horizon.T_max)
     samples = min(problem.output.max_samples, int(t_end / problem.output.dt) + 2) if t_end else 0
     sample_bytes = samples * per_sample
-    if problem.method not in ("collocation", "collocation+toppra"):
+    if not get_method(problem.method).transcribes:
         return WORKER_BASE_BYTES + sample_bytes, "output.dt", f"{samples} samples of {4 * n + 1} values"
     points = problem.transcription.N * points_per_interval(problem) + 1
     per_point = 4 * n

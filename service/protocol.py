@@ -23,7 +23,7 @@ A payload with a top-level ``problem`` key is an envelope; anything else is flat
   re-plan, :mod:`service.warm`); the reply's ``extra["warm_start"]`` says ``used``, or ``unknown``
   when the instance does not hold that answer and solved cold.
 
-Reply: one sample whose payload is the :class:`~planner.solution.Solution` (JSON text or the
+Reply: one sample whose payload is the :class:`~planner.results.solution.Solution` (JSON text or the
 binary form, or the ROS ``JointTrajectory``-shaped JSON), with a JSON attachment :class:`ReplyMeta`
 (whose ``extra["status"]`` is the solution's status).  An infeasible problem is a normal
 reply with its status.  Errors are ``reply_err`` with a JSON body

@@ -41,7 +41,7 @@ from collections import Counter, deque
 from multiprocessing.connection import wait as wait_for
 
 from planner.dynamics import list_models
-from planner.solution import Status
+from planner.results.solution import Status
 from service.answer import Answer, Task
 from service.config import ServiceConfig
 from service.fanout import GATHER, FanOut, fans_out, max_held, weight

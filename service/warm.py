@@ -4,7 +4,7 @@ A controller that re-plans from where its robot now is asks for nearly the same 
 Started from the previous answer's primal-dual point (``planner.solve(..., warm_start=)``), the
 solver needs a handful of iterations instead of a cold solve.  Over the service, a request names
 the answer to start from by its ``request_id`` (the envelope key ``warm_start``); the instance
-that gave that answer keeps its warm point (:meth:`planner.solution.Solution.warm_point`:
+that gave that answer keeps its warm point (:meth:`planner.results.solution.Solution.warm_point`:
 knots, multipliers, mesh rounds) in a :class:`WarmStore`.
 
 The store is bounded twice, by entries and by bytes (``--warm-starts``, ``--warm-start-memory``),
@@ -20,7 +20,7 @@ import pickle
 import threading
 from collections import OrderedDict
 
-from planner.solution import Solution
+from planner.results.solution import Solution
 
 USED = "used"  # extra["warm_start"] of a reply: the named answer started the solve
 UNKNOWN = "unknown"  # this instance does not hold it: solved cold

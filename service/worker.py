@@ -20,10 +20,10 @@ import traceback
 from multiprocessing.connection import Connection
 from typing import Callable, Sequence
 
-from planner.collocation import prebuild
-from planner.collocation.explore import combine_starts, solve_start
+from planner.collocation.starts import combine_starts, solve_start
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem
+from planner.problem.methods import get_method
 from planner.solve import solve
 from service.protocol import ErrorCode, ServiceError, encode_solution
 from service.warm import pack, unpack
@@ -48,7 +48,7 @@ def solve_job(task: dict) -> JobResult:
 
     Returns:
         ``("ok", payload, info)`` with the encoded solution (a start: its pickled
-        :class:`~planner.collocation.explore.StartRun`), or ``("error", body, info)`` with a
+        :class:`~planner.collocation.starts.StartRun`), or ``("error", body, info)`` with a
         JSON error body when the problem does not fit its model (``planner.problem.bind``) or
         its answer exceeds the service's limits (``TOO_LARGE``).
     """
@@ -115,7 +115,8 @@ def _prewarm(paths: Sequence[str]) -> None:
     """Compile the NLPs of these problem files into this worker's cache."""
     for path in paths:
         bound = bind(load_problem(path))
-        if bound.problem.method == "collocation":
+        prebuild = get_method(bound.problem.method).prebuild
+        if prebuild is not None:
             prebuild(bound)
 
 

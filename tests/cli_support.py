@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.dynamics import build_model
-from planner.solution import Knots, Solution, Stats, Status, Trajectory, Verification
-from planner.trajectory import column_labels
+from planner.results.solution import Knots, Solution, Stats, Status, Trajectory, Verification
+from planner.results.trajectory import column_labels
 
 REPO = Path(__file__).resolve().parent.parent
 

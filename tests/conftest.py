@@ -15,7 +15,7 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
     settings.load_profile("ci")
 
-# The disk cache of compiled NLPs (planner.cache): never the user's home directory in tests, and
+# The disk cache of compiled NLPs (planner.nlp.store): never the user's home directory in tests, and
 # in-memory SX builds by default (a C compile costs about a second a structure); the cache tests
 # turn compilation on for themselves.  Set before any test starts, so spawned workers inherit it.
 _CACHE_DIR = tempfile.mkdtemp(prefix="collocate-test-cache-")
@@ -32,17 +32,17 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
 
     @pytest.fixture(autouse=True)
     def _cold_caches():
-        from planner import verify
+        from planner.verify import integrators as verify_integrators
         from planner.dynamics import models
-        from planner.nlp import CACHE
+        from planner.nlp.compiled import CACHE
         from planner.transcription import HERMITE_SIMPSON, TRAPEZOIDAL, radau
 
         CACHE.clear()
         models._compile.cache_clear()
         radau.cache_clear()
-        for cached in (verify._interval_rhs, verify._rk4_step, verify._interval_integrator, verify._mapped):
+        for cached in (verify_integrators._interval_rhs, verify_integrators._rk4_step, verify_integrators._interval_integrator, verify_integrators._mapped):
             cached.cache_clear()
-        verify._libraries.clear()
+        verify_integrators._libraries.clear()
         HERMITE_SIMPSON._cache.clear()
         TRAPEZOIDAL._cache.clear()
         yield

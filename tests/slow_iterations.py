@@ -19,7 +19,7 @@ SLEEP = 0.02  # s per IPOPT iteration of a slow-* problem
 PREFIX = "slow-"
 
 _slow = False
-_eval = planner.nlp.DeadlineCallback.eval
+_eval = planner.nlp.compiled.DeadlineCallback.eval
 _solve = service.worker.solve
 
 
@@ -38,5 +38,5 @@ def _solve_marked(problem, **kwargs):
         _slow = False
 
 
-planner.nlp.DeadlineCallback.eval = _eval_slowly
+planner.nlp.compiled.DeadlineCallback.eval = _eval_slowly
 service.worker.solve = _solve_marked

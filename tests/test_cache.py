@@ -6,7 +6,6 @@ implementation of the same NLP functions); warm starts against IPOPT's own itera
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import threading
 import time
@@ -17,9 +16,10 @@ import numpy as np
 import pytest
 
 import planner
-from planner import cache
-from planner.nlp import CACHE
-from planner.solution import Solution
+from collocate.cli import build_parser
+from planner.nlp import builder as nlp_builder, store as nlp_store
+from planner.nlp.compiled import CACHE
+from planner.results.solution import Solution
 
 PENDULUM = {"name": "pendulum_small", "model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
             "initial": {"q": [-np.pi / 2], "qd": [0.0]}, "final": {"q": [np.pi / 2], "qd": [0.0]},
@@ -48,12 +48,12 @@ def compiled_entry(tmp_path_factory) -> Path:
         CACHE.clear()
         planner.solve(PENDULUM)
         CACHE.clear()
-    (entry,) = cache.entries(d, ("nlp",))  # (the verification library is the other entry)
+    (entry,) = nlp_store.entries(d, ("nlp",))  # (the verification library is the other entry)
     return entry
 
 
 def _source_of(problem) -> str:
-    from planner.collocation.setup import compiled_nlp
+    from planner.nlp.builder import obtain as compiled_nlp
     from planner.problem import Problem, bind
     return compiled_nlp(bind(Problem.model_validate(problem)))[0].source
 
@@ -85,8 +85,8 @@ def test_a_corrupt_entry_is_rebuilt(compiled_entry, cache_dir):
 
 
 def _graph_shape(problem):
-    from planner.collocation.setup import scheme_of, structure_key
-    from planner.nlp import graph_of
+    from planner.nlp.key import scheme_of, structure_key
+    from planner.nlp.graph import graph_of
     from planner.problem import Problem, bind
     bound = bind(Problem.model_validate(problem))
     scheme = scheme_of(bound)
@@ -96,12 +96,12 @@ def _graph_shape(problem):
 
 def test_a_loaded_entry_stores_its_shape_and_the_next_load_does_not_build_the_graph(compiled_entry, cache_dir,
                                                                                     monkeypatch):
-    from planner import nlp as nlp_mod
-    from planner.layout import Shape
+    from planner.nlp import builder as nlp_builder
+    from planner.nlp.layout import Shape
     cache_dir.mkdir()
     shutil.copy(compiled_entry, cache_dir / compiled_entry.name)  # the library alone, no sidecar
     first = planner.solve(PENDULUM)
-    sidecar = cache.shape_path(cache_dir / compiled_entry.name)
+    sidecar = nlp_builder.shape_path(cache_dir / compiled_entry.name)
     assert first.ok and _source_of(PENDULUM) == "disk" and sidecar.exists()
     truth, scheme, N = _graph_shape(PENDULUM)
     stored = Shape.from_data(__import__("json").loads(sidecar.read_text()), scheme, N)
@@ -116,7 +116,7 @@ def test_a_loaded_entry_stores_its_shape_and_the_next_load_does_not_build_the_gr
     def no_graph(*args, **kwargs):
         raise AssertionError("the graph was built although the entry's shape is stored")
 
-    monkeypatch.setattr(nlp_mod, "graph_of", no_graph)
+    monkeypatch.setattr(nlp_builder, "graph_of", no_graph)
     again = planner.solve(PENDULUM)
     assert again.ok and _source_of(PENDULUM) == "disk"
     assert abs(again.objective - first.objective) < 1e-12 * abs(first.objective)
@@ -132,10 +132,10 @@ def test_a_damaged_shape_sidecar_is_rebuilt_with_its_entry(compiled_entry, cache
     truth, _, _ = _graph_shape(PENDULUM)
     data = truth.to_data()
     data["n_g"] += 1
-    cache.shape_path(entry).write_text("{not json" if damage == "garbage" else json.dumps(data))
+    nlp_builder.shape_path(entry).write_text("{not json" if damage == "garbage" else json.dumps(data))
     sol = planner.solve(PENDULUM)
     assert sol.ok and _source_of(PENDULUM) == "disk"
-    assert json.loads(cache.shape_path(entry).read_text()) == truth.to_data()  # a true sidecar again
+    assert json.loads(nlp_builder.shape_path(entry).read_text()) == truth.to_data()  # a true sidecar again
     assert ca.external("x_full", str(entry)).n_in() == 2
 
 
@@ -147,7 +147,7 @@ def test_an_unwritable_cache_directory_means_no_caching_not_a_failure(tmp_path, 
     CACHE.clear()
     sol = planner.solve(PENDULUM)
     assert sol.ok and _source_of(PENDULUM) == "sx"
-    assert cache.writable_dir() is None
+    assert nlp_store.writable_dir() is None
     CACHE.clear()
 
 
@@ -155,8 +155,8 @@ def test_two_compilers_writing_one_entry_leave_one_whole_library(tmp_path):
     x = ca.SX.sym("x", 2)
     f = ca.Function("x_full", [x, ca.SX.sym("p")], [3 * x])
     target = tmp_path / "nlp-same.so"
-    sources = [cache.generate([f], tmp_path) for _ in range(2)]
-    threads = [threading.Thread(target=cache.compile_entry, args=(s, target, True)) for s in sources]
+    sources = [nlp_store.generate([f], tmp_path) for _ in range(2)]
+    threads = [threading.Thread(target=nlp_store.compile_entry, args=(s, target, True)) for s in sources]
     for t in threads:
         t.start()
     for t in threads:
@@ -168,15 +168,14 @@ def test_two_compilers_writing_one_entry_leave_one_whole_library(tmp_path):
 def test_cache_command_shows_and_clears_the_entries(compiled_entry, cache_dir, capsys):
     cache_dir.mkdir()
     shutil.copy(compiled_entry, cache_dir / compiled_entry.name)
-    assert cache.info()["entries"] == 1
-    parser = argparse.ArgumentParser()
-    cache.register(parser.add_subparsers())
+    assert nlp_store.info()["entries"] == 1
+    parser = build_parser()
     for action in ("info", "clear"):
         args = parser.parse_args(["cache", action])
         assert args.func(args) == 0
     out = capsys.readouterr().out
     assert "entries: 1" in out and "removed 1 entries" in out
-    assert cache.entries(cache_dir) == []
+    assert nlp_store.entries(cache_dir) == []
 
 
 def test_identical_repeat_warm_started_with_multipliers_takes_at_most_3_iterations():
@@ -206,7 +205,7 @@ def test_default_mode_solves_in_memory_and_a_detached_process_fills_the_cache(ca
     first = planner.solve(PENDULUM)
     assert first.ok and _source_of(PENDULUM) == "mx"  # this process did not wait for a compiler
     deadline = time.monotonic() + 240.0
-    while not cache.entries(cache_dir, ("nlp",)) or any(cache_dir.glob("gen_*.c")):
+    while not nlp_store.entries(cache_dir, ("nlp",)) or any(cache_dir.glob("gen_*.c")):
         assert time.monotonic() < deadline, "the detached compile did not finish"
         time.sleep(0.2)
     again = planner.solve(PENDULUM)  # the same process swaps its in-memory NLP for the library
@@ -224,8 +223,8 @@ def test_every_shipped_collocation_problem_builds_its_mx_graph():
     shipped collocation problem builds it and its solver.  Rules out SX-only code in a cost term or
     constraint block (the final-state cost mixed an SX constant into the MX graph, so
     point_mass_lqr failed whenever it was compiled)."""
-    from planner.collocation.setup import scheme_of, structure_key
-    from planner.nlp import build_nlp
+    from planner.nlp.key import scheme_of, structure_key
+    from planner.nlp.compiled import build_nlp
     from planner.problem import bind
 
     built = []

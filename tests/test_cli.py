@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from planner.output import read_solution
+from planner.results.output import read_solution
 from tests.cli_support import FAST_PROBLEM_TOML, REPO, make_solution, run_cli
 
 COMMANDS = ["solve", "batch", "plot", "check", "problems", "schema", "models"]
@@ -246,7 +246,7 @@ def test_plot_of_a_bad_file_or_a_failed_solve_says_why(tmp_path):
     proc = run_cli("plot", str(junk))
     assert proc.returncode == 2 and f"{junk}: not valid JSON" in proc.stderr
     _no_traceback(proc)
-    from planner.solution import Status
+    from planner.results.solution import Status
     failed = tmp_path / "failed.json"
     failed.write_text(make_solution("pendulum", status=Status.INFEASIBLE).to_json())
     proc = run_cli("plot", str(failed))

@@ -5,7 +5,7 @@ import pytest
 from collocate.batch import expand_paths, load_tasks, output_stem, run_sweep, run_task, solve_one, sweep_members
 from planner.errors import ProblemError
 from planner.problem import parse_problem
-from planner.solution import Status
+from planner.results.solution import Status
 from tests.cli_support import FAST_PROBLEM_TOML, make_solution
 
 BASE = {"name": "di", "model": {"name": "point_mass"}, "initial": {"q": [0], "qd": [0]},

@@ -68,7 +68,7 @@ def test_query_o_saves_a_reply_whose_function_equals_a_local_solve_at_1000_times
     import numpy as np
 
     from planner import parse_problem, solve
-    from planner.output import read_solution
+    from planner.results.output import read_solution
 
     endpoint, prefix = service
     (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)

@@ -19,7 +19,7 @@ import pytest
 import zenoh
 
 import service.client as client_module
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from service.client import LOAD_TTL, SUSPECT_SECONDS, PlannerClient
 from service.protocol import DEFAULT_PREFIX, ErrorCode, ReplyMeta, ServiceError, encode_solution
 from tests.test_service_protocol import POINT_MASS

@@ -12,7 +12,7 @@ import pytest
 
 import planner
 from planner.errors import ProblemError
-from planner.solution import Status
+from planner.results.solution import Status
 
 
 def _block(**extra) -> dict:
@@ -42,7 +42,7 @@ def test_prebuild_builds_the_problems_nlp_and_its_coarse_starts_once_and_then_so
     itself) find their NLP in the cache.  Rules out a prebuild that builds nothing, only one, or
     reports builds it did not do."""
     from planner.collocation import prebuild
-    from planner.nlp import CACHE
+    from planner.nlp.compiled import CACHE
     from planner.problem import bind
 
     CACHE.clear()

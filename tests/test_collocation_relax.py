@@ -15,7 +15,7 @@ import pytest
 
 import planner
 from planner.collocation.setup import block_mask, make_setup
-from planner.nlp import CACHE
+from planner.nlp.compiled import CACHE
 from planner.problem import InitialGuess, bind
 
 T_FIXED = 6.0

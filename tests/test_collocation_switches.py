@@ -12,7 +12,7 @@ import pytest
 
 from planner.collocation.refine import next_mesh, switching_times, unresolved
 from planner.problem import bind
-from planner.trajectory import CollocationTrajectory, PiecewisePolynomial
+from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial
 
 BREAKS = np.linspace(0.0, 1.0, 7)  # six intervals of 1/6 s
 

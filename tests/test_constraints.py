@@ -8,11 +8,11 @@ from scipy.interpolate import CubicSpline
 
 import planner
 from planner.collocation import rebuild_collocation
-from planner.constraints import register_path_constraint, waypoint_times
+from planner.terms.constraints import register_path_constraint, waypoint_times
 from planner.dynamics import list_models, register_ode_model
 from planner.errors import ProblemError
 from planner.problem import bind
-from planner.solution import Status
+from planner.results.solution import Status
 from planner.verify import polynomial_jerk
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"

@@ -8,10 +8,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import planner
-from planner.costs import register_model_cost
+from planner.terms.costs import register_model_cost
 from planner.dynamics import list_models, register_ode_model
 from planner.errors import ProblemError
-from planner.solution import Status
+from planner.results.solution import Status
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 

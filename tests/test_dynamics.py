@@ -219,7 +219,7 @@ def test_custom_ode_model():
     if "test_decay" not in list_models():  # the registry is per process; a second run must not re-register
         register_ode_model("test_decay", lambda x, u, p: -p["k"] * x + u, nx=1, nu=1, params={"k": 2.0})
     model = build_model("test_decay", {"k": 3.0})
-    assert model.kind == "ode" and model.nx == 1
+    assert not model.mechanical and model.nx == 1
     assert np.allclose(model.ode([1.0], [0.5]), [-2.5])
     with pytest.raises(ModelError):
         model.mass_matrix([0.0])

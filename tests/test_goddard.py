@@ -17,7 +17,7 @@ import pytest
 
 import planner
 from planner.dynamics import list_models, register_ode_model
-from planner.solution import Status
+from planner.results.solution import Status
 
 H0, V0, M0, TC, HC, VC, MC, G0 = 1.0, 0.0, 1.0, 3.5, 500.0, 620.0, 0.6, 1.0
 H_FINAL_COPS = 1.01284

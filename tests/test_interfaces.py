@@ -11,8 +11,8 @@ import pytest
 
 from planner import load_problem, parse_problem, solve
 from planner.dynamics import build_model
-from planner.output import csv_header, to_csv, to_ros
-from planner.solution import Solution
+from planner.results.output import csv_header, to_csv, to_ros
+from planner.results.solution import Solution
 from service.protocol import decode_solution, encode_solution
 from tests.cli_support import REPO
 

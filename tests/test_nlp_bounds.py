@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 import planner
-from planner.nlp import DeadlineCallback, Grid, Layout, NLPCache, _bern_rows, _interleave
+from planner.nlp.compiled import DeadlineCallback, NLPCache
+from planner.nlp.layout import Grid, Layout
+from planner.nlp.graph import _bern_rows, _interleave
 from planner.transcription import HERMITE_SIMPSON, TRAPEZOIDAL, radau
 
 

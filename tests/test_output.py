@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from planner.output import (OutputError, csv_header, format_of, parse_formats, read_solution, to_ros, to_text, with_format,
+from planner.results.output import (OutputError, csv_header, format_of, parse_formats, read_solution, to_ros, to_text, with_format,
                             write_formats, write_solution)
-from planner.solution import Status
+from planner.results.solution import Status
 from tests.cli_support import make_solution
 
 

@@ -12,9 +12,9 @@ import pytest
 import planner
 from planner.dynamics import register_ode_model, list_models
 from planner.errors import CollocateError, ProblemError
-from planner.nlp import CACHE
-from planner.solution import Solution, Status
-from planner.check import check_saved
+from planner.nlp.compiled import CACHE
+from planner.results.solution import Solution, Status
+from planner.verify.saved import check_saved
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 
@@ -377,7 +377,7 @@ def test_saved_solution_rebuilds_the_returned_trajectory_exactly():
     """The re-check of a saved file rebuilds the scheme's own polynomials from the knots: they pass
     through every saved knot value (the raw decision values, not computed by verification) and
     every saved sample, so re-checking judges the trajectory that was returned."""
-    from planner.check import rebuilt_time_function
+    from planner.verify.saved import rebuilt_time_function
     sol = planner.solve(planner.load_problem(PROBLEMS / "arm2_p2p_effort.toml"))
     saved = Solution.from_json(sol.to_json())
     bound = planner.problem.bind(saved.spec)

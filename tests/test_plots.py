@@ -9,8 +9,8 @@ import pytest
 from PIL import Image, ImageChops
 
 from planner.dynamics import build_model, register_ode_model
-from planner.plots import PlotError, animate_solution, limits_from_spec, mechanism_points, panels, plot_solution
-from planner.solution import Status
+from planner.results.plots import PlotError, animate_solution, limits_from_spec, mechanism_points, panels, plot_solution
+from planner.results.solution import Status
 from tests.cli_support import REPO, make_solution
 
 
@@ -122,7 +122,7 @@ def test_an_ode_model_cannot_be_animated(tmp_path):
 
 
 def test_importing_plots_does_not_import_matplotlib():
-    code = "import sys, planner.plots, planner.output, collocate.cli, collocate.batch; print('matplotlib' in sys.modules)"
+    code = "import sys, planner.results.plots, planner.results.output, collocate.cli, collocate.batch; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.strip() == "False"
 
@@ -160,7 +160,7 @@ def test_the_stick_figure_joins_pins_joint_origins_and_ends_at_the_tip():
 
     from planner.dynamics import shipped_model
     from planner.dynamics.urdf import SHIPPED, robots_dir
-    from planner.plots import stick_figure
+    from planner.results.plots import stick_figure
 
     model, robot = shipped_model("ur5")
     pm = pin.buildModelFromUrdf(str(robots_dir() / SHIPPED["ur5"].path))

@@ -24,8 +24,8 @@ from numpy.polynomial import polynomial as P
 from planner import load_problem, solve
 from planner.collocation.refine import choose_degree, degree_decay, next_mesh
 from planner.errors import CollocateError
-from planner.piecewise import PiecewisePolynomial
-from planner.trajectory import CollocationTrajectory
+from planner.results.piecewise import PiecewisePolynomial
+from planner.results.trajectory import CollocationTrajectory
 
 PI = math.pi
 
@@ -62,7 +62,7 @@ def test_the_error_models_defect_rate_is_the_measured_order_of_the_defect(method
     trapezoidal 2.00, Hermite–Simpson 2.66, Radau 3: 2.75, Radau 4: 3.56 (they approach r from
     below), so a wrong r (e.g. 2 for Hermite–Simpson or Radau) is more than 0.5 off."""
     from planner.collocation.refine import defect_rate
-    from planner.collocation.setup import scheme_of
+    from planner.nlp.key import scheme_of
     from planner.problem import bind, parse_problem
 
     def data(N):
@@ -148,8 +148,8 @@ def test_starts_return_the_best_verified_answer_and_list_the_others():
 def test_combined_starts_rank_verified_first_then_the_lower_objective():
     """Rules out a ranking that ignores the objective (the first verified start would win), that
     prefers a lower objective that failed verification, or that does not sum the starts' work."""
-    from planner.collocation.explore import StartRun, combine_starts, missing_start
-    from planner.solution import Status
+    from planner.collocation.starts import StartRun, combine_starts, missing_start
+    from planner.results.solution import Status
 
     base = solve(dict(name="slide", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
                       final={"q": [1.0], "qd": [0.0]}, horizon={"T": 2.0}, cost={"effort": 1.0},
@@ -277,7 +277,7 @@ def test_a_modal_start_keeps_the_ends_and_applies_the_efforts_that_follow_its_ow
     a start whose velocity is not its path's (a stale straight-line velocity), efforts of the line
     instead of the swing, or modes that move the boundary positions."""
     from planner.collocation.setup import make_setup
-    from planner.collocation.start import modal_guess
+    from planner.collocation.guess import modal_guess
     from planner.problem import bind
 
     bound = bind(_pendulum_swing())
@@ -376,7 +376,7 @@ def test_a_start_index_outside_the_starts_is_refused_and_a_start_after_the_deadl
     best_of_starts pass that deadline on (every diverse start missing, the usual one answered)."""
     import time
 
-    from planner.collocation.explore import best_of_starts, solve_start
+    from planner.collocation.starts import best_of_starts, solve_start
     from planner.problem import bind
 
     bound = bind(_pendulum_swing(starts=3, N=20))
@@ -405,7 +405,7 @@ def test_the_usual_start_of_k_starts_takes_the_warm_start():
 def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
     """A diverse start given a non-uniform mesh (a refined warm start's) is laid out and solved on
     it: its answer's intervals are that mesh's (rules out a mesh taken for the deadline)."""
-    from planner.collocation.explore import solve_start
+    from planner.collocation.starts import solve_start
     from planner.problem import bind
 
     data = _pendulum_swing(starts=2, N=20)
@@ -429,9 +429,9 @@ def test_a_screened_start_continues_from_its_lowest_converged_candidate_and_coun
     wrong candidates, keeping the first, the last or the worst one, and counting one candidate's
     work only."""
     from planner.collocation.attempts import diverse_starts
-    from planner.collocation.explore import SCREEN_MAX_ITER, solve_start
+    from planner.collocation.starts import SCREEN_MAX_ITER, solve_start
     from planner.collocation.setup import make_setup
-    from planner.collocation.solver import solve_once
+    from planner.collocation.one_mesh import solve_once
     from planner.problem import bind
 
     data = _pendulum_swing(starts=3, N=20)
@@ -461,7 +461,7 @@ def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations
     """A candidate that needs more iterations than the cap stops there, with status
     ``max_iterations``, and the same start without a cap converges (rules out a cap that is not
     applied, or one that outlives its solve)."""
-    from planner.collocation.solver import solve_once
+    from planner.collocation.one_mesh import solve_once
     from planner.problem import bind
 
     bound = bind(_pendulum_swing(N=20))
@@ -478,8 +478,8 @@ def test_a_cost_term_written_in_the_uniform_interval_keeps_a_refined_mesh_unifor
     """The torque-rate and jerk terms use the uniform interval T / N: weighted, they keep the mesh
     uniform (refinement raises N); unweighted they do not.  The flagged terms are exactly these
     and the custom terms (rules out a flag lost or set on a pointwise term such as effort)."""
-    from planner.collocation.setup import uniform_only
-    from planner.costs import cost_terms
+    from planner.nlp.key import uniform_only
+    from planner.terms.costs import cost_terms
     from planner.problem import bind
 
     data = _pendulum_swing(N=20)
@@ -520,35 +520,35 @@ def test_the_screen_passes_its_deadline_and_cap_sums_its_solve_time_and_lists_fa
     candidates left out of the message."""
     import time as time_mod
 
-    from planner.collocation import explore
+    from planner.collocation import starts as starts_mod
     from planner.problem import bind
 
     data = _pendulum_swing(starts=3, N=20)
     data["solver"]["screen"] = 4
     bound = bind(data)
     calls = []
-    real = explore.solve_once
+    real = starts_mod.solve_once
 
     def recording(*args, **kwargs):
         sol, fn = real(*args, **kwargs)
         calls.append((args[2], kwargs.get("max_iter"), kwargs.get("retry", True), sol.stats.solve_time, sol.status.value))
         return sol, fn
 
-    monkeypatch.setattr(explore, "solve_once", recording)
+    monkeypatch.setattr(starts_mod, "solve_once", recording)
     deadline = time_mod.monotonic() + 600.0
-    run = explore.solve_start(bound, 1, deadline_at=deadline)
-    assert len(calls) == 4 and all(c[0] == deadline and c[1] == explore.SCREEN_MAX_ITER and c[2] is False
+    run = starts_mod.solve_start(bound, 1, deadline_at=deadline)
+    assert len(calls) == 4 and all(c[0] == deadline and c[1] == starts_mod.SCREEN_MAX_ITER and c[2] is False
                                    for c in calls)
     assert run.solution.stats.solve_time == pytest.approx(sum(c[3] for c in calls), rel=1e-12)
     listed = run.solution.message.split("chosen on the first mesh among 4 candidates (")[1].split(")")[0].split(", ")
     assert len(listed) == 4 and listed[2] == calls[2][4] == "infeasible"
 
     calls.clear()
-    monkeypatch.setattr(explore, "SCREEN_MAX_ITER", 3)
-    capped = explore.solve_start(bound, 1, deadline_at=deadline)
+    monkeypatch.setattr(starts_mod, "SCREEN_MAX_ITER", 3)
+    capped = starts_mod.solve_start(bound, 1, deadline_at=deadline)
     assert [c[4] for c in calls] == ["max_iterations"] * 4 + ["optimal"]
     assert all(c[1] == 3 for c in calls[:4]) and calls[4][1] is None and calls[4][2] is True  # the fallback
-    first_label, first_w0 = explore.diverse_starts(explore.make_setup(bound), 3, 4, start=1)[0]
+    first_label, first_w0 = starts_mod.diverse_starts(starts_mod.make_setup(bound), 3, 4, start=1)[0]
     assert capped.label == first_label and capped.solution.ok
     alone, _ = real(bound, None, None, None, start=lambda setup: first_w0)  # that candidate, not the usual start
     assert capped.solution.objective == pytest.approx(alone.objective, rel=1e-9)
@@ -559,13 +559,13 @@ def test_a_diverse_start_whose_deadline_passed_is_missing_under_its_first_candid
     """Rules out a missing start labelled by another candidate or without its reason."""
     import time as time_mod
 
-    from planner.collocation import explore
+    from planner.collocation import starts as starts_mod
     from planner.problem import bind
 
     data = _pendulum_swing(starts=3, N=20)
     data["solver"]["screen"] = 4
     bound = bind(data)
-    pool = explore.diverse_starts(explore.make_setup(bound), 3, 4)
-    run = explore.solve_start(bound, 2, deadline_at=time_mod.monotonic() - 1.0)
+    pool = starts_mod.diverse_starts(starts_mod.make_setup(bound), 3, 4)
+    run = starts_mod.solve_start(bound, 2, deadline_at=time_mod.monotonic() - 1.0)
     assert run.solution is None and run.label == pool[1][0]
     assert run.reason == "the deadline passed before it began"

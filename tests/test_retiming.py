@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import planner
-from planner.check import check_saved, rebuilt_time_function
+from planner.verify.saved import check_saved, rebuilt_time_function
 from planner.collocation import solve_collocation, trajectory_from_knots
 from planner.errors import ProblemError
 from planner.problem import bind
@@ -20,7 +20,7 @@ from planner.retiming.constraints import torque_coefficients
 from planner.retiming.path import JointPath, as_toppra_path, problem_path
 from planner.retiming.ruckig_adapter import _calculate, _field_of, _time_function, phase_boundaries, position_extrema
 from planner.retiming.timing import ConstAccelTiming, retime
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from planner.verify import verify
 from tests.cli_support import REPO, run_cli
 

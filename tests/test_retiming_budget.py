@@ -17,7 +17,7 @@ from planner.problem import bind
 from planner.retiming.common import OutOfTime
 from planner.retiming.path import problem_path
 from planner.retiming.timing import CHECK_EVERY, retime
-from planner.solution import Status
+from planner.results.solution import Status
 from tests.cli_support import REPO
 
 ARM2_LINE = {"name": "arm2_line", "method": "toppra", "model": {"name": "arm2"},

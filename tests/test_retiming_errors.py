@@ -19,7 +19,7 @@ from planner.problem import bind
 from planner.retiming.common import Budget
 from planner.retiming.path import JointPath
 from planner.retiming.ruckig_adapter import MAX_DURATION, _field_of, _too_long
-from planner.solution import Status
+from planner.results.solution import Status
 from tests.cli_support import REPO
 
 

@@ -8,7 +8,7 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 import planner
 from planner.errors import ProblemError
 from planner.retiming.ruckig_adapter import MAX_DURATION, RESULTS, result_text
-from planner.solution import Status
+from planner.results.solution import Status
 
 POINT = {"name": "slide", "method": "toppra", "model": {"name": "point_mass"},
          "initial": {"q": [0.0], "qd": [0.0]}, "final": {"q": [1.0], "qd": [0.0]},

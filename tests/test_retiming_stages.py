@@ -20,7 +20,7 @@ from planner.collocation import solve_collocation, trajectory_from_knots
 from planner.problem import bind
 from planner.retiming.common import Budget
 from planner.retiming.path import TANGENT_RTOL, JointPath
-from planner.solution import Status
+from planner.results.solution import Status
 from tests.cli_support import REPO
 
 END_QD = np.array([0.5, 0.3])  # rad/s: the collocation stage ends moving

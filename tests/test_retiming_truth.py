@@ -19,7 +19,7 @@ import pytest
 import planner
 from planner.problem import bind
 from planner.retiming import rebuild_ruckig, rebuild_toppra
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 
 
 def seven_phase(d: float, v: float, a: float, j: float, t: np.ndarray) -> tuple[np.ndarray, ...]:

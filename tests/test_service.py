@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planner.problem import load_problem, problem_json_schema
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import ReplyMeta, ServiceError, decode_solution, make_request

@@ -15,7 +15,6 @@ import re
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ import zenoh
 
 from planner.errors import ProblemError
 from planner.problem import load_problem
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import ErrorCode, ServiceError, encode_solution, media_type

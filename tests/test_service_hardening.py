@@ -9,7 +9,7 @@ import pytest
 import zenoh
 
 from planner.problem import load_problem
-from planner.solution import Status
+from planner.results.solution import Status
 from service.config import zenoh_config
 from service.protocol import make_request
 from tests.test_service import PREFIX, ROOT, ServiceProcess, _acrobot, _get_all, _raw_plan, _wait

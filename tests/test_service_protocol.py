@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.solution import Knots, Solution, Status, Stats, Trajectory, Verification
+from planner.results.solution import Knots, Solution, Status, Stats, Trajectory, Verification
 from service.config import (ConfigError, ServiceConfig, endpoints_of, validate_instance, validate_prefix,
                             zenoh_config)
 from service.protocol import (ErrorCode, Keys, ReplyMeta, RequestLimits, ServiceError, check_limits,

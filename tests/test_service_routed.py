@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from planner.solution import Status
+from planner.results.solution import Status
 from service.client import PlannerClient
 from service.config import pick_free_port
 from tests.test_service import ROOT, ServiceProcess, _wait

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import pytest
 
 from planner.problem import parse_problem
-from planner.solution import Status
+from planner.results.solution import Status
 from service.config import ServiceConfig
 from service.limits import RequestLimits, estimate_memory
 from service.pool import WorkerEvent, WorkerPool, _Worker

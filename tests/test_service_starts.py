@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from planner.collocation.explore import missing_start
+from planner.collocation.starts import missing_start
 from planner.problem import parse_problem
-from planner.solution import Status
+from planner.results.solution import Status
 from planner.solve import solve
 from service.config import ServiceConfig
 from service.pool import WorkerPool

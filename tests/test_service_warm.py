@@ -15,7 +15,7 @@ import pytest
 
 import planner
 from planner.problem import parse_problem
-from planner.solution import Solution, Status
+from planner.results.solution import Solution, Status
 from service.config import ConfigError, ServiceConfig
 from service.limits import RequestLimits
 from service.pool import WorkerEvent

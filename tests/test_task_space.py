@@ -9,17 +9,17 @@ import pinocchio as pin
 import pytest
 
 import planner
-from planner.check import rebuilt_time_function
-from planner.collocation.setup import scheme_of, structure_key
-from planner.constraints import dense_checks
-from planner.costs import cost_terms
+from planner.verify.saved import rebuilt_time_function
+from planner.nlp.key import scheme_of, structure_key
+from planner.terms.constraints import dense_checks
+from planner.terms.costs import cost_terms
 from planner.dynamics.kinematics import frame_pose_function
 from planner.dynamics.geometry import (box_point_distance, box_point_distance_np, segment_box_distance,
                                        segment_point_distance_np)
 from planner.dynamics.urdf import SHIPPED, robots_dir, shipped_model
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem, parse_problem
-from planner.task_space import PoseTarget, pose_errors, quaternion_matrix, rpy_matrix
+from planner.terms.task_space import PoseTarget, pose_errors, quaternion_matrix, rpy_matrix
 from planner.verify import verify
 
 REPO = Path(__file__).resolve().parents[1]
@@ -92,7 +92,7 @@ def test_final_pose_cost_is_the_weighted_pose_distance_at_pins_placement():
 
 def _features_of(term, model, qs):
     """A terminal term's features at x(T) = [q; 0] (a one-column Totals)."""
-    from planner.costs import Totals
+    from planner.terms.costs import Totals
 
     X = ca.vertcat(qs, ca.SX.zeros(6))
     return term.total(Totals(T=ca.SX(1), U=ca.SX(6, 1), f_times=np.zeros(1), h=ca.SX(1), X=X, model=model),

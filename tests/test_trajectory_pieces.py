@@ -14,9 +14,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from planner.piecewise import PiecewisePolynomial
+from planner.results.piecewise import PiecewisePolynomial
 from planner.problem import bind
-from planner.trajectory import CollocationTrajectory, PiecewiseTrajectory, sample, sample_times
+from planner.results.trajectory import CollocationTrajectory, PiecewiseTrajectory, sample, sample_times
 from tests.test_verify import local_coeffs
 
 BREAKS = np.array([0.0, 0.25, 0.6, 1.0])

@@ -14,10 +14,10 @@ import pytest
 from numpy.polynomial import Polynomial
 
 import planner
-from planner.check import check_saved
+from planner.verify.saved import check_saved
 from planner.problem import bind
-from planner.solution import Solution, Status
-from planner.trajectory import (CollocationTrajectory, PiecewisePolynomial, SampledTrajectory, integrate_poly,
+from planner.results.solution import Solution, Status
+from planner.results.trajectory import (CollocationTrajectory, PiecewisePolynomial, SampledTrajectory, integrate_poly,
                                 polynomial_from_basis, sample, sample_times)
 from planner.verify import (DEFAULT_DEFECT_TOL, LIMIT_RTOL, defect_tolerance, dense_grid, effort_scale,
                             limit_violations, verify)
@@ -194,7 +194,7 @@ def test_sampled_trajectory_reproduces_cubics_and_linear_efforts():
     qdd = -4 + 6 * t
     tau = 2 * t
     col = lambda a: a[:, None]
-    fn = SampledTrajectory.from_samples(planner.solution.Trajectory(t=t, q=col(q), qd=col(qd), qdd=col(qdd),
+    fn = SampledTrajectory.from_samples(planner.results.solution.Trajectory(t=t, q=col(q), qd=col(qd), qdd=col(qdd),
                                                                     tau=col(tau)))
     tt = np.linspace(0, 1, 41)
     qv, qdv, qddv, tauv = fn.evaluate(tt)
@@ -213,7 +213,7 @@ def test_sampled_trajectory_interpolates_each_interval_from_its_own_samples():
     rng = np.random.default_rng(5)
     t = np.cumsum(np.concatenate([[0.0], rng.uniform(0.1, 0.5, 6)]))
     q, qd, qdd, tau = rng.normal(size=(4, len(t), 2))
-    fn = SampledTrajectory.from_samples(planner.solution.Trajectory(t=t, q=q, qd=qd, qdd=qdd, tau=tau))
+    fn = SampledTrajectory.from_samples(planner.results.solution.Trajectory(t=t, q=q, qd=qd, qdd=qdd, tau=tau))
     assert fn.interpolation.startswith("sampled: cubic Hermite") and fn.final_time == t[-1]
     h = np.diff(t)[:, None]
     mid = fn.evaluate(t[:-1] + h[:, 0] / 2)
@@ -450,8 +450,8 @@ def test_the_defect_check_fails_a_coarse_mesh_and_passes_a_fine_one():
 
 def _cvodes_only(monkeypatch):
     """Make the local integration skip RK4 (no doubling allowed): the CVODES path at 1e-11."""
-    from planner import verify as verify_mod
-    monkeypatch.setattr(verify_mod, "RK4_MAX_SUBSTEPS", 0)
+    from planner.verify import simulate as verify_simulate
+    monkeypatch.setattr(verify_simulate, "RK4_MAX_SUBSTEPS", 0)
 
 
 def test_the_rk4_simulations_agree_with_cvodes_at_1e_11(arm_solution, monkeypatch):
@@ -506,16 +506,16 @@ def test_the_local_error_of_a_swing_up_matches_an_independent_dop853_integration
 
 def test_the_local_integration_falls_back_to_cvodes_when_step_doubling_does_not_settle(arm_solution, monkeypatch):
     """With the acceptance bound at 0 no RK4 result is accepted: the CVODES path gives the numbers."""
-    from planner import verify as verify_mod
     from planner.collocation import rebuild_collocation
+    from planner.verify import dense as verify_dense, simulate as verify_simulate
     bound = bind(arm_solution.spec)
     fn = rebuild_collocation(bound, arm_solution)
     rk4 = verify(bound, fn)
-    monkeypatch.setattr(verify_mod, "SIM_ATOL", 0.0)
-    monkeypatch.setattr(verify_mod, "SIM_RTOL", 0.0)
-    dense, _ = verify_mod._dense(bound, fn)
-    sims = verify_mod._simulate(bound, fn, dense)
+    monkeypatch.setattr(verify_simulate, "SIM_ATOL", 0.0)
+    monkeypatch.setattr(verify_simulate, "SIM_RTOL", 0.0)
+    dense, _ = verify_dense._dense(bound, fn)
+    sims = verify_simulate._simulate(bound, fn, dense)
     assert sims.method == "CVODES" and sims.note is None
     assert sims.final_error == pytest.approx(rk4.final_state_error, rel=1e-6, abs=1e-8)  # the open loop, by CVODES
     _cvodes_only(monkeypatch)
-    assert np.array_equal(sims.local, verify_mod._simulate(bound, fn, dense).local)
+    assert np.array_equal(sims.local, verify_simulate._simulate(bound, fn, dense).local)

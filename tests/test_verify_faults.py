@@ -14,9 +14,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from planner import verify as verify_mod
+from planner.verify import dense as verify_dense, integrators as verify_integrators, simulate as verify_simulate
 from planner.problem import bind
-from planner.trajectory import CollocationTrajectory, PiecewisePolynomial
+from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial
 from planner.verify import LIMIT_RTOL, dense_grid, effort_scale, limit_violations, verify
 from tests.test_verify import BREAKS, local_coeffs, point_mass, trajectory
 
@@ -37,7 +37,7 @@ def test_each_rk4_output_is_the_exact_state_at_its_dense_point(substeps):
     wrong time, and the interval length left out of the local-time dynamics."""
     model = point_mass().model
     per, h, c0, c1, x0 = 5, 0.4, 1.5, -3.0, (0.2, -0.7)
-    F = verify_mod._interval_integrator(model.f_ode, model.nx, model.nu, 1, per, substeps)
+    F = verify_integrators._interval_integrator(model.f_ode, model.nx, model.nu, 1, per, substeps)
     p = np.concatenate([[c0, c1, h], np.asarray(model.param_values, dtype=float)])
     got = np.array(F(x0=x0, p=p)["xf"])
     s = np.arange(1, per + 1) / per
@@ -53,8 +53,8 @@ def test_an_exactly_integrable_motion_is_accepted_by_rk4_at_the_first_doubling()
     which hides a wrong RK4 behind correct numbers)."""
     bound = point_mass(limits={"tau_max": [6.0]})
     fn = trajectory(BREAKS, q=[[0, 0, 3, -2]], qd=[[0, 6, -6]], tau=[[6, -12]])
-    dense, _ = verify_mod._dense(bound, fn)
-    sims = verify_mod._simulate(bound, fn, dense)
+    dense, _ = verify_dense._dense(bound, fn)
+    sims = verify_simulate._simulate(bound, fn, dense)
     assert sims.method == "RK4, 2 steps per dense point"
     assert np.max(sims.local) < 1e-13 and sims.final_error < 1e-13
 
@@ -74,8 +74,8 @@ def test_the_local_error_on_a_fast_system_is_the_independent_integrations_to_the
                   "horizon": {"T": T}, "cost": {"effort": 1.0}})
     breaks = np.linspace(0.0, T, N + 1)
     fn = trajectory(breaks, q=[[-np.pi / 2 + off]], qd=[[0.0]], tau=[[0.0]])
-    dense, _ = verify_mod._dense(bound, fn)
-    sims = verify_mod._simulate(bound, fn, dense)
+    dense, _ = verify_dense._dense(bound, fn)
+    sims = verify_simulate._simulate(bound, fn, dense)
     per = (len(dense.t) - 1) // N
     # every interval starts from the same (still) state with no effort: one integration is each one's
     # truth; CVODES at 1e-12 built here from the model's ODE (a variable-order BDF/Adams method)
@@ -86,7 +86,7 @@ def test_the_local_error_on_a_fast_system_is_the_independent_integrations_to_the
     truth = [float(np.max(np.abs(xs - dense.x[1:per + 1])))] * N
     assert truth[0] > 25.0 * off  # the swing the returned (still) state misses
     assert sims.method != "RK4, 2 steps per dense point"
-    assert np.allclose(sims.local, truth, rtol=verify_mod.SIM_RTOL, atol=0.0)
+    assert np.allclose(sims.local, truth, rtol=verify_simulate.SIM_RTOL, atol=0.0)
 
 
 ARM = {"model": {"name": "arm2"}, "initial": {"q": [0.0, 0.0], "qd": [0.0, 0.0]},
@@ -106,7 +106,7 @@ def test_the_polynomial_jerk_of_each_joint_is_its_exact_largest_third_derivative
     largest |d^3 q / dt^3| is 1.2 and 6 (at t = 1, a closed interval's end), per joint.  Rules out
     derivatives not taken or divided instead of multiplied, the local-time scaling wrong (h, h^3),
     points outside each interval, one maximum over all joints, and no jerk at all."""
-    jerk = verify_mod.polynomial_jerk(_jerk_trajectory())
+    jerk = verify_dense.polynomial_jerk(_jerk_trajectory())
     assert jerk.shape == (2,)
     assert np.max(np.abs(jerk - [1.2, 6.0])) < 1e-12
 
@@ -118,7 +118,7 @@ def test_a_jerk_limit_reports_exactly_its_excess_beyond_its_tolerance_and_zero_w
     jerk check under another name or skipped."""
     bound = bind(dict(ARM, limits={"jerk_max": [1.0, 10.0]}))
     v = verify(bound, _jerk_trajectory())
-    assert v.limit_violations["jerk_max"] == pytest.approx(0.2 - verify_mod.LIMIT_RTOL, abs=1e-12)
+    assert v.limit_violations["jerk_max"] == pytest.approx(0.2 - verify_dense.LIMIT_RTOL, abs=1e-12)
     assert not v.passed and any("jerk_max by" in n for n in v.notes)
     held = verify(bind(dict(ARM, limits={"jerk_max": [1.3, 6.5]})), _jerk_trajectory())
     assert held.limit_violations["jerk_max"] == 0.0

@@ -9,9 +9,9 @@ from typing import Iterator
 import numpy as np
 
 from planner.collocation.setup import WARM_OPTIONS, Setup, block_mask
-from planner.collocation.start import linear_guess, modal_guess
-from planner.costs import parameter_slices
-from planner.solution import Status
+from planner.collocation.guess import linear_guess, modal_guess
+from planner.terms.costs import parameter_slices
+from planner.results.solution import Status
 
 _IPOPT_STATUS = {
     "Solve_Succeeded": (Status.OPTIMAL, "converged to the requested tolerance"),
@@ -121,7 +121,7 @@ def start_reach(bound) -> np.ndarray:
     model): pi rad on a revolute joint; on a prismatic one the larger of its boundary distance and
     half its finite range, at least 0.1 m."""
     model = bound.model
-    nq = model.nq if model.kind == "mechanical" else 0
+    nq = model.nq if model.mechanical else 0
     reach = np.full(nq, np.pi)
     for j in range(nq):
         if model.joint_types[j] == "prismatic":
@@ -136,13 +136,13 @@ def diverse_starts(setup: Setup, count: int, per_start: int = 1, start: int | No
     (``solver.starts`` = count, ``solver.screen`` = per_start); with ``start`` = i (1 to count - 1)
     only that start's ``per_start`` points (points i, i + count - 1, ...), the others not built.
 
-    Each is :func:`planner.collocation.start.modal_guess`: a final time in the horizon (free T)
+    Each is :func:`planner.collocation.guess.modal_guess`: a final time in the horizon (free T)
     and the straight line plus ``START_MODES`` sine modes per joint, amplitude up to ``A / k`` on
     mode k (``A``: :func:`start_reach`), with the efforts that follow that motion.
     The final times and amplitudes are the first points of a scrambled Halton sequence (seed
     ``START_SEED``): spread evenly over the whole box, and the same on every run.  With
     ``per_start`` = S (``solver.screen``) the sequence has S points per diverse start, and start i
-    takes points i, i + K - 1, ... (:func:`planner.collocation.explore.solve_start`); its first
+    takes points i, i + K - 1, ... (:func:`planner.collocation.starts.solve_start`); its first
     ``count - 1`` points are those of S = 1.  Measured on the Drake-benchmark acrobot
     (docs/accuracy.md): with ``solver.starts = 8`` the answer is 3.5 / 5.8 / 7.1 / 5.8 % above the
     best of 50 refined random starts for seeds 0-3 with S = 4 (7.1 / 5.8 / 7.1 / 7.1 % with S = 1).

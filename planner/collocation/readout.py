@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.nlp import CompiledNLP, Grid
+from planner.nlp.compiled import CompiledNLP
+from planner.nlp.layout import Grid
 from planner.problem import Bound
-from planner.solution import Knots
-from planner.trajectory import CollocationTrajectory, PiecewisePolynomial, polynomial_from_basis
+from planner.results.solution import Knots
+from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial, polynomial_from_basis
 from planner.transcription import Scheme, get_scheme
 
 
@@ -20,7 +21,7 @@ def unpack(bound: Bound, nlp: CompiledNLP, w: np.ndarray, p: np.ndarray):
     model = bound.model
     Mf = len(nlp.grid.f_grid)
     pm = model.param_values
-    if model.kind == "mechanical":
+    if model.mechanical:
         if "Z" in lay.blocks:
             A = lay.view(w, "Z")
         else:
@@ -50,7 +51,7 @@ def time_function(bound: Bound, scheme: Scheme, breaks: np.ndarray, X: np.ndarra
     xc[:, 0, :] += X[:, grid.state_idx[:, 0]].T
     uc = polynomial_from_basis(scheme.basis, uvals)
     model = bound.model
-    mech = model.kind == "mechanical"
+    mech = model.mechanical
     nq = model.nq
     q_poly = PiecewisePolynomial(breaks, xc[:, :, :nq])
     qd_poly = PiecewisePolynomial(breaks, xc[:, :, nq:]) if mech else q_poly
@@ -67,9 +68,9 @@ def knots_of(bound: Bound, scheme: Scheme, grid: Grid, X, U, F, T, fn: Collocati
     nq = model.nq
     M = grid.M
     tau = np.zeros((M, model.nu))
-    acc = np.zeros((M, F.shape[0] - (nq if model.kind == "mechanical" else 0)))
+    acc = np.zeros((M, F.shape[0] - (nq if model.mechanical else 0)))
     tau[grid.f_grid] = U.T
-    if model.kind == "mechanical":
+    if model.mechanical:
         acc[grid.f_grid] = F[nq:].T
         qd = X[nq:].T
     else:
@@ -79,7 +80,7 @@ def knots_of(bound: Bound, scheme: Scheme, grid: Grid, X, U, F, T, fn: Collocati
     if not scheme.includes_start:  # Radau: the start is not a collocation point; extrapolate
         q0, qd0, qdd0, tau0 = fn.evaluate(np.array([0.0]))
         tau[0] = tau0[0]
-        if model.kind == "mechanical":
+        if model.mechanical:
             acc[0] = qdd0[0]
         else:
             qd[0] = qd0[0]
@@ -95,7 +96,7 @@ def trajectory_from_knots(bound: Bound, knots: Knots) -> CollocationTrajectory:
     grid = Grid.make(scheme, N)
     model = bound.model
     q, qd, qdd, tau = (np.asarray(a, dtype=float) for a in (knots.q, knots.qd, knots.qdd, knots.tau))
-    if model.kind == "mechanical":
+    if model.mechanical:
         X = np.hstack([q, qd]).T
         F = np.hstack([qd, qdd]).T[:, grid.f_grid]
     else:

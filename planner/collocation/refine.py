@@ -33,7 +33,7 @@ mesh interval.  A round ends the refinement when every interval is within ``tol`
 4. Each round starts from the previous round's trajectory evaluated on the new mesh (and degree).
 
 A problem whose constraint blocks or cost terms assume a uniform mesh
-(:func:`planner.collocation.setup.uniform_only`) refines by raising N uniformly.
+(:func:`planner.nlp.key.uniform_only`) refines by raising N uniformly.
 """
 
 from __future__ import annotations
@@ -46,12 +46,12 @@ import numpy as np
 from numpy.polynomial import legendre
 from numpy.polynomial import polynomial as P
 
-from planner.collocation.setup import scheme_of, uniform_only
-from planner.collocation.solver import solve_once
-from planner.collocation.start import guess_from_warm_start
+from planner.nlp.key import scheme_of, uniform_only
+from planner.collocation.one_mesh import solve_once
+from planner.collocation.guess import guess_from_warm_start
 from planner.problem import Bound
-from planner.solution import Round, Solution
-from planner.trajectory import TimeFunction
+from planner.results.solution import Round, Solution
+from planner.results.trajectory import TimeFunction
 from planner.transcription import Scheme
 from planner.verify import dense_grid
 

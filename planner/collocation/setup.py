@@ -3,22 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from planner.cache import load_or_build, refreshed
-from planner.constraints import fill_bounds, mesh_dependent, structure_extras
-from planner.costs import check_terms, compiled_terms, cost_terms, parameter_slices, weights
+from planner.nlp.builder import obtain
+from planner.terms.constraints import fill_bounds
+from planner.terms.costs import check_terms, weights
 from planner.errors import ProblemError
-from planner.nlp import CACHE, CompiledNLP, StructureKey
-from planner.problem import Bound, Problem, bind
-from planner.transcription import Scheme, get_scheme
+from planner.nlp.compiled import CompiledNLP
+from planner.problem import Bound
+from planner.transcription import Scheme
 
 # a primal-dual warm start: start at the given point and multipliers, barrier nearly closed
 WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
@@ -26,107 +22,6 @@ WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                 "ipopt.warm_start_slack_bound_push": 1e-9, "ipopt.warm_start_slack_bound_frac": 1e-9,
                 "ipopt.warm_start_mult_bound_push": 1e-9}
 COARSE_MIN_N = 80  # transcription.coarse_start = "auto" solves on N / 4 (>= 10 intervals) first from this N on
-
-
-def solver_options(problem) -> tuple[str, dict, tuple]:
-    """``(solver name, nlpsol options, the options as a hashable key)``."""
-    s = problem.solver
-    opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
-            "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
-            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
-    # solver.max_wall_time is enforced by the NLP's iteration callback, not compiled in
-    return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
-
-
-def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
-    """The cache key of a bound problem, and the solver options."""
-    pr = bound.problem
-    model = bound.model
-    solver, opts, opts_key = solver_options(pr)
-    dynamics = pr.transcription.dynamics if model.kind == "mechanical" else "explicit"
-    nqd = model.nq if model.kind == "mechanical" else 0
-    key = StructureKey(
-        model=model.structure, scheme=scheme.name, N=pr.transcription.N, dynamics=dynamics,
-        q_limited=tuple(bool(np.isfinite(a) or np.isfinite(b)) for a, b in zip(bound.q_min, bound.q_max)),
-        qd_limited=tuple(bool(np.isfinite(v)) for v in bound.qd_max[:nqd]),
-        qdd_limited=tuple(bool(np.isfinite(v)) for v in bound.qdd_max[:nqd]),
-        tau_limited=bool(np.isfinite(bound.tau_max).any() or np.isfinite(bound.tau_min).any()),
-        solver=solver, options=opts_key,
-        compressed=scheme.name == "hermite_simpson" and pr.transcription.variant == "compressed",
-        extras=structure_extras(bound, scheme), cost_terms=compiled_terms(pr.cost, model),
-        mesh=pr.transcription.tol is not None and uniform_only(bound) is None)
-    return key, opts
-
-
-def uniform_only(bound: Bound) -> str | None:
-    """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
-
-    The constraint blocks that are not pointwise (:attr:`planner.constraints.ConstraintBlock.pointwise`:
-    jerk, waypoints, boundary accelerations, custom path rows) and the cost terms flagged
-    :attr:`planner.costs.CostTerm.uniform_mesh` (torque rate, jerk, custom) are written in the uniform
-    interval ``T / N``; their problems refine by raising N uniformly.
-    """
-    model = bound.model
-    blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
-    if blocks:
-        return f"the {blocks[0]} constraint block assumes a uniform mesh"
-    w = weights(bound.problem.cost, model)
-    uniform = {term.name for term in cost_terms() if term.uniform_mesh}
-    for name, sl in parameter_slices(model).items():
-        if name in uniform and np.any(w[sl] != 0):
-            return f"the {name} cost term assumes a uniform mesh"
-    return None
-
-
-def scheme_of(bound: Bound) -> Scheme:
-    """The collocation scheme a problem asks for."""
-    tr = bound.problem.transcription
-    return get_scheme(tr.method, tr.degree)
-
-
-def compiled_nlp(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
-    """The compiled NLP of a problem's structure, from the caches or built now: ``(nlp, cache hit)``.
-
-    The per-process cache first, then the disk cache (:func:`planner.cache.load_or_build`); an NLP
-    solved in memory while its library was compiling is swapped for the library once it exists.
-
-    Args:
-        wait: compile a missing disk entry now instead of in the background (prewarm).
-    """
-    scheme = scheme_of(bound)
-    key, opts = structure_key(bound, scheme)
-    nlp, hit = CACHE.get(key, lambda: load_or_build(key, bound.model, scheme, opts, wait=wait,
-                                                    background=lambda: _compile_elsewhere(bound.problem)))
-    if hit and nlp.pending is not None:
-        newer = refreshed(nlp, bound.model)
-        if newer is not nlp:
-            CACHE.put(key, newer)
-            nlp = newer
-    return nlp, hit
-
-
-def _compile_elsewhere(problem) -> bool:
-    """Start a detached process that compiles this problem's structure into the disk cache.
-
-    It outlives this process; a model registered only in this process's Python is unknown there,
-    so its structure is not compiled (the service's prewarm compiles such models in-process).
-    """
-    env = dict(os.environ, COLLOCATE_COMPILE="sync")
-    code = "from planner.collocation.setup import compile_from_stdin; compile_from_stdin()"
-    try:
-        proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, env=env, start_new_session=True)
-        proc.stdin.write(json.dumps(problem.to_data()).encode())
-        proc.stdin.close()
-    except OSError:
-        return False
-    return True
-
-
-def compile_from_stdin() -> None:
-    """The detached compile: read a problem's JSON from stdin and compile its structure (no solve)."""
-    bound = bind(Problem.model_validate_json(sys.stdin.read()))
-    compiled_nlp(bound, wait=True)
 
 
 def uses_coarse_start(problem) -> bool:
@@ -163,7 +58,7 @@ class Setup:
         scheme: its collocation scheme.
         nlp: the compiled NLP of its structure; ``cache_hit`` says whether it was built before.
         T_bounds: ``(T_min, T_max)`` of the final time (equal when fixed).
-        weights: cost weights in registry order (planner.costs).
+        weights: cost weights in registry order (planner.terms.costs).
         lo, hi, lbg, ubg: variable and constraint bounds.
         deadline: the ``time.monotonic()`` instant the solve must end by (the build counted).
         mesh: the interval fractions, shape (N,), summing to 1 (``None``: uniform, no mesh parameters).
@@ -224,7 +119,7 @@ def make_setup(bound: Bound, deadline_at: float | None = None, mesh: np.ndarray 
     pr = bound.problem
     check_terms(bound.model, pr.cost)
     check_output(bound)
-    nlp, hit = compiled_nlp(bound)
+    nlp, hit = obtain(bound)
     hz = pr.horizon
     T_bounds = (hz.T, hz.T) if hz.T is not None else (hz.T_min, hz.T_max)
     budget = pr.solver.max_wall_time
@@ -248,7 +143,7 @@ def make_setup(bound: Bound, deadline_at: float | None = None, mesh: np.ndarray 
 
 def state_box(bound: Bound) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper state bounds ``[q; qd]`` (``q`` only for an ODE model), shape (nx,)."""
-    mech = bound.model.kind == "mechanical"
+    mech = bound.model.mechanical
     lo = np.concatenate([bound.q_min, -bound.qd_max if mech else np.zeros(0)])
     hi = np.concatenate([bound.q_max, bound.qd_max if mech else np.zeros(0)])
     return lo, hi
@@ -296,9 +191,8 @@ def variable_bounds(bound: Bound, nlp: CompiledNLP, T_bounds: tuple[float, float
     fill("tau_between", bound.tau_min, bound.tau_max)
     fill("state_between", x_lo[x_comps], x_hi[x_comps])
     fill("qdd_between", -bound.qdd_max[a_comps], bound.qdd_max[a_comps])
-    fill_bounds(bound, nlp, lo, hi, lbg, ubg)  # planner.constraints' blocks
+    fill_bounds(bound, nlp, lo, hi, lbg, ubg)  # planner.terms.constraints' blocks
     return lo, hi, lbg, ubg
 
 
-__all__ = ["Setup", "make_setup", "structure_key", "uniform_only", "solver_options", "scheme_of", "compiled_nlp",
-           "coarse_bound", "uses_coarse_start", "variable_bounds", "state_box", "block_mask", "COARSE_MIN_N", "WARM_OPTIONS"]
+__all__ = ["Setup", "make_setup", "coarse_bound", "uses_coarse_start", "variable_bounds", "state_box", "block_mask", "COARSE_MIN_N", "WARM_OPTIONS"]

@@ -73,16 +73,22 @@ class Model:
     robot: object = field(default=None, repr=False)  # a URDF model's planner.dynamics.urdf.Robot (frames, capsules)
 
     @property
+    def mechanical(self) -> bool:
+        """A rigid-body model (``M(q) qdd + c + g + D qd = B u``: positions, velocities, accelerations);
+        ``False`` for an explicit ODE ``x' = f(x, u)`` whose ``q`` is its state."""
+        return self.kind == "mechanical"
+
+    @property
     def joint_units(self) -> tuple[str, ...]:
         """The SI unit of each coordinate: ``rad`` (revolute), ``m`` (prismatic), ``""`` (ODE states)."""
-        if self.kind != "mechanical":
+        if not self.mechanical:
             return ("",) * self.nq
         return tuple("m" if jt == "prismatic" else "rad" for jt in self.joint_types)
 
     @property
     def actuator_units(self) -> tuple[str, ...]:
         """The SI unit of each input: ``N m`` on a revolute joint, ``N`` on a prismatic one, ``""`` (ODE)."""
-        if self.kind != "mechanical":
+        if not self.mechanical:
             return ("",) * self.nu
         driven = np.argmax(np.abs(self.B), axis=0)
         return tuple("N" if self.joint_types[k] == "prismatic" else "N m" for k in driven)

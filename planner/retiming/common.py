@@ -15,11 +15,11 @@ from typing import Callable
 
 import numpy as np
 
-from planner.answer import sampled_and_verified
+from planner.verify.sampled import sampled_and_verified
 from planner.errors import ProblemError
 from planner.problem import Bound
-from planner.solution import Knots, Solution, Stats, Status, Verification
-from planner.trajectory import sample_count
+from planner.results.solution import Knots, Solution, Stats, Status, Verification
+from planner.results.trajectory import sample_count
 from planner.verify import dense_grid
 
 Kinematics = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -81,7 +81,7 @@ def check_samples(bound: Bound, duration: float, *, exact: bool) -> int:
     (``exact``), or bounded from below before solving by the horizon's shortest duration.
 
     Returns:
-        The count :func:`planner.trajectory.sample_times` would produce at most.
+        The count :func:`planner.results.trajectory.sample_times` would produce at most.
 
     Raises:
         ProblemError: field ``output.dt``, with the count and the limit.
@@ -117,7 +117,7 @@ def _lobatto(n: int) -> np.ndarray:
 
 @dataclass
 class RetimedTrajectory:
-    """A :class:`~planner.trajectory.TimeFunction` from kinematics plus inverse dynamics.
+    """A :class:`~planner.results.trajectory.TimeFunction` from kinematics plus inverse dynamics.
 
     Attributes:
         final_time: duration, s.
@@ -173,7 +173,7 @@ def rest_if_free(v: np.ndarray) -> np.ndarray:
 def require_mechanical(bound: Bound, method: str, *, fully_actuated: bool) -> None:
     """Reject explicit-ODE models (and, where asked, underactuated ones) naming field ``method``."""
     model = bound.model
-    if model.kind != "mechanical":
+    if not model.mechanical:
         raise ProblemError("method", f"{method} retimes joint-space motions of mechanical models; "
                                      f"{model.name} is an explicit ODE (use method = \"collocation\")")
     if fully_actuated and np.linalg.matrix_rank(model.B) < model.nq:

@@ -18,7 +18,7 @@ from scipy.interpolate import CubicSpline
 
 from planner.errors import ProblemError
 from planner.problem import Bound
-from planner.trajectory import TimeFunction
+from planner.results.trajectory import TimeFunction
 
 from planner.retiming.common import require_given, rest_if_free
 

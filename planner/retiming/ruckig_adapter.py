@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from planner.costs import check_terms
+from planner.terms.costs import check_terms
 from planner.errors import CollocateError, ProblemError
 from planner.problem import Bound
-from planner.solution import Solution, Stats, Status
+from planner.results.solution import Solution, Stats, Status
 from planner.verify import LIMIT_RTOL
 
 from planner.retiming.common import (Budget, RetimedTrajectory, check_samples, failure, finish, horizon_window,
@@ -222,7 +222,7 @@ def rebuild_ruckig(bound: Bound, solution: Solution) -> RetimedTrajectory | None
 
     Returns:
         The time function, or ``None`` when ruckig finds no trajectory for the saved problem
-        (whether it still reproduces the saved samples is :mod:`planner.check`'s test).
+        (whether it still reproduces the saved samples is :mod:`planner.verify.saved`'s test).
     """
     if solution.trajectory is None:
         return None

@@ -20,7 +20,7 @@ import numpy as np
 
 from planner.errors import ProblemError
 from planner.problem import Bound
-from planner.solution import Status
+from planner.results.solution import Status
 from planner.verify import dense_grid
 
 from planner.retiming.common import Budget, OutOfTime, RetimedTrajectory

@@ -19,10 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from planner.collocation import solve_collocation, trajectory_from_knots
-from planner.costs import check_terms
+from planner.terms.costs import check_terms
 from planner.errors import CollocateError, ProblemError
 from planner.problem import Bound
-from planner.solution import Solution, Stats, Status
+from planner.results.solution import Solution, Stats, Status
 
 from planner.retiming.common import (Budget, RetimedTrajectory, check_samples, failure, finish, horizon_window,
                                      knots_at, require_mechanical)
@@ -174,7 +174,7 @@ def rebuild_toppra(bound: Bound, solution: Solution) -> RetimedTrajectory | None
 
     Returns:
         The time function, or ``None`` when the record is missing or unreadable (whether it still
-        reproduces the saved samples is :mod:`planner.check`'s test).
+        reproduces the saved samples is :mod:`planner.verify.saved`'s test).
     """
     info = solution.extra.get("toppra")
     if not isinstance(info, dict) or "rebuild" not in info or solution.trajectory is None:

@@ -1,0 +1,55 @@
+"""The collocation method's entry: one solve, or K starts, then mesh refinement to a tolerance."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from planner.collocation.starts import best_of_starts, solve_start
+from planner.collocation.refine import warm_degree, warm_mesh
+from planner.problem import Bound
+from planner.results.solution import Solution
+
+
+def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None) -> Solution:
+    """Transcribe, solve and verify a collocation problem.
+
+    The NLP is taken from the per-process cache when its structure was built before.  Without a
+    guess or warm start, a problem with N >= ``COARSE_MIN_N`` is first solved on N / 4 intervals
+    (``transcription.coarse_start``).  A solve that fails from its first start is restarted from
+    other initializations (:func:`planner.collocation.attempts.multistart`) while
+    ``solver.max_wall_time`` (and ``deadline_at``, a ``time.monotonic()`` instant) allow.
+    With ``transcription.tol``, a warm start that was refined lends its final mesh and Radau degree
+    (and, as the structure is then the same, its multipliers) to the first round.
+    ``transcription.tol`` then refines the mesh (:func:`planner.collocation.refine.refine`).
+    ``solver.starts = K > 1`` solves from K diverse starts, each refined, and keeps the best
+    verified answer (:func:`planner.collocation.starts.best_of_starts`).
+
+    Returns:
+        A :class:`Solution`; a failed solve carries its status and message.
+    """
+    pr = bound.problem
+    if pr.solver.max_wall_time is not None:  # one budget for every start and round
+        budget_end = time.monotonic() + pr.solver.max_wall_time
+        deadline_at = budget_end if deadline_at is None else min(deadline_at, budget_end)
+    mesh = None
+    if pr.transcription.tol is not None:
+        degree = warm_degree(bound, warm_start)
+        if degree is not None:  # a p-refined warm start: its degree (and then its mesh) if they fit
+            raised = pr.model_copy(deep=True)
+            raised.transcription.degree = degree
+            mesh = warm_mesh(dataclasses.replace(bound, problem=raised), warm_start)
+            if mesh is not None:
+                pr = raised
+        if mesh is None:
+            mesh = warm_mesh(bound, warm_start)
+    if mesh is not None:  # start on the refined warm start's final mesh
+        pr = pr.model_copy(deep=True)
+        pr.transcription.N, pr.transcription.coarse_start = len(mesh), "off"
+        bound = dataclasses.replace(bound, problem=pr)
+    if pr.solver.starts > 1:
+        return best_of_starts(bound, warm_start, deadline_at, mesh)
+    return solve_start(bound, 0, warm_start, deadline_at, mesh).solution
+
+
+__all__ = ["solve_collocation"]

@@ -1,0 +1,124 @@
+"""What makes two problems share one compiled NLP: the :class:`StructureKey` of a bound problem.
+
+The structure is everything that changes the symbolic graph: the model's structure, the scheme,
+``N``, the dynamics form, which limit families exist, the constraint blocks and compiled cost
+terms, and the solver options.  Everything else (boundary states, limit values, final-time
+bounds, cost weights, model parameters, and with ``StructureKey.mesh`` the interval fractions of
+a refined mesh) enters as variable bounds, constraint bounds or NLP parameters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.problem import Bound
+from planner.terms.constraints import mesh_dependent, structure_extras
+from planner.terms.costs import compiled_terms, cost_terms, parameter_slices, weights
+from planner.transcription import Scheme, get_scheme
+
+
+GRAPH_STAGES = ("transcription", "terms", "nlp")  # the stages whose code writes an NLP's graph
+
+
+def _source_digest() -> str:
+    """A hash of the code that writes the graph: every module of :data:`GRAPH_STAGES` (the schemes,
+    the cost terms and constraint blocks, this stage), found by folder, so that no list of files
+    is kept by hand.  The model's dynamics enter a disk entry's name through its serialized
+    per-point function (:func:`planner.nlp.builder.entry_of`)."""
+    planner_dir = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for stage in GRAPH_STAGES:
+        for f in sorted((planner_dir / stage).rglob("*.py")):
+            h.update(f.relative_to(planner_dir).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+SOURCE_DIGEST = _source_digest()
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """What makes two problems share one compiled NLP."""
+
+    model: tuple
+    scheme: str
+    N: int
+    dynamics: str
+    q_limited: tuple[bool, ...]
+    qd_limited: tuple[bool, ...]
+    qdd_limited: tuple[bool, ...]
+    tau_limited: bool
+    solver: str
+    options: tuple
+    compressed: bool = False  # Hermite–Simpson with the midpoint states eliminated
+    extras: tuple = ()  # the constraint blocks used (planner.terms.constraints.structure_extras)
+    cost_terms: tuple = ()  # the cost terms compiled into the graph (planner.terms.costs.compiled_terms)
+    mesh: bool = False  # the interval fractions are NLP parameters (a refinable, non-uniform mesh)
+
+    def digest(self) -> str:
+        """A short stable name of the structure (and of the code that writes its graph)."""
+        return hashlib.sha256((repr(self) + SOURCE_DIGEST).encode()).hexdigest()[:16]
+
+
+def solver_options(problem) -> tuple[str, dict, tuple]:
+    """``(solver name, nlpsol options, the options as a hashable key)``."""
+    s = problem.solver
+    opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
+            "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
+            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
+    # solver.max_wall_time is enforced by the NLP's iteration callback, not compiled in
+    return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
+
+
+def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
+    """The cache key of a bound problem, and the solver options."""
+    pr = bound.problem
+    model = bound.model
+    solver, opts, opts_key = solver_options(pr)
+    dynamics = pr.transcription.dynamics if model.mechanical else "explicit"
+    nqd = model.nq if model.mechanical else 0
+    key = StructureKey(
+        model=model.structure, scheme=scheme.name, N=pr.transcription.N, dynamics=dynamics,
+        q_limited=tuple(bool(np.isfinite(a) or np.isfinite(b)) for a, b in zip(bound.q_min, bound.q_max)),
+        qd_limited=tuple(bool(np.isfinite(v)) for v in bound.qd_max[:nqd]),
+        qdd_limited=tuple(bool(np.isfinite(v)) for v in bound.qdd_max[:nqd]),
+        tau_limited=bool(np.isfinite(bound.tau_max).any() or np.isfinite(bound.tau_min).any()),
+        solver=solver, options=opts_key,
+        compressed=scheme.name == "hermite_simpson" and pr.transcription.variant == "compressed",
+        extras=structure_extras(bound, scheme), cost_terms=compiled_terms(pr.cost, model),
+        mesh=pr.transcription.tol is not None and uniform_only(bound) is None)
+    return key, opts
+
+
+def uniform_only(bound: Bound) -> str | None:
+    """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
+
+    The constraint blocks that are not pointwise (:attr:`planner.terms.constraints.ConstraintBlock.pointwise`:
+    jerk, waypoints, boundary accelerations, custom path rows) and the cost terms flagged
+    :attr:`planner.terms.costs.CostTerm.uniform_mesh` (torque rate, jerk, custom) are written in the uniform
+    interval ``T / N``; their problems refine by raising N uniformly.
+    """
+    model = bound.model
+    blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
+    if blocks:
+        return f"the {blocks[0]} constraint block assumes a uniform mesh"
+    w = weights(bound.problem.cost, model)
+    uniform = {term.name for term in cost_terms() if term.uniform_mesh}
+    for name, sl in parameter_slices(model).items():
+        if name in uniform and np.any(w[sl] != 0):
+            return f"the {name} cost term assumes a uniform mesh"
+    return None
+
+
+def scheme_of(bound: Bound) -> Scheme:
+    """The collocation scheme a problem asks for."""
+    tr = bound.problem.transcription
+    return get_scheme(tr.method, tr.degree)
+
+
+__all__ = ["GRAPH_STAGES", "SOURCE_DIGEST", "StructureKey", "solver_options", "structure_key", "uniform_only", "scheme_of"]

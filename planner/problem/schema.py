@@ -1,0 +1,331 @@
+"""The problem schema: one pydantic model for TOML files, JSON queries and Python callers.
+
+The sections of a problem (``model``, ``initial``/``final``, ``horizon``, ``limits``, ``cost``,
+``transcription``, ``solver``, ``initial_guess``, ``path``, ``waypoints``, ``goals``, ``obstacles``,
+``output``) check their own types and ranges here; :mod:`planner.problem` reads files, names every
+error's field and binds a problem to its model.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator, model_validator
+
+from planner.terms.constraints import Waypoint
+from planner.terms.costs import cost_fields
+from planner.dynamics.urdf import URDF_TEXT_LIMIT
+from planner.errors import ProblemError
+from planner.problem.methods import get_method
+from planner.terms.task_space import Obstacles, PoseGoal  # registers the task-space blocks and cost terms
+
+SCHEMA_VERSION = 1
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # what pydantic generates
+FREE = "free"
+
+Number = Annotated[float, Field(allow_inf_nan=False)]
+Entry = Number | Literal["free"] | None  # one boundary-vector entry; "free"/null leaves it free
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+
+class ModelSpec(_Strict):
+    """Which model: a registered one by ``name``, or a robot from a URDF (see ``collocate models``).
+
+    A URDF comes from a file (``urdf``), inline text (``urdf_text``, for service requests) or a
+    robot shipped by example-robot-data (``robot``); ``base`` and ``tip`` pick the serial chain.
+    With a URDF, ``name`` only labels the model (default: the robot name or the file's stem).
+    """
+
+    name: str | None = Field(default=None, description="registered model name, e.g. acrobot; a label for a URDF")
+    params: dict[str, Number | list[Number] | list[int]] = Field(default_factory=dict)
+    urdf: str | None = Field(default=None, description="URDF file path (relative to the problem file)")
+    urdf_text: str | None = Field(default=None, max_length=URDF_TEXT_LIMIT,
+                                  description=f"inline URDF text, at most {URDF_TEXT_LIMIT} characters")
+    robot: str | None = Field(default=None, description="robot shipped by example-robot-data, e.g. panda")
+    base: str | None = Field(default=None, description="URDF link the chain starts from (default: the root)")
+    tip: str | None = Field(default=None, description="URDF link the chain ends at (default: the last link)")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "ModelSpec":
+        sources = [k for k in ("urdf", "urdf_text", "robot") if getattr(self, k) is not None]
+        if len(sources) > 1:
+            raise ValueError(f"give one of model.urdf, model.urdf_text and model.robot, not {' and '.join(sources)}")
+        if not sources:
+            if self.name is None:
+                raise ValueError("give model.name (a registered model) or a URDF (model.urdf, model.urdf_text "
+                                 "or model.robot)")
+            if self.base is not None or self.tip is not None:
+                raise ValueError("model.base and model.tip pick a chain out of a URDF; this model has none")
+        elif self.name is None:
+            self.name = self.robot or (Path(self.urdf).stem if self.urdf else "urdf")
+        return self
+
+    @property
+    def is_urdf(self) -> bool:
+        """True when the model comes from a URDF."""
+        return self.urdf is not None or self.urdf_text is not None or self.robot is not None
+
+
+class Boundary(_Strict):
+    """A boundary state; a vector left out is free, and so is an entry given as \"free\" or null."""
+
+    q: list[Entry] | None = Field(default=None, description="joint positions, rad or m")
+    qd: list[Entry] | None = Field(default=None, description="joint velocities, rad/s or m/s")
+    qdd: list[Entry] | None = Field(default=None, description="joint accelerations, rad/s^2 or m/s^2 (collocation; "
+                                                              "rest to rest under a jerk limit: give 0)")
+    q_tolerance: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        default=None, description="final only: per-joint goal tolerance |q(T) - q| <= tol (MoveIt's JointConstraint "
+                                  "tolerance_above = tolerance_below), rad or m; collocation")
+    qd_tolerance: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        default=None, description="final only: per-joint goal tolerance on the velocity, rad/s or m/s; collocation")
+
+
+class Horizon(_Strict):
+    """Fixed final time ``T``, or free in ``[T_min, T_max]`` starting from ``T_guess``."""
+
+    T: Number | None = Field(default=None, gt=0, description="fixed final time, s")
+    T_min: Number | None = Field(default=None, gt=0, description="lower bound of a free final time, s")
+    T_max: Number | None = Field(default=None, gt=0, description="upper bound of a free final time, s")
+    T_guess: Number | None = Field(default=None, gt=0, description="initial guess of a free final time, s")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Horizon":
+        if self.T is not None:
+            if any(v is not None for v in (self.T_min, self.T_max, self.T_guess)):
+                raise ValueError("give either T (fixed) or T_min/T_max/T_guess (free), not both")
+            return self
+        if self.T_min is None or self.T_max is None:
+            raise ValueError("give T (fixed final time) or both T_min and T_max (free final time)")
+        if self.T_min > self.T_max:
+            raise ValueError(f"T_min ({self.T_min}) exceeds T_max ({self.T_max})")
+        if self.T_guess is not None and not self.T_min <= self.T_guess <= self.T_max:
+            raise ValueError(f"T_guess ({self.T_guess}) is outside [T_min, T_max]")
+        return self
+
+    @property
+    def free(self) -> bool:
+        """True when the final time is a decision variable."""
+        return self.T is None
+
+    def guess(self) -> float:
+        """The final time to start from."""
+        if self.T is not None:
+            return self.T
+        return self.T_guess if self.T_guess is not None else 0.5 * (self.T_min + self.T_max)
+
+
+_LOWER_LIMITS = ("tau_min", "q_min")
+_UNBOUNDED_SPELLING = "leave it unbounded with +inf/-inf (TOML) or null/\"free\" (JSON, TOML)"
+
+
+def _unbounded_infinities(name: str, values: Any) -> Any:
+    """A limit list with its infinities read as "unbounded" (TOML has no null; users write -inf).
+
+    An infinity on the side it bounds (``-inf`` in ``q_min``, ``+inf`` elsewhere) becomes ``None``;
+    the other infinity, which no value could satisfy, and NaN are refused with the right spelling.
+    """
+    if not isinstance(values, (list, tuple)):
+        return values
+    out = list(values)
+    lower = name in _LOWER_LIMITS
+    for k, v in enumerate(out):
+        if isinstance(v, bool) or not isinstance(v, float) or math.isfinite(v):
+            continue
+        if math.isnan(v):
+            raise ValueError(f"[{k}]: nan is not a limit; {_UNBOUNDED_SPELLING}")
+        if (v < 0) == lower:
+            out[k] = None
+        else:
+            side, spelling = ("a lower", "-inf") if lower else ("an upper", "+inf")
+            raise ValueError(f"[{k}]: {v} as {side} limit excludes every value; for no limit write {spelling} "
+                             "(TOML) or null/\"free\"")
+    return out
+
+
+class Limits(_Strict):
+    """Bounds, per actuator (``tau_*``) or per joint (the rest).
+
+    An entry given as null, \"free\", or the infinity on its side (``+inf`` in a ``*_max``,
+    ``-inf`` in a ``*_min``: TOML has no null) is unbounded.
+    """
+
+    tau_max: list[Entry] | None = Field(default=None, description="upper actuator limit per actuator, N m or N")
+    tau_min: list[Entry] | None = Field(default=None, description="lower actuator limit (default -tau_max)")
+    q_min: list[Entry] | None = Field(default=None, description="lower joint limit per joint")
+    q_max: list[Entry] | None = Field(default=None, description="upper joint limit per joint")
+    qd_max: list[Entry] | None = Field(default=None, description="|qd| limit per joint")
+    qdd_max: list[Entry] | None = Field(default=None, description="|qdd| limit per joint (retiming, collocation)")
+    jerk_max: list[Entry] | None = Field(default=None, description="|jerk| limit per joint (ruckig; collocation "
+                                                                   "with trapezoidal or hermite_simpson)")
+
+    @field_validator("tau_max", "tau_min", "q_min", "q_max", "qd_max", "qdd_max", "jerk_max", mode="before")
+    @classmethod
+    def _infinities(cls, v: Any, info) -> Any:
+        return _unbounded_infinities(info.field_name, v)
+
+
+Cost = create_model(
+    "Cost", __base__=_Strict, __doc__="Named, weighted cost terms (planner.terms.costs); the objective is their weighted sum.",
+    **cost_fields())
+
+
+class Transcription(_Strict):
+    """How the continuous problem becomes an NLP."""
+
+    method: Literal["trapezoidal", "hermite_simpson", "radau"] = "hermite_simpson"
+    N: int = Field(default=50, ge=2, le=5000, description="number of intervals")
+    degree: int = Field(default=3, ge=1, le=9, description="collocation points per interval (radau)")
+    variant: Literal["separated", "compressed"] = Field(
+        default="separated",
+        description="hermite_simpson only: midpoint states as variables (separated) or eliminated (compressed)")
+    coarse_start: Literal["auto", "on", "off"] = Field(
+        default="auto",
+        description="first solve on N/4 intervals and start from its answer (auto: when N >= 80 and no guess "
+                    "or warm start is given)")
+    dynamics: Literal["implicit", "explicit"] = Field(
+        default="implicit",
+        description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "
+                    "explicit: qdd = FD(q, qd, tau)")
+    tol: Number | None = Field(
+        default=None, gt=0, lt=1,
+        description="mesh refinement: refine until the largest dynamics defect between collocation points, "
+                    "relative to the effort scale, is at most tol (e.g. 1e-4); null: the fixed mesh of N "
+                    "intervals (verified against 1e-3)")
+    max_intervals: int = Field(default=1000, ge=2, le=5000,
+                               description="mesh refinement: the most intervals a refined mesh may have")
+    max_rounds: int = Field(default=8, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
+    max_degree: int | None = Field(
+        default=None, ge=1, le=9,
+        description="mesh refinement, radau: the highest degree p-refinement may raise the collocation degree to "
+                    "where the solution is smooth (null: 9; equal to degree: h-refinement only)")
+
+    @field_validator("max_degree")
+    @classmethod
+    def _max_degree(cls, v: int | None, info) -> int | None:
+        degree = info.data.get("degree")
+        if v is not None and degree is not None and v < degree:
+            raise ValueError(f"must be at least transcription.degree ({degree})")
+        return v
+
+
+SCREEN_MAX_ITER = 300  # iterations a candidate of solver.screen may take on the first mesh
+
+
+class Solver(_Strict):
+    """NLP solver settings."""
+
+    name: Literal["ipopt"] = Field(default="ipopt", description="the NLP solver (IPOPT with MUMPS)")
+    tol: Number = Field(default=1e-8, gt=0, lt=1)
+    max_iter: int = Field(default=3000, ge=1, le=100000)
+    max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")
+    print_level: int = Field(default=0, ge=0, le=12)
+    starts: int = Field(default=1, ge=1, le=64,
+                        description="solve from this many starts (the usual one, then final times across the "
+                                    "horizon with joint paths of sine modes, the same on every run), each "
+                                    "mesh-refined when transcription.tol is set, and return the best verified "
+                                    "answer; every start's objective is listed in stats.starts")
+    screen: int = Field(default=4, ge=1, le=16,
+                        description="with solver.starts > 1: each start after the usual one solves this many "
+                                    f"candidate starts on the first mesh (at most {SCREEN_MAX_ITER} iterations each) and "
+                                    "continues, refined, from the one with the lowest converged objective; "
+                                    "1: one candidate per start")
+
+
+class InitialGuess(_Strict):
+    """Starting point: linear interpolation of the boundary states (default), or a trajectory."""
+
+    t: list[Number] | None = Field(default=None, description="sample times of a guess trajectory, s")
+    q: list[list[Number]] | None = None
+    qd: list[list[Number]] | None = None
+    tau: list[list[Number]] | None = None
+    T: Number | None = Field(default=None, gt=0, description="final time of the guess, s")
+
+
+class PathSpec(_Strict):
+    """A geometric joint-space path for retiming (toppra), and toppra's discretization.
+
+    The path is the not-a-knot cubic spline through the waypoints over their chord length;
+    ``initial.q`` and ``final.q`` are joined on at the ends where the waypoints do not start or
+    end there.  Without waypoints, ``method = "toppra"`` retimes the straight joint-space line
+    from ``initial.q`` to ``final.q``.  See docs/retiming.md.
+    """
+
+    waypoints: list[list[Number]] | None = Field(
+        default=None, description="joint positions the path passes through, in order (rad or m)")
+    grid_points: int = Field(default=200, ge=10, le=100000,
+                             description="toppra grid points along the path (toppra, collocation+toppra)")
+
+
+class Output(_Strict):
+    """How the answer is sampled."""
+
+    dt: Number = Field(default=0.01, gt=0, description="sample period of the returned trajectory, s")
+    max_samples: int = Field(default=200000, ge=2)
+
+
+class Problem(_Strict):
+    """An optimal-control or retiming problem, as in ``problems/*.toml``."""
+
+    name: str = "problem"
+    description: str = ""
+    method: str = Field(default="collocation", description="how the problem is answered (planner.problem.methods)")
+    model: ModelSpec
+    initial: Boundary = Field(default_factory=Boundary)
+    final: Boundary = Field(default_factory=Boundary)
+    horizon: Horizon | None = None
+    limits: Limits = Field(default_factory=Limits)
+    cost: Cost = Field(default_factory=Cost)
+    transcription: Transcription = Field(default_factory=Transcription)
+    solver: Solver = Field(default_factory=Solver)
+    initial_guess: InitialGuess | None = None
+    path: PathSpec | None = None
+    waypoints: list[Waypoint] | None = Field(
+        default=None, description="collocation via-points, in order: {t = 1.2, q = [...]} or "
+                                  "{t = \"free\", q = [...], tol = 1e-3} (planner.terms.constraints)")
+    goals: list[PoseGoal] | None = Field(
+        default=None, description="task-space pose of named frames at t = T, exact or within tolerances "
+                                  "(URDF robots, collocation; planner.terms.task_space)")
+    obstacles: Obstacles | None = Field(
+        default=None, description="spheres and boxes the link capsules keep a margin away from "
+                                  "(URDF robots, collocation; planner.terms.task_space)")
+    output: Output = Field(default_factory=Output)
+    sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
+    # MoveIt's MotionPlanRequest names and meanings (docs/problems.md)
+    max_velocity_scaling_factor: Number = Field(
+        default=1.0, gt=0, le=1, description="MoveIt: scales every joint velocity limit (limits.qd_max), in (0, 1]")
+    max_acceleration_scaling_factor: Number = Field(
+        default=1.0, gt=0, le=1, description="MoveIt: scales every joint acceleration limit (limits.qdd_max), in (0, 1]")
+    allowed_planning_time: Number | None = Field(
+        default=None, gt=0, description="MoveIt: the wall-time budget of the solve, s (tightens solver.max_wall_time)")
+
+    def to_data(self) -> dict:
+        """The problem as JSON-ready data, every field included (null stays null), so that
+        ``Problem.model_validate(p.to_data()) == p``."""
+        return self.model_dump(mode="json")
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v or len(v) > 200:
+            raise ValueError("must be 1 to 200 characters")
+        return v
+
+    @field_validator("method")
+    @classmethod
+    def _method(cls, v: str) -> str:
+        try:
+            get_method(v)
+        except ProblemError as exc:
+            raise ValueError(exc.reason) from None
+        return v
+
+    @model_validator(mode="after")
+    def _needs_horizon(self) -> "Problem":
+        if get_method(self.method).needs_horizon and self.horizon is None:
+            raise ValueError(f"horizon: {self.method} needs a horizon (T, or T_min and T_max)")
+        return self
