@@ -36,7 +36,7 @@ bench: $(STAMP)
 
 # Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
 # each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's
-# [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation_run.py --list`); MUTATE_JOBS
+# [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation/run.py --list`); MUTATE_JOBS
 # sets the parallel runs, MUTATE_ARGS passes more options (e.g. --every 1 for every mutant).
 MUTATE_MODULES ?= chain retiming service client
 MUTATE_JOBS ?= 1
@@ -44,11 +44,11 @@ MUTATE_ARGS ?=
 
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,mutate]"
-	$(BIN)/python tests/mutation_run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
+	$(BIN)/python tests/mutation/run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
 
 # the faults mutmut cannot make (decorated functions, module constants), planted by hand
 mutate-planted: $(STAMP)
-	$(BIN)/python tests/mutation_planted.py $(PLANTED_ARGS)
+	$(BIN)/python tests/mutation/planted.py $(PLANTED_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache mutants

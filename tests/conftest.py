@@ -11,6 +11,10 @@ import tempfile
 
 from hypothesis import settings
 
+# tests/mutation/ is the mutation-testing tooling (``make mutate``, ``make mutate-planted``), not tests:
+# never collected, so a ``test_*`` helper there cannot run in the suite.
+collect_ignore = ["mutation"]
+
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
     settings.load_profile("ci")

@@ -7,7 +7,7 @@ import tomllib
 
 import pytest
 
-from tests.mutation_run import ROOT, function_of, load_targets, mutmut_section, replace_mutmut_section, sample
+from tests.mutation.run import ROOT, function_of, load_targets, mutmut_section, replace_mutmut_section, sample
 
 SHARED, TARGETS = load_targets()
 

@@ -1,4 +1,4 @@
-"""The hand-planted faults of tests/mutation_planted.py still match the code and name real tests
+"""The hand-planted faults of tests/mutation/planted.py still match the code and name real tests
 (the script is not in CI, so an edited line or a renamed test would otherwise go unnoticed until
 its next run, which would report the fault STALE or find no test)."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.mutation_planted import FAULTS, ROOT
+from tests.mutation.planted import FAULTS, ROOT
 
 
 def test_every_planted_fault_has_a_unique_id():

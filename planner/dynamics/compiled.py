@@ -42,7 +42,7 @@ def compile_chain(chain: Chain, actuated: Sequence[int], p: ca.SX) -> tuple[dict
     bias = ca.substitute(tau, qdd, zero)
     # one recursion: with qdd = 0 it is c(q, qd) + g(q) (+ damping in bias; gravity enters as a
     # base acceleration, linearly), with qd = qdd = 0 it is g(q); two more passes of the recursion
-    # cost a fresh process 10-20 ms of Python (tests/test_dynamics*.py check both against pin)
+    # cost a fresh process 10-20 ms of Python (tests/planner/dynamics/ checks both against pin)
     grav = ca.substitute(rigid, ca.vertcat(qd, qdd), ca.SX.zeros(2 * n, 1))
     cor = bias - damp - grav
     mass = ca.jacobian(tau, qdd)  # exact: the inverse dynamics are linear in qdd

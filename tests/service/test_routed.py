@@ -1,0 +1,140 @@
+"""A routed deployment on loopback: one Zenoh router, three instances and four client processes in
+client mode connected to it; one instance is killed mid-run and every request is still answered."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from planner.results.solution import Status
+from service.client import PlannerClient
+from service.config import pick_free_port
+from tests.service.test_end_to_end import ROOT, ServiceProcess, _wait
+from tests.service.test_protocol import _with
+
+pytestmark = pytest.mark.timeout(240)
+
+ROUTER = """
+import json, sys, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"router"')
+conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+session = zenoh.open(conf)
+print("router ready", flush=True)
+sys.stdin.read()  # until the test closes our stdin
+session.close()
+"""
+CLIENTS, PER_CLIENT, KILL_AFTER = 4, 25, 30
+
+
+def _routed_client_main() -> None:
+    """A client process: ``router tag count``; two requests at a time, one JSON line per answer."""
+    router, tag, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    with PlannerClient(router, mode="client") as client:
+        client.wait_for_instances(3, 30)
+
+        def one(i: int) -> dict:
+            target = 0.3 + 0.01 * i
+            name = f"{tag}-{i}"
+            try:
+                r = client.plan_detailed(_with(name=name, final__q=[target]), 120, request_id=name)
+            except Exception as exc:  # noqa: BLE001 - reported to the test
+                return {"name": name, "error": f"{type(exc).__name__}: {exc}"}
+            return {"name": name, "problem": r.solution.problem, "status": r.solution.status.value,
+                    "instance": r.instance, "attempts": r.attempts, "round_trip_s": r.round_trip_s,
+                    "q_end": float(r.solution.trajectory.q[-1][0]), "target": target}
+
+        with ThreadPoolExecutor(2) as pool:
+            for row in pool.map(one, range(count)):
+                print(json.dumps(row), flush=True)
+
+
+@pytest.fixture(scope="module")
+def deployment():
+    router_endpoint = f"tcp/127.0.0.1:{pick_free_port()}"
+    router = subprocess.Popen([sys.executable, "-c", ROUTER, router_endpoint], cwd=ROOT, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    assert router.stdout.readline().strip() == "router ready"
+    instances = [ServiceProcess(f"routed-{i}", workers=1, extra=("--mode", "client", "--connect", router_endpoint))
+                 for i in range(3)]
+    try:
+        for inst in instances:
+            inst.wait_ready()
+        yield router_endpoint, instances
+    finally:
+        for inst in instances:
+            inst.stop()  # the killed one has exited already
+        router.stdin.close()
+        router.wait(15)
+
+
+def test_independent_clients_do_not_all_start_on_the_same_instance(deployment):
+    router, _ = deployment
+    first = []
+    for _ in range(12):
+        with PlannerClient(router, mode="client") as client:
+            assert len(client.wait_for_instances(3, 20)) == 3
+            first.append(client.plan_detailed(_with(name="first"), 60).instance)
+    assert len(set(first)) >= 2, first  # all 12 on one of 3 instances: probability 3 x 3^-12
+
+
+def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_killed(deployment):
+    router, instances = deployment
+    code = "from tests.service.test_routed import _routed_client_main; _routed_client_main()"
+    procs = [subprocess.Popen([sys.executable, "-c", code, router, f"rc{p}", str(PER_CLIENT)], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for p in range(CLIENTS)]
+    rows: list[dict] = []
+    lock = threading.Lock()
+    killed_at: list[float] = []
+
+    def read(p: subprocess.Popen) -> None:
+        for line in p.stdout:
+            if line.strip():
+                with lock:
+                    rows.append({**json.loads(line), "at": time.monotonic()})
+                    if len(rows) >= KILL_AFTER and not killed_at:
+                        instances[1].proc.send_signal(signal.SIGKILL)
+                        killed_at.append(time.monotonic())
+
+    readers = [threading.Thread(target=read, args=(p,), daemon=True) for p in procs]
+    for t in readers:
+        t.start()
+    try:
+        for p in procs:
+            p.wait(200)
+            assert p.returncode == 0, p.stderr.read()
+        for t in readers:
+            t.join(10)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
+    assert killed_at, "the instance was never killed"
+    errors = [r for r in rows if "error" in r]
+    assert not errors, errors[:3]
+    assert len(rows) == CLIENTS * PER_CLIENT and len({r["name"] for r in rows}) == CLIENTS * PER_CLIENT
+    for r in rows:
+        assert r["status"] == Status.OPTIMAL.value and r["problem"] == r["name"]
+        assert abs(r["q_end"] - r["target"]) < 1e-6
+    served = {r["instance"] for r in rows}
+    assert served == {"routed-0", "routed-1", "routed-2"}  # spread over all three before the kill
+    # answers read 0.5 s after the kill (an answer received just before it may be printed a little
+    # later): none from the killed instance.  With cached NLPs the 70 answers after the kill all come
+    # within a few seconds of it, so a larger margin leaves nothing to check.
+    late = [r for r in rows if r["at"] > killed_at[0] + 0.5]
+    print(f"routed: {len(late)} answers read more than 0.5 s after the kill")
+    assert late and all(r["instance"] != "routed-1" for r in late)
+    _wait(lambda: instances[1].proc.poll() is not None, 10, "the killed instance to exit")
+    retried = [r for r in rows if r["attempts"] > 1]
+    print(f"routed: {len(rows)} answered, {len(retried)} after a retry, slowest round trip "
+          f"{max(r['round_trip_s'] for r in rows):.3f} s, slowest retried "
+          f"{max((r['round_trip_s'] for r in retried), default=0.0):.3f} s")
