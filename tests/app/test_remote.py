@@ -6,7 +6,7 @@ import uuid
 import pytest
 
 from tests.support import FAST_PROBLEM_TOML, run_cli
-from tests.service.test_end_to_end import ServiceProcess
+from tests.service.instances import ServiceProcess
 
 @pytest.fixture
 def service():

@@ -15,7 +15,7 @@ import random
 import string
 from typing import Callable
 
-from tests.service.test_protocol import POINT_MASS
+from tests.service.support import POINT_MASS
 
 EXPECTED_CODES = ("BAD_REQUEST", "TOO_LARGE", "UNKNOWN_MODEL")
 NUMERIC = [("transcription", "N"), ("horizon", "T"), ("cost", "effort"), ("solver", "tol"), ("solver", "max_iter"),

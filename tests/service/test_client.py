@@ -26,7 +26,7 @@ from planner.results.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
 from service.protocol import ErrorCode, ServiceError, encode_solution, media_type
-from tests.service.test_end_to_end import PREFIX, ROOT, ServiceProcess, _from_file, _wait
+from tests.service.instances import PREFIX, ROOT, ServiceProcess, from_file, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -107,9 +107,9 @@ def test_each_answered_request_is_one_info_line_with_its_id_key_outcome_and_time
     a line that leaves out the id, the key or the outcome."""
     assert client.plan(BLOCK_MOVE, 60, request_id="log-ok").ok
     with pytest.raises(ServiceError):
-        client.plan(_from_file("block_move", N=-3), 60, request_id="log-bad")
-    ok = _wait(lambda: _log_lines(instance, r"request log-ok "), 5, "the log line of log-ok")
-    bad = _wait(lambda: _log_lines(instance, r"request log-bad "), 5, "the log line of log-bad")
+        client.plan(from_file("block_move", N=-3), 60, request_id="log-bad")
+    ok = wait_for(lambda: _log_lines(instance, r"request log-ok "), 5, "the log line of log-ok")
+    bad = wait_for(lambda: _log_lines(instance, r"request log-bad "), 5, "the log line of log-bad")
     assert len(ok) == 1 and len(bad) == 1, ok + bad
     assert " INFO service.scheduler: " in ok[0]
     assert f"key={PREFIX}/cli-a/plan method=point_mass/collocation outcome=ok:optimal" in ok[0]
@@ -188,26 +188,26 @@ def test_a_deadline_stops_the_solve_on_the_worker_not_only_the_waiting(client, i
 
     Rules out: a deadline that only makes the client or the scheduler give up while the worker
     goes on solving (the audit's wrong answer)."""
-    slow = _from_file("pendulum_swingup", "slow-deadline-worker", N=400, coarse_start="off")
+    slow = from_file("pendulum_swingup", "slow-deadline-worker", N=400, coarse_start="off")
     # warm the worker's NLP cache, so that the timed request below spends its budget in IPOPT
     try:
         client.plan(slow, 1.0)
     except ServiceError:
         pass
-    _wait(lambda: client.health("cli-a")[0]["busy_workers"] == 0, 60, "the warm-up to end")
+    wait_for(lambda: client.health("cli-a")[0]["busy_workers"] == 0, 60, "the warm-up to end")
     before = {w["pid"]: w["tasks_done"] for w in client.health("cli-a")[0]["worker_processes"]}
     try:
         result = client.plan_detailed(slow, 2.0, request_id="deadline-worker")
     except ServiceError as exc:
         assert exc.code == "TIMEOUT", exc
-        line = _wait(lambda: _log_lines(instance, r"request deadline-worker "), 5, "the request's log line")[0]
+        line = wait_for(lambda: _log_lines(instance, r"request deadline-worker "), 5, "the request's log line")[0]
         task = re.search(r" task=(\d+) ", line).group(1)
-        late = _wait(lambda: _log_lines(instance, rf"task {task}: late result"), 30, "the worker's late result")
+        late = wait_for(lambda: _log_lines(instance, rf"task {task}: late result"), 30, "the worker's late result")
         assert "result=ok status=timeout" in late[0], late
     else:
         assert result.solution.status is Status.TIMEOUT and result.solution.stats.cache_hit
         assert result.solution.stats.iterations > 0
-    _wait(lambda: client.health("cli-a")[0]["busy_workers"] == 0, 30, "the worker to be free")
+    wait_for(lambda: client.health("cli-a")[0]["busy_workers"] == 0, 30, "the worker to be free")
     after = {w["pid"]: w["tasks_done"] for w in client.health("cli-a")[0]["worker_processes"]}
     assert after.keys() == before.keys(), "the worker was killed: the deadline did not stop its solve"
     assert sum(after.values()) == sum(before.values()) + 1
@@ -305,11 +305,11 @@ def test_without_liveliness_the_client_asks_the_any_instance_key():
 def test_plan_many_answers_every_problem_in_order_and_turns_a_failure_into_an_error_solution(client):
     """Three problems (two moves to different targets and one the server refuses): one solution
     each, in input order.  Rules out lost or reordered answers and one bad problem failing all."""
-    near = _from_file("block_move", "many-near")
+    near = from_file("block_move", "many-near")
     near["final"]["q"] = [0.5]
-    far = _from_file("block_move", "many-far")
+    far = from_file("block_move", "many-far")
     far["final"]["q"] = [2.0]
-    bad = _from_file("block_move", "many-bad")
+    bad = from_file("block_move", "many-bad")
     bad["model"]["name"] = "warp_drive"
     sols = client.plan_many([near, bad, far, BLOCK_MOVE], timeout=60, concurrency=2)
     assert [s.problem for s in sols[::2]] == ["many-near", "many-far"]

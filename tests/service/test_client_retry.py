@@ -22,7 +22,7 @@ import service.client as client_module
 from planner.results.solution import Solution, Status
 from service.client import LOAD_TTL, SUSPECT_SECONDS, PlannerClient
 from service.protocol import DEFAULT_PREFIX, ErrorCode, ReplyMeta, ServiceError, encode_solution
-from tests.service.test_protocol import POINT_MASS
+from tests.service.support import POINT_MASS
 
 PLAN = f"{DEFAULT_PREFIX}/{{}}/plan"
 

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -24,18 +23,13 @@ from planner.problem import load_problem, problem_json_schema
 from planner.results.solution import Solution, Status
 from service.client import PlannerClient
 from service.config import pick_free_port, zenoh_config
-from service.protocol import ReplyMeta, ServiceError, decode_solution, make_request
+from service.protocol import ServiceError, make_request
 from tests.service.fuzz_requests import EXPECTED_CODES, bad_requests
-from tests.service.test_limits import BOMB
-from tests.service.test_protocol import POINT_MASS, _with
-from tests.service.test_warm import PENDULUM, _moved
-from tests.service.test_protocol import _json as FUZZ_JSON
-from tests.service.test_protocol import _keys as FUZZ_KEYS
+from tests.service.instances import PREFIX, ROOT, ServiceProcess, acrobot, from_file, get_all, raw_plan, wait_for
+from tests.service.support import BOMB, FUZZ_JSON, FUZZ_KEYS, PENDULUM, POINT_MASS, moved, with_changes
 
 pytestmark = pytest.mark.timeout(180)
 
-ROOT = Path(__file__).resolve().parents[2]
-PREFIX = "collocate/v1"
 PLUGIN = '''
 """A custom model registered at server start-up (requests never carry code)."""
 from planner.dynamics import register_ode_model
@@ -43,52 +37,6 @@ from planner.dynamics import register_ode_model
 register_ode_model("test_integrator", lambda x, u, p: p["gain"] * u, nx=1, nu=1, params={"gain": 2.0},
                    description="xdot = gain * u (a test plugin)")
 '''
-
-
-class ServiceProcess:
-    """One ``python -m service serve`` subprocess on a free loopback port."""
-
-    def __init__(self, instance: str, *, workers: int = 1, max_queue: int = 16, extra: tuple[str, ...] = (),
-                 env: dict | None = None) -> None:
-        self.instance = instance
-        self.port = pick_free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.stderr = tempfile.TemporaryFile(mode="w+")
-        self.lines: list[str] = []
-        cmd = [sys.executable, "-m", "service", "serve", "--listen", self.endpoint, "--instance", instance,
-               "--workers", str(workers), "--max-queue", str(max_queue), "--log-level", "WARNING", *extra]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=self.stderr, text=True,
-                                     env={**os.environ, **(env or {})})
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def log(self) -> str:
-        self.stderr.seek(0)
-        return self.stderr.read()
-
-    def wait_ready(self, timeout: float = 90.0) -> "ServiceProcess":
-        deadline = time.monotonic() + timeout
-        while not any(line.startswith("collocate serve: ready") for line in self.lines):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                pytest.fail(f"service {self.instance} did not start (rc={self.proc.returncode}):\n{self.log()}")
-            time.sleep(0.05)
-        return self
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._reader.join(5)
-        return self.proc.returncode
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +65,7 @@ def session(service):
     """A raw Zenoh session (loopback peer) for hand-made queries."""
     s = zenoh.open(zenoh_config(role="client", connect=[service.endpoint]))
     deadline = time.monotonic() + 10
-    while not _get_all(s, f"{PREFIX}/health", timeout=1.0):
+    while not get_all(s, f"{PREFIX}/health", timeout=1.0):
         assert time.monotonic() < deadline, "the service never answered health"
     yield s
     s.close()
@@ -131,58 +79,17 @@ def client(service):
     c.close()
 
 
-def _get_all(session: zenoh.Session, key: str, payload: bytes | None = None, timeout: float = 30.0) -> list:
-    kwargs = {"timeout": timeout}
-    if payload is not None:
-        kwargs["payload"] = payload
-    return list(session.get(key, **kwargs))
-
-
-def _raw_plan(session: zenoh.Session, payload: bytes, key: str = f"{PREFIX}/plan", timeout: float = 60.0):
-    """One query; exactly one reply: ``("ok", Solution, ReplyMeta)`` or ``("err", body, None)``."""
-    replies = _get_all(session, key, payload, timeout)
-    assert len(replies) == 1, f"expected exactly one reply, got {len(replies)}"
-    reply = replies[0]
-    if reply.ok is not None:
-        att = reply.ok.attachment
-        return "ok", decode_solution(reply.ok.payload.to_bytes()), ReplyMeta.from_bytes(att.to_bytes() if att else None)
-    return "err", json.loads(reply.err.payload.to_bytes()), None
-
-
 def _health(session: zenoh.Session, instance: str) -> dict:
-    replies = _get_all(session, f"{PREFIX}/{instance}/health", timeout=5.0)
+    replies = get_all(session, f"{PREFIX}/{instance}/health", timeout=5.0)
     assert len(replies) == 1
     return json.loads(replies[0].ok.payload.to_bytes())
-
-
-def _wait(predicate, timeout: float, what: str, step: float = 0.05):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(step)
-
-
-def _from_file(stem: str, name: str | None = None, **transcription) -> dict:
-    """A shipped problem as request data, with its name and transcription fields replaced."""
-    data = load_problem(ROOT / "problems" / f"{stem}.toml").model_dump(mode="json", exclude_none=True)
-    data["transcription"].update(transcription)
-    if name is not None:
-        data["name"] = name
-    return data
-
-
-def _acrobot(n: int | None = None, name: str | None = None) -> dict:
-    return _from_file("acrobot_swingup", name, **({"N": n} if n is not None else {}))
 
 
 def _too_slow(name: str = "too-slow") -> dict:
     """A solve of seconds on any machine that converges: the fixed-time pendulum swing-up, N = 400, no
     coarse start (about 275 IPOPT iterations), named ``slow-*`` so that the instance's
     :mod:`tests.service.slow_iterations` plugin adds 20 ms to each iteration (at least 5.5 s in all)."""
-    return _from_file("pendulum_swingup", f"slow-{name}", N=400, coarse_start="off")
+    return from_file("pendulum_swingup", f"slow-{name}", N=400, coarse_start="off")
 
 
 def _without(key: str) -> dict:
@@ -204,7 +111,7 @@ def test_information_keys_answer(session, client, service):
     assert health["instance"] == "svc-a" and health["workers"] == 2 and health["state"] == "serving"
     assert {"version", "queue_depth", "uptime_s", "workers_ready", "limits"} <= set(health)
     assert client.health("svc-a")[0]["instance"] == "svc-a"
-    replies = _get_all(session, f"{PREFIX}/health", timeout=5)
+    replies = get_all(session, f"{PREFIX}/health", timeout=5)
     assert json.loads(replies[0].ok.payload.to_bytes())["instance"] == "svc-a"
 
 
@@ -225,14 +132,14 @@ def test_swing_up_from_a_client_process_is_optimal_and_verified(service, tmp_pat
 
 
 def test_both_plan_keys_and_both_encodings(session, client):
-    kind, sol_json, meta = _raw_plan(session, make_request(POINT_MASS, request_id="enc-json"))
+    kind, sol_json, meta = raw_plan(session, make_request(POINT_MASS, request_id="enc-json"))
     assert kind == "ok" and sol_json.status is Status.OPTIMAL
     assert (meta.request_id, meta.instance, meta.encoding) == ("enc-json", "svc-a", "json")
-    kind, sol_bin, meta = _raw_plan(session, make_request(POINT_MASS, encoding="binary"), key=f"{PREFIX}/svc-a/plan")
+    kind, sol_bin, meta = raw_plan(session, make_request(POINT_MASS, encoding="binary"), key=f"{PREFIX}/svc-a/plan")
     assert kind == "ok" and meta.encoding == "binary"
     assert sol_bin.trajectory.q.tolist() == sol_json.trajectory.q.tolist()
     flat = json.dumps({**POINT_MASS, "request_id": "flat"}).encode()  # the problem itself, reserved keys beside
-    kind, sol, meta = _raw_plan(session, flat)
+    kind, sol, meta = raw_plan(session, flat)
     assert kind == "ok" and meta.request_id == "flat" and sol.status is Status.OPTIMAL
     result = client.plan_detailed(POINT_MASS, 30, encoding="binary")
     assert result.solution.ok and result.instance == "svc-a" and result.attempts == 1
@@ -283,7 +190,7 @@ def test_a_plugin_model_is_solved_by_the_workers(client):
 
 
 def test_an_infeasible_problem_is_an_answer(client):
-    data = _with(limits__tau_max=[1e-3], horizon__T=0.1)  # 1 m in 0.1 s with 1 mN: impossible
+    data = with_changes(limits__tau_max=[1e-3], horizon__T=0.1)  # 1 m in 0.1 s with 1 mN: impossible
     sol = client.plan(data, 60)
     # the constraints are linear and contradictory: IPOPT detects it (an ERROR would be a crash)
     assert sol.status is Status.INFEASIBLE and "infeasible" in sol.message
@@ -298,8 +205,8 @@ def test_a_re_plan_that_names_an_earlier_answer_starts_from_it_on_the_instance_t
     request, and a mismatched one crashing the worker."""
     first = client.plan_detailed(PENDULUM, 120, request_id="replan-first")
     assert first.solution.ok and "warm_start" not in first.meta.extra
-    near = client.plan_detailed(_moved(PENDULUM), 120, warm_start=first)
-    cold = client.plan_detailed(_moved(PENDULUM), 120, warm_start="no-such-answer")
+    near = client.plan_detailed(moved(PENDULUM), 120, warm_start=first)
+    cold = client.plan_detailed(moved(PENDULUM), 120, warm_start="no-such-answer")
     assert near.meta.extra["warm_start"] == "used" and near.instance == first.instance
     assert cold.meta.extra["warm_start"] == "unknown"
     assert near.solution.verification.passed and cold.solution.verification.passed
@@ -335,55 +242,55 @@ BAD_QUERIES = [
     ({**POINT_MASS, "deadline": 1e9}, "TOO_LARGE", "deadline"),
     ({**POINT_MASS, "encoding": "xml"}, "BAD_REQUEST", "encoding"),
     (_without("model"), "BAD_REQUEST", "model"),
-    (_with(model__name="warp_drive"), "UNKNOWN_MODEL", "model.name"),
-    (_with(model={"urdf": "/etc/passwd"}), "BAD_REQUEST", "model.urdf"),  # the service reads no files
-    (_with(model={"robot": "warp_drive"}), "UNKNOWN_MODEL", "model.robot"),
-    (_with(model={"urdf_text": "<robot name='x'><link"}), "BAD_REQUEST", "model.urdf_text"),
-    (_with(model__name=5), "BAD_REQUEST", "model.name"),
-    (_with(model__params={"zeta": 1.0}), "BAD_REQUEST", "model.params.zeta"),
-    (_with(model__params={"m": -1.0}), "BAD_REQUEST", "model.params.m"),
-    (_with(model__params={"m": "heavy"}), "BAD_REQUEST", "model.params.m"),
-    (_with(colour="red"), "BAD_REQUEST", "colour"),
-    (_with(method="teleport"), "BAD_REQUEST", "method"),
-    (_with(name=""), "BAD_REQUEST", "name"),
-    (_with(initial__q=[0, 0]), "BAD_REQUEST", "initial.q"),
-    (_with(final__qd=[0, 0, 0]), "BAD_REQUEST", "final.qd"),
-    (_with(initial__q=["x"]), "BAD_REQUEST", "initial.q[0]"),
-    (json.dumps(_with(initial__q=[float("nan")])).encode(), "BAD_REQUEST", "initial.q[0]"),
-    (json.dumps(_with(final__q=[float("inf")])).encode(), "BAD_REQUEST", "final.q[0]"),
+    (with_changes(model__name="warp_drive"), "UNKNOWN_MODEL", "model.name"),
+    (with_changes(model={"urdf": "/etc/passwd"}), "BAD_REQUEST", "model.urdf"),  # the service reads no files
+    (with_changes(model={"robot": "warp_drive"}), "UNKNOWN_MODEL", "model.robot"),
+    (with_changes(model={"urdf_text": "<robot name='x'><link"}), "BAD_REQUEST", "model.urdf_text"),
+    (with_changes(model__name=5), "BAD_REQUEST", "model.name"),
+    (with_changes(model__params={"zeta": 1.0}), "BAD_REQUEST", "model.params.zeta"),
+    (with_changes(model__params={"m": -1.0}), "BAD_REQUEST", "model.params.m"),
+    (with_changes(model__params={"m": "heavy"}), "BAD_REQUEST", "model.params.m"),
+    (with_changes(colour="red"), "BAD_REQUEST", "colour"),
+    (with_changes(method="teleport"), "BAD_REQUEST", "method"),
+    (with_changes(name=""), "BAD_REQUEST", "name"),
+    (with_changes(initial__q=[0, 0]), "BAD_REQUEST", "initial.q"),
+    (with_changes(final__qd=[0, 0, 0]), "BAD_REQUEST", "final.qd"),
+    (with_changes(initial__q=["x"]), "BAD_REQUEST", "initial.q[0]"),
+    (json.dumps(with_changes(initial__q=[float("nan")])).encode(), "BAD_REQUEST", "initial.q[0]"),
+    (json.dumps(with_changes(final__q=[float("inf")])).encode(), "BAD_REQUEST", "final.q[0]"),
     (b'{"model": {"name": "point_mass"}, "horizon": {"T": 1e999}}', "BAD_REQUEST", "horizon.T"),
-    (_with(initial__q=5), "BAD_REQUEST", "initial.q"),
+    (with_changes(initial__q=5), "BAD_REQUEST", "initial.q"),
     (_without("horizon"), "BAD_REQUEST", "horizon"),
-    (_with(horizon__T=-1), "BAD_REQUEST", "horizon.T"),
-    (_with(horizon__T=0), "BAD_REQUEST", "horizon.T"),
-    (_with(horizon={"T": 1, "T_min": 1}), "BAD_REQUEST", "horizon"),
-    (_with(horizon={"T_min": 3, "T_max": 1}), "BAD_REQUEST", "horizon"),
-    (_with(horizon__T=1e6), "TOO_LARGE", "horizon.T"),
-    (_with(horizon={"T_min": 1, "T_max": 1e5}), "TOO_LARGE", "horizon.T_max"),
-    (_with(transcription__N=1), "BAD_REQUEST", "transcription.N"),
-    (_with(transcription__N=3000), "TOO_LARGE", "transcription.N"),
-    (_with(transcription__N=10 ** 9), "TOO_LARGE", "transcription.N"),  # one limit per field, one code
-    (_with(transcription__N=2.5), "BAD_REQUEST", "transcription.N"),
-    (_with(transcription__N="many"), "BAD_REQUEST", "transcription.N"),
-    (_with(transcription__method="euler"), "BAD_REQUEST", "transcription.method"),
-    (_with(transcription__degree=12), "BAD_REQUEST", "transcription.degree"),
-    (_with(transcription={"method": "radau", "degree": 5, "N": 1900}), "TOO_LARGE", "transcription.N"),
-    (_with(limits__tau_max=[1, 2]), "BAD_REQUEST", "limits.tau_max"),
-    (json.dumps(_with(limits__tau_max=[float("nan")])).encode(), "BAD_REQUEST", "limits.tau_max[0]"),
-    (_with(limits={"tau_max": [1], "tau_min": [2]}), "BAD_REQUEST", "limits.tau_min[0]"),
-    (_with(limits={"q_min": [1], "q_max": [0]}), "BAD_REQUEST", "limits.q_min[0]"),
-    (_with(limits={"q_min": [0.5]}), "BAD_REQUEST", "initial.q[0]"),
-    (_with(limits={"qd_max": [0.5]}, final__qd=[1]), "BAD_REQUEST", "final.qd[0]"),
-    (_with(cost__effort=-1), "BAD_REQUEST", "cost.effort"),
-    (_with(cost__fuel=1), "BAD_REQUEST", "cost.fuel"),
-    (_with(solver__tol=2), "BAD_REQUEST", "solver.tol"),
-    (_with(solver__name="snopt"), "BAD_REQUEST", "solver.name"),
-    (_with(solver__max_wall_time=1e5), "TOO_LARGE", "solver.max_wall_time"),
-    (_with(output__dt=1e-7), "TOO_LARGE", "output.dt"),
-    (_with(output__dt=-0.1), "BAD_REQUEST", "output.dt"),
-    (_with(sweep={"horizon.T": [1, 2]}), "BAD_REQUEST", "sweep"),
-    (_with(initial_guess={"t": [0, 0]}), "BAD_REQUEST", "initial_guess.t"),
-    (_with(initial_guess={"t": [0, 1], "q": [[0]]}), "BAD_REQUEST", "initial_guess.q"),
+    (with_changes(horizon__T=-1), "BAD_REQUEST", "horizon.T"),
+    (with_changes(horizon__T=0), "BAD_REQUEST", "horizon.T"),
+    (with_changes(horizon={"T": 1, "T_min": 1}), "BAD_REQUEST", "horizon"),
+    (with_changes(horizon={"T_min": 3, "T_max": 1}), "BAD_REQUEST", "horizon"),
+    (with_changes(horizon__T=1e6), "TOO_LARGE", "horizon.T"),
+    (with_changes(horizon={"T_min": 1, "T_max": 1e5}), "TOO_LARGE", "horizon.T_max"),
+    (with_changes(transcription__N=1), "BAD_REQUEST", "transcription.N"),
+    (with_changes(transcription__N=3000), "TOO_LARGE", "transcription.N"),
+    (with_changes(transcription__N=10 ** 9), "TOO_LARGE", "transcription.N"),  # one limit per field, one code
+    (with_changes(transcription__N=2.5), "BAD_REQUEST", "transcription.N"),
+    (with_changes(transcription__N="many"), "BAD_REQUEST", "transcription.N"),
+    (with_changes(transcription__method="euler"), "BAD_REQUEST", "transcription.method"),
+    (with_changes(transcription__degree=12), "BAD_REQUEST", "transcription.degree"),
+    (with_changes(transcription={"method": "radau", "degree": 5, "N": 1900}), "TOO_LARGE", "transcription.N"),
+    (with_changes(limits__tau_max=[1, 2]), "BAD_REQUEST", "limits.tau_max"),
+    (json.dumps(with_changes(limits__tau_max=[float("nan")])).encode(), "BAD_REQUEST", "limits.tau_max[0]"),
+    (with_changes(limits={"tau_max": [1], "tau_min": [2]}), "BAD_REQUEST", "limits.tau_min[0]"),
+    (with_changes(limits={"q_min": [1], "q_max": [0]}), "BAD_REQUEST", "limits.q_min[0]"),
+    (with_changes(limits={"q_min": [0.5]}), "BAD_REQUEST", "initial.q[0]"),
+    (with_changes(limits={"qd_max": [0.5]}, final__qd=[1]), "BAD_REQUEST", "final.qd[0]"),
+    (with_changes(cost__effort=-1), "BAD_REQUEST", "cost.effort"),
+    (with_changes(cost__fuel=1), "BAD_REQUEST", "cost.fuel"),
+    (with_changes(solver__tol=2), "BAD_REQUEST", "solver.tol"),
+    (with_changes(solver__name="snopt"), "BAD_REQUEST", "solver.name"),
+    (with_changes(solver__max_wall_time=1e5), "TOO_LARGE", "solver.max_wall_time"),
+    (with_changes(output__dt=1e-7), "TOO_LARGE", "output.dt"),
+    (with_changes(output__dt=-0.1), "BAD_REQUEST", "output.dt"),
+    (with_changes(sweep={"horizon.T": [1, 2]}), "BAD_REQUEST", "sweep"),
+    (with_changes(initial_guess={"t": [0, 0]}), "BAD_REQUEST", "initial_guess.t"),
+    (with_changes(initial_guess={"t": [0, 1], "q": [[0]]}), "BAD_REQUEST", "initial_guess.q"),
     ({"model": {"name": "planar_chain", "params": {"masses": [1.0] * 40, "lengths": [1.0] * 40}},
       "horizon": {"T": 1}}, "TOO_LARGE", "model.params.masses"),
 ]
@@ -395,7 +302,7 @@ def test_bad_queries_get_clear_errors_and_the_service_keeps_serving(session):
     before = _health(session, "svc-a")
     for i, (payload, code, fieldname) in enumerate(BAD_QUERIES):
         data = payload if isinstance(payload, bytes) else json.dumps(payload).encode()
-        kind, body, _ = _raw_plan(session, data, timeout=30)
+        kind, body, _ = raw_plan(session, data, timeout=30)
         assert kind == "err", f"query {i} was answered with a solution"
         assert (body["code"], body["field"]) == (code, fieldname), f"query {i}: {body}"
         assert body["retryable"] is False and body["instance"] == "svc-a"
@@ -403,7 +310,7 @@ def test_bad_queries_get_clear_errors_and_the_service_keeps_serving(session):
         if fieldname is not None:
             assert body["message"].startswith(f"{fieldname}: "), body
         if i % 10 == 9:  # still serving good queries in between
-            kind, sol, _ = _raw_plan(session, make_request(POINT_MASS))
+            kind, sol, _ = raw_plan(session, make_request(POINT_MASS))
             assert kind == "ok" and sol.ok
     after = _health(session, "svc-a")
     assert after["workers_ready"] == 2 and after["state"] == "serving" and after["in_flight"] == 0
@@ -414,7 +321,7 @@ def test_bad_queries_get_clear_errors_and_the_service_keeps_serving(session):
 @given(st.sampled_from(FUZZ_KEYS), FUZZ_JSON)
 def test_fuzzed_queries_get_exactly_one_answer(session, key, value):
     payload = json.dumps({**POINT_MASS, key: value}).encode()
-    kind, body, _ = _raw_plan(session, payload, timeout=60)  # asserts exactly one reply
+    kind, body, _ = raw_plan(session, payload, timeout=60)  # asserts exactly one reply
     if kind == "err":
         assert body["code"] in ("BAD_REQUEST", "UNKNOWN_MODEL", "TOO_LARGE", "TIMEOUT"), body
         assert body["message"] and (body["field"] is None or body["message"].startswith(body["field"]))
@@ -433,7 +340,7 @@ def test_thousands_of_generated_bad_requests_each_get_one_clear_error_and_the_se
 
     def one(item):
         kind, payload = item
-        replies = _get_all(session, f"{PREFIX}/plan", payload, timeout=60)
+        replies = get_all(session, f"{PREFIX}/plan", payload, timeout=60)
         return kind, payload, replies
 
     problems = []
@@ -456,7 +363,7 @@ def test_thousands_of_generated_bad_requests_each_get_one_clear_error_and_the_se
     answered = sum(after["counts"].get(c, 0) - before["counts"].get(c, 0) for c in EXPECTED_CODES)
     assert answered == len(requests) == sum(codes.values())  # each answered once, none twice
     assert after["pid"] == before["pid"] and after["workers_ready"] == 2 and after["state"] == "serving"
-    kind, sol, _ = _raw_plan(session, make_request(POINT_MASS))
+    kind, sol, _ = raw_plan(session, make_request(POINT_MASS))
     assert kind == "ok" and sol.ok
     print(f"fuzz: seed {seed}, {len(requests)} bad requests, codes {codes}")
 
@@ -469,7 +376,7 @@ def test_the_memory_bomb_is_refused_too_large_at_once_and_the_next_request_is_fi
 
 
 def test_wildcard_plan_queries_are_refused_once_per_instance(session):
-    kind, body, _ = _raw_plan(session, make_request(POINT_MASS), key=f"{PREFIX}/*/plan")
+    kind, body, _ = raw_plan(session, make_request(POINT_MASS), key=f"{PREFIX}/*/plan")
     assert kind == "err" and body["code"] == "BAD_REQUEST" and "wildcard" in body["message"]
     replies = list(session.get(f"{PREFIX}/**", timeout=10, consolidation=zenoh.ConsolidationMode.NONE))
     keys = sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
@@ -509,17 +416,17 @@ def test_a_warm_solve_stops_at_its_deadline_far_short_of_convergence(client):
 def test_a_cold_build_longer_than_the_deadline_is_answered_timeout_naming_the_deadline(session):
     """Building this NLP alone takes seconds: the scheduler answers when the budget ends (plus a
     small slack) while the build goes on in the worker."""
-    kind, body, _ = _raw_plan(session, make_request(_acrobot(n=1900, name="cold-deadline"), deadline=0.5))
+    kind, body, _ = raw_plan(session, make_request(acrobot(n=1900, name="cold-deadline"), deadline=0.5))
     assert kind == "err" and (body["code"], body["field"], body["retryable"]) == ("TIMEOUT", "deadline", False), body
     assert "budget" in body["message"] and "build counts" in body["message"]
 
 
 def test_client_raises_request_errors_without_retrying(client):
     with pytest.raises(ServiceError) as info:
-        client.plan(_with(limits__tau_max=[1, 2]), 30)
+        client.plan(with_changes(limits__tau_max=[1, 2]), 30)
     assert (info.value.code, info.value.field) == ("BAD_REQUEST", "limits.tau_max")
     with pytest.raises(ServiceError) as info:
-        client.plan(_with(model__name="warp_drive"), 30)
+        client.plan(with_changes(model__name="warp_drive"), 30)
     assert info.value.code == "UNKNOWN_MODEL" and "point_mass" in str(info.value)
 
 
@@ -533,7 +440,7 @@ def _client_main() -> None:
 
         def one(i: int) -> dict:
             target = 0.5 + 0.01 * i
-            data = _with(name=f"{tag}-{i}", final__q=[target])
+            data = with_changes(name=f"{tag}-{i}", final__q=[target])
             result = client.plan_detailed(data, 120, request_id=f"{tag}-{i}")
             return {"name": f"{tag}-{i}", "problem": result.solution.problem, "status": result.solution.status.value,
                     "request_id": result.meta.request_id, "q_end": float(result.solution.trajectory.q[-1][0]),
@@ -546,7 +453,7 @@ def _client_main() -> None:
 
 def _idle(session: zenoh.Session, instance: str) -> dict:
     """Health once nothing is in flight (a solve whose caller gave up earlier may still run)."""
-    return _wait(lambda: (lambda h: h if h["in_flight"] == 0 else None)(_health(session, instance)), 120,
+    return wait_for(lambda: (lambda h: h if h["in_flight"] == 0 else None)(_health(session, instance)), 120,
                  f"{instance} to be idle", step=0.2)
 
 
@@ -579,9 +486,9 @@ def test_four_client_processes_times_ten_queries_all_answered_once(service, sess
 def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, client):
     slow = make_request(_too_slow("slow"), request_id="slow-kill", deadline=120)
     result: dict = {}
-    thread = threading.Thread(target=lambda: result.update(r=_raw_plan(session, slow, timeout=120)))
+    thread = threading.Thread(target=lambda: result.update(r=raw_plan(session, slow, timeout=120)))
     thread.start()
-    busy = _wait(lambda: [w for w in _health(session, "svc-a")["worker_processes"]
+    busy = wait_for(lambda: [w for w in _health(session, "svc-a")["worker_processes"]
                           if w["request_id"] == "slow-kill" and w["state"] == "busy"], 30, "the slow solve to start")
     os.kill(busy[0]["pid"], signal.SIGKILL)  # the slow-* solve lasts >= 5.5 s on any machine
     other = client.plan(POINT_MASS, 30)  # the other worker keeps answering meanwhile
@@ -593,7 +500,7 @@ def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, clie
     assert "SIGKILL" in body["message"] and body["request_id"] == "slow-kill"
     for _ in range(3):
         assert client.plan(POINT_MASS, 60).ok
-    health = _wait(lambda: (lambda h: h if h["workers_ready"] == 2 else None)(_health(session, "svc-a")), 60,
+    health = wait_for(lambda: (lambda h: h if h["workers_ready"] == 2 else None)(_health(session, "svc-a")), 60,
                    "the worker to be replaced")
     assert busy[0]["pid"] not in {w["pid"] for w in health["worker_processes"]}
 
@@ -608,32 +515,32 @@ def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything():
     threads = []
 
     def send(name: str, payload: bytes) -> threading.Thread:
-        t = threading.Thread(target=lambda: results.update({name: _raw_plan(s, payload, timeout=150)}))
+        t = threading.Thread(target=lambda: results.update({name: raw_plan(s, payload, timeout=150)}))
         t.start()
         threads.append(t)
         return t
 
     try:
-        _wait(lambda: _get_all(s, f"{PREFIX}/health", timeout=1.0), 10, "health")
+        wait_for(lambda: get_all(s, f"{PREFIX}/health", timeout=1.0), 10, "health")
         # a solve that overruns its deadline (building this NLP alone takes seconds) is answered when
         # its budget ends; its worker is killed 0.5 s later (the grace) and replaced
-        kind, body, _ = _raw_plan(s, make_request(_acrobot(n=1500), request_id="overrun", deadline=1.0))
+        kind, body, _ = raw_plan(s, make_request(acrobot(n=1500), request_id="overrun", deadline=1.0))
         assert kind == "err" and (body["code"], body["field"]) == ("TIMEOUT", "deadline"), body
         assert "budget" in body["message"] and body["request_id"] == "overrun"
         first = _health(s, "svc-busy")["worker_processes"][0]["pid"]
-        _wait(lambda: (lambda h: h["workers_ready"] == 1 and h["worker_processes"][0]["pid"] != first)(
+        wait_for(lambda: (lambda h: h["workers_ready"] == 1 and h["worker_processes"][0]["pid"] != first)(
             _health(s, "svc-busy")), 60, "the worker to be killed and replaced")
         # one running, one queued; a queued request whose deadline passes is answered TIMEOUT
         send("running", make_request(_too_slow("running"), request_id="running"))
-        _wait(lambda: _health(s, "svc-busy")["busy_workers"] == 1, 30, "the first solve to start")
-        send("queued", make_request(_acrobot(name="queued"), request_id="queued"))
-        _wait(lambda: _health(s, "svc-busy")["queue_depth"] == 1, 30, "the second request to queue")
-        kind, body, _ = _raw_plan(s, make_request(POINT_MASS, request_id="expiring", deadline=0.3))
+        wait_for(lambda: _health(s, "svc-busy")["busy_workers"] == 1, 30, "the first solve to start")
+        send("queued", make_request(acrobot(name="queued"), request_id="queued"))
+        wait_for(lambda: _health(s, "svc-busy")["queue_depth"] == 1, 30, "the second request to queue")
+        kind, body, _ = raw_plan(s, make_request(POINT_MASS, request_id="expiring", deadline=0.3))
         assert kind == "err" and (body["code"], body["field"], body["retryable"]) == ("TIMEOUT", "deadline", True)
         # full (1 running + 2 queued): BUSY
-        send("queued2", make_request(_acrobot(name="queued2"), request_id="queued2"))
-        _wait(lambda: _health(s, "svc-busy")["queue_depth"] == 2, 30, "the third request to queue")
-        kind, body, _ = _raw_plan(s, make_request(POINT_MASS, request_id="third"))
+        send("queued2", make_request(acrobot(name="queued2"), request_id="queued2"))
+        wait_for(lambda: _health(s, "svc-busy")["queue_depth"] == 2, 30, "the third request to queue")
+        kind, body, _ = raw_plan(s, make_request(POINT_MASS, request_id="third"))
         assert kind == "err" and body["code"] == "BUSY" and body["retryable"] is True, body
         assert "in flight" in body["message"]
         assert results.get("running") is None  # still solving: the BUSY above was about capacity
@@ -679,7 +586,7 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
                     b.proc.send_signal(signal.SIGCONT)
             assert all(r.solution.ok and r.instance == "inst-a" for r in hung)
             assert max(r.attempts for r in hung) == 2
-            problems = [_acrobot(name=f"two-{i}") for i in range(16)]
+            problems = [acrobot(name=f"two-{i}") for i in range(16)]
             results = []
             with ThreadPoolExecutor(4) as pool:
                 futures = [pool.submit(client.plan_detailed, p, 120) for p in problems]
@@ -692,7 +599,7 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
             assert all(r.solution.status is Status.OPTIMAL for r in results)
             served = {r.instance for r in results}
             assert served == {"inst-a", "inst-b"}
-            _wait(lambda: client.instances() == ["inst-a"], 15, "inst-b to disappear from liveliness")
+            wait_for(lambda: client.instances() == ["inst-a"], 15, "inst-b to disappear from liveliness")
             assert client.plan(POINT_MASS, 30).ok
         assert b.proc.wait(10) == -signal.SIGKILL
 
@@ -703,7 +610,7 @@ def test_two_instances_share_the_load_and_survive_one_being_killed():
                 return True
             return False
 
-        _wait(lambda: all(gone(p) for p in b_workers), 15, "inst-b's workers to die with it")
+        wait_for(lambda: all(gone(p) for p in b_workers), 15, "inst-b's workers to die with it")
     finally:
         b.stop(signal.SIGKILL)
         assert a.stop() == 0, a.log()

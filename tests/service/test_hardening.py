@@ -12,8 +12,8 @@ from planner.problem import load_problem
 from planner.results.solution import Status
 from service.config import zenoh_config
 from service.protocol import make_request
-from tests.service.test_end_to_end import PREFIX, ROOT, ServiceProcess, _acrobot, _get_all, _raw_plan, _wait
-from tests.service.test_protocol import POINT_MASS
+from tests.service.instances import PREFIX, ROOT, ServiceProcess, acrobot, get_all, raw_plan, wait_for
+from tests.service.support import POINT_MASS
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -30,7 +30,7 @@ def strict_service():
 @pytest.fixture(scope="module")
 def session(strict_service):
     s = zenoh.open(zenoh_config(role="client", connect=[strict_service.endpoint]))
-    _wait(lambda: _get_all(s, f"{PREFIX}/health", timeout=1.0), 10, "health")
+    wait_for(lambda: get_all(s, f"{PREFIX}/health", timeout=1.0), 10, "health")
     yield s
     s.close()
 
@@ -43,42 +43,42 @@ def _ruckig(**changes) -> dict:
 
 
 def test_a_request_that_leaves_the_wall_time_out_gets_the_servers_max_solve_time(session):
-    kind, sol, _ = _raw_plan(session, make_request(POINT_MASS, request_id="no-wall"))
+    kind, sol, _ = raw_plan(session, make_request(POINT_MASS, request_id="no-wall"))
     assert kind == "ok" and sol.ok
     assert sol.spec["solver"]["max_wall_time"] == 2.0  # the server's cap, not the schema's 60 s
-    kind, body, _ = _raw_plan(session, make_request({**POINT_MASS, "solver": {"max_wall_time": 60}}))
+    kind, body, _ = raw_plan(session, make_request({**POINT_MASS, "solver": {"max_wall_time": 60}}))
     assert kind == "err" and (body["code"], body["field"]) == ("TOO_LARGE", "solver.max_wall_time")
 
 
 def test_the_servers_max_solve_time_bounds_a_solve_whose_deadline_is_longer(session):
     """A deadline of 8 s does not buy more than --max-solve-time (2 s): the answer names the
     server's budget, and the worker, still building, is killed 1 s (the grace) after it."""
-    before = {w["pid"] for w in _wait(lambda: (lambda h: h if h["workers_ready"] == 2 else None)(
+    before = {w["pid"] for w in wait_for(lambda: (lambda h: h if h["workers_ready"] == 2 else None)(
         _health(session)), 60, "two workers")["worker_processes"]}
-    data = _acrobot(n=1900, name="long-deadline")
+    data = acrobot(n=1900, name="long-deadline")
     data["solver"].pop("max_wall_time")  # left out: the server's cap applies
-    kind, body, _ = _raw_plan(session, make_request(data, deadline=8))
+    kind, body, _ = raw_plan(session, make_request(data, deadline=8))
     assert kind == "err" and (body["code"], body["field"]) == ("TIMEOUT", "solver.max_wall_time"), body
     assert "2 s budget" in body["message"]
-    _wait(lambda: (lambda h: h["workers_ready"] == 2 and {w["pid"] for w in h["worker_processes"]} != before)(
+    wait_for(lambda: (lambda h: h["workers_ready"] == 2 and {w["pid"] for w in h["worker_processes"]} != before)(
         _health(session)), 60, "the overrunning worker to be replaced")
 
 
 def test_a_retimed_answer_with_more_samples_than_the_server_allows_is_too_large(session):
     data = _ruckig(output={"dt": 5e-5, "max_samples": 10 ** 9})
-    kind, body, _ = _raw_plan(session, make_request(data))
+    kind, body, _ = raw_plan(session, make_request(data))
     assert kind == "err" and (body["code"], body["field"], body["retryable"]) == ("TOO_LARGE", "output.dt", False), body
 
 
 def test_a_retimed_motion_longer_than_the_servers_horizon_is_too_large(session):
     data = _ruckig(limits={"qd_max": [0.05, 0.05]})  # about 31 s at 0.05 rad/s
-    kind, body, _ = _raw_plan(session, make_request(data))
+    kind, body, _ = raw_plan(session, make_request(data))
     assert kind == "err" and (body["code"], body["field"], body["retryable"]) == ("TOO_LARGE", "limits", False), body
     assert "10 s" in body["message"]
-    kind, sol, _ = _raw_plan(session, make_request(_ruckig()))  # the shipped one (about 1 s) is answered
+    kind, sol, _ = raw_plan(session, make_request(_ruckig()))  # the shipped one (about 1 s) is answered
     assert kind == "ok" and sol.status is Status.OPTIMAL and sol.final_time < 10
 
 
 def _health(session: zenoh.Session) -> dict:
-    replies = _get_all(session, f"{PREFIX}/svc-h/health", timeout=5.0)
+    replies = get_all(session, f"{PREFIX}/svc-h/health", timeout=5.0)
     return json.loads(replies[0].ok.payload.to_bytes())

@@ -10,15 +10,9 @@ from planner.problem import parse_problem
 from service.config import ConfigError, ServiceConfig, parse_size
 from service.limits import GiB, RequestLimits, check_limits, estimate_memory
 from service.protocol import ServiceError, parse_request
-from tests.service.test_protocol import POINT_MASS, _with
+from tests.service.support import BOMB, POINT_MASS, with_changes
 
 pytestmark = pytest.mark.timeout(60)
-
-# the memory bomb: a 30-link chain on 2000 intervals over 600 s
-BOMB = {"model": {"name": "planar_chain", "params": {"masses": [1.0] * 30, "lengths": [0.3] * 30}},
-        "initial": {"q": [0.0] * 30, "qd": [0.0] * 30}, "final": {"q": [0.1] * 30, "qd": [0.0] * 30},
-        "horizon": {"T": 600}, "cost": {"effort": 1}, "transcription": {"N": 2000}, "output": {"dt": 0.01}}
-
 
 def _refusal(data, limits: RequestLimits = RequestLimits()) -> ServiceError:
     payload = data if isinstance(data, (bytes, str)) else json.dumps(data)
@@ -40,16 +34,16 @@ def _refusal(data, limits: RequestLimits = RequestLimits()) -> ServiceError:
     ({"model__params": {"m": "2"}}, "model.params.m"),
 ])
 def test_strings_and_booleans_are_never_taken_for_numbers(changes, fieldname):
-    err = _refusal(_with(**changes))
+    err = _refusal(with_changes(**changes))
     assert (err.code, err.field, err.retryable) == ("BAD_REQUEST", fieldname, False)
     assert "got a string" in str(err) or "got a boolean" in str(err) or "got a number" in str(err)
     # the planner's own Python entry point stays lenient (files and callers are typed already)
-    assert parse_problem(_with(transcription__N=20)).transcription.N == 20
+    assert parse_problem(with_changes(transcription__N=20)).transcription.N == 20
 
 
 @pytest.mark.parametrize("n", [2001, 3000, 5000, 5001, 10 ** 9, 10 ** 15])
 def test_one_limit_on_N_with_one_code(n):
-    err = _refusal(_with(transcription__N=n))
+    err = _refusal(with_changes(transcription__N=n))
     assert (err.code, err.field) == ("TOO_LARGE", "transcription.N")
     shown = f"a {len(str(n))}-digit number" if n >= 10 ** 15 else f"{n:g}"  # huge ints are described
     assert err.reason == f"{shown} exceeds this service's limit of 2000"
@@ -86,7 +80,7 @@ def test_a_request_that_leaves_the_wall_time_out_is_not_refused_by_the_schema_de
     limits = RequestLimits(max_solve_time=30)
     request = parse_request(json.dumps(POINT_MASS), limits)  # the schema's default is 60 s
     assert request.problem.solver.max_wall_time == 60 and "max_wall_time" not in request.problem.solver.model_fields_set
-    err = _refusal(_with(solver__max_wall_time=60), limits)
+    err = _refusal(with_changes(solver__max_wall_time=60), limits)
     assert (err.code, err.field) == ("TOO_LARGE", "solver.max_wall_time")
     check_limits(parse_problem(POINT_MASS), limits)  # a Problem object: the same rule
 
@@ -142,7 +136,7 @@ def test_an_integer_of_hundreds_of_digits_is_refused_naming_its_field(target, fi
 
 
 def _problem(**changes):
-    return parse_problem(_with(**changes))
+    return parse_problem(with_changes(**changes))
 
 
 # (limits, the problem at the limit, the problem one step over it, the field, the message's start)
@@ -178,7 +172,7 @@ def test_each_limit_admits_its_own_value_and_refuses_the_next_naming_the_field(n
 def test_the_free_final_time_bound_is_the_horizon_checked():
     """A minimum-time problem's horizon is ``T_max``: refused naming ``horizon.T_max`` above the
     limit.  Rules out checking only a fixed ``T``."""
-    data = _with()
+    data = with_changes()
     data["horizon"] = {"T_min": 0.5, "T_max": 3.0}
     data["cost"] = {"time": 1.0}
     check_limits(parse_problem(data), RequestLimits(max_horizon=3.0))
@@ -206,7 +200,7 @@ def test_the_memory_estimate_of_a_collocation_problem_is_its_documented_formula(
 def test_the_memory_estimate_of_a_retiming_is_its_samples():
     """A toppra retiming builds no NLP: the estimate is the base and the samples, named by
     ``output.dt``.  Rules out charging a retiming the collocation grid."""
-    data = _with()
+    data = with_changes()
     data["method"], data["limits"] = "toppra", {"qd_max": [1.0], "qdd_max": [1.0]}
     data["horizon"] = None
     data.pop("cost")
@@ -217,7 +211,7 @@ def test_the_memory_estimate_of_a_retiming_is_its_samples():
 
 def test_toppra_grid_points_above_the_limit_are_too_large_naming_the_field():
     """Rules out the grid-point limit refused with another code (or admitted) at 51 of 50."""
-    data = {k: v for k, v in _with().items() if k not in ("cost", "horizon", "transcription")}
+    data = {k: v for k, v in with_changes().items() if k not in ("cost", "horizon", "transcription")}
     data["method"], data["limits"] = "toppra", {"qd_max": [1.0], "qdd_max": [1.0]}
     data["path"] = {"grid_points": 50}
     check_limits(parse_problem(data), RequestLimits(max_grid_points=50))

@@ -15,7 +15,7 @@ from service.limits import RequestLimits
 from service.protocol import ServiceError
 from service.scheduler import Scheduler
 from service.server import WorkerEvent, WorkerPool
-from tests.service.test_protocol import POINT_MASS
+from tests.service.support import POINT_MASS
 
 pytestmark = pytest.mark.timeout(90)
 

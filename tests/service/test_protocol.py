@@ -16,28 +16,14 @@ from service.config import (ConfigError, ServiceConfig, endpoints_of, validate_i
                             zenoh_config)
 from service.protocol import (ErrorCode, Keys, ReplyMeta, RequestLimits, ServiceError, check_limits,
                               decode_solution, encode_solution, make_request, parse_request)
+from tests.service.support import FUZZ_JSON, FUZZ_KEYS, POINT_MASS, with_changes
 
 pytestmark = pytest.mark.timeout(60)
-
-POINT_MASS = {"model": {"name": "point_mass"}, "initial": {"q": [0], "qd": [0]}, "final": {"q": [1], "qd": [0]},
-              "horizon": {"T": 1}, "cost": {"effort": 1}, "transcription": {"method": "trapezoidal", "N": 20}}
-
 
 def _err(payload, limits: RequestLimits = RequestLimits()) -> ServiceError:
     with pytest.raises(ServiceError) as info:
         parse_request(payload if isinstance(payload, (bytes, str)) else json.dumps(payload), limits)
     return info.value
-
-
-def _with(**changes) -> dict:
-    data = json.loads(json.dumps(POINT_MASS))
-    for dotted, value in changes.items():
-        node = data
-        *parents, last = dotted.split("__")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[last] = value
-    return data
 
 
 # --- requests -------------------------------------------------------------------------------------
@@ -72,7 +58,7 @@ def test_make_request_accepts_a_problem_object():
 
 
 def test_make_request_sends_what_was_set_including_explicit_nulls():
-    problem = parse_request(json.dumps(_with(solver__max_wall_time=None))).problem
+    problem = parse_request(json.dumps(with_changes(solver__max_wall_time=None))).problem
     sent = json.loads(make_request(problem))["problem"]
     assert sent["solver"] == {"max_wall_time": None}  # unlimited, not the default 60 s
     assert "output" not in sent and "limits" not in sent
@@ -100,16 +86,16 @@ def test_integer_request_id_is_echoed_as_text():
     ({**POINT_MASS, "deadline": True}, "deadline", "BAD_REQUEST"),
     ({**POINT_MASS, "deadline": 1e9}, "deadline", "TOO_LARGE"),
     ({**POINT_MASS, "encoding": "xml"}, "encoding", "BAD_REQUEST"),
-    (_with(transcription__N=2001), "transcription.N", "TOO_LARGE"),
-    (_with(transcription__method="radau", transcription__degree=5, transcription__N=1700), "transcription.N",
+    (with_changes(transcription__N=2001), "transcription.N", "TOO_LARGE"),
+    (with_changes(transcription__method="radau", transcription__degree=5, transcription__N=1700), "transcription.N",
      "TOO_LARGE"),
-    (_with(horizon__T=601), "horizon.T", "TOO_LARGE"),
-    (_with(horizon={"T_min": 1, "T_max": 1e4}), "horizon.T_max", "TOO_LARGE"),
-    (_with(output__dt=1e-6), "output.dt", "TOO_LARGE"),
-    (_with(solver__max_wall_time=1e4), "solver.max_wall_time", "TOO_LARGE"),
-    (_with(sweep={"horizon.T": [1, 2]}), "sweep", "BAD_REQUEST"),
-    (_with(horizon__T=float("nan")), "horizon.T", "BAD_REQUEST"),
-    (_with(transcription__N="many"), "transcription.N", "BAD_REQUEST"),
+    (with_changes(horizon__T=601), "horizon.T", "TOO_LARGE"),
+    (with_changes(horizon={"T_min": 1, "T_max": 1e4}), "horizon.T_max", "TOO_LARGE"),
+    (with_changes(output__dt=1e-6), "output.dt", "TOO_LARGE"),
+    (with_changes(solver__max_wall_time=1e4), "solver.max_wall_time", "TOO_LARGE"),
+    (with_changes(sweep={"horizon.T": [1, 2]}), "sweep", "BAD_REQUEST"),
+    (with_changes(horizon__T=float("nan")), "horizon.T", "BAD_REQUEST"),
+    (with_changes(transcription__N="many"), "transcription.N", "BAD_REQUEST"),
 ])
 def test_bad_requests_name_their_field(payload, fieldname, code):
     err = _err(payload)
@@ -347,15 +333,8 @@ def test_serve_with_a_bad_option_exits_2(capsys):
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-_json = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
-                     lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
-                     max_leaves=20)
-_keys = ["model", "initial", "final", "horizon", "limits", "cost", "transcription", "solver", "output", "name",
-         "method", "request_id", "deadline", "encoding", "problem", "sweep", "initial_guess", "path"]
-
-
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.binary(max_size=200) | _json.map(lambda v: json.dumps(v).encode()))
+@given(st.binary(max_size=200) | FUZZ_JSON.map(lambda v: json.dumps(v).encode()))
 def test_any_payload_parses_or_is_a_service_error(payload):
     try:
         parse_request(payload)
@@ -364,7 +343,7 @@ def test_any_payload_parses_or_is_a_service_error(payload):
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(_keys), _json)
+@given(st.sampled_from(FUZZ_KEYS), FUZZ_JSON)
 def test_any_mutation_of_a_good_problem_parses_or_names_a_field(key, value):
     data = {**POINT_MASS, key: value}
     try:

@@ -16,8 +16,8 @@ import pytest
 from planner.results.solution import Status
 from service.client import PlannerClient
 from service.config import pick_free_port
-from tests.service.test_end_to_end import ROOT, ServiceProcess, _wait
-from tests.service.test_protocol import _with
+from tests.service.instances import ROOT, ServiceProcess, wait_for
+from tests.service.support import with_changes
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -45,7 +45,7 @@ def _routed_client_main() -> None:
             target = 0.3 + 0.01 * i
             name = f"{tag}-{i}"
             try:
-                r = client.plan_detailed(_with(name=name, final__q=[target]), 120, request_id=name)
+                r = client.plan_detailed(with_changes(name=name, final__q=[target]), 120, request_id=name)
             except Exception as exc:  # noqa: BLE001 - reported to the test
                 return {"name": name, "error": f"{type(exc).__name__}: {exc}"}
             return {"name": name, "problem": r.solution.problem, "status": r.solution.status.value,
@@ -82,7 +82,7 @@ def test_independent_clients_do_not_all_start_on_the_same_instance(deployment):
     for _ in range(12):
         with PlannerClient(router, mode="client") as client:
             assert len(client.wait_for_instances(3, 20)) == 3
-            first.append(client.plan_detailed(_with(name="first"), 60).instance)
+            first.append(client.plan_detailed(with_changes(name="first"), 60).instance)
     assert len(set(first)) >= 2, first  # all 12 on one of 3 instances: probability 3 x 3^-12
 
 
@@ -133,7 +133,7 @@ def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_kil
     late = [r for r in rows if r["at"] > killed_at[0] + 0.5]
     print(f"routed: {len(late)} answers read more than 0.5 s after the kill")
     assert late and all(r["instance"] != "routed-1" for r in late)
-    _wait(lambda: instances[1].proc.poll() is not None, 10, "the killed instance to exit")
+    wait_for(lambda: instances[1].proc.poll() is not None, 10, "the killed instance to exit")
     retried = [r for r in rows if r["attempts"] > 1]
     print(f"routed: {len(rows)} answered, {len(retried)} after a retry, slowest round trip "
           f"{max(r['round_trip_s'] for r in rows):.3f} s, slowest retried "

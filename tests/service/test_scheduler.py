@@ -25,67 +25,9 @@ from service.protocol import ErrorCode, ServiceError, decode_reply
 from service.worker import out_of_memory, solve_job
 from service.scheduler import (ANSWER_SLACK, ANSWER_SLACK_FRACTION, MEMORY_SAMPLE_PERIOD, OOM_FRACTION,
                                PACKAGING_RESERVE_MAX, Scheduler)
-from tests.service.test_protocol import POINT_MASS
+from tests.service.support import POINT_MASS, FakePool, Reply
 
 GiB = 1024 ** 3
-
-
-class Reply:
-    """Stands in for a query's :class:`~service.answer.Answer`: records its one answer."""
-
-    key = "collocate/v1/unit/plan"
-
-    def __init__(self) -> None:
-        self.done = False
-        self.replies: list = []
-
-    def ok(self, payload, encoding, attachment=None):
-        self.done = True
-        self.replies.append(("ok", payload, encoding, attachment))
-
-    def err(self, error):
-        self.done = True
-        self.replies.append(("err", error))
-
-    @property
-    def error(self) -> ServiceError:
-        ((kind, err),) = self.replies
-        assert kind == "err"
-        return err
-
-
-class FakeWorker:
-    def __init__(self, index: int, since: float) -> None:
-        self.index, self.pid, self.state, self.since = index, 1000 + index, "idle", since
-        self.task_id = self.request_id = self.hard_deadline = None
-        self.tasks_done = 0
-
-
-class FakePool:
-    """The scheduler's view of :class:`~service.pool.WorkerPool`, with idle workers and a log."""
-
-    def __init__(self, size: int) -> None:
-        self._workers = [FakeWorker(i, since=float(i)) for i in range(size)]
-        self.assigned: list[tuple] = []
-        self.killed: list[int] = []
-        self.respawn_at: float | None = None
-
-    def workers(self):
-        return list(self._workers)
-
-    def idle(self):
-        return sorted((w for w in self._workers if w.state == "idle"), key=lambda w: w.since)
-
-    def assign(self, worker, task_id, task, *, request_id, hard_deadline):
-        worker.state, worker.task_id, worker.request_id, worker.hard_deadline = "busy", task_id, request_id, hard_deadline
-        self.assigned.append((worker.pid, task_id, task, hard_deadline))
-
-    def kill(self, worker):
-        worker.state, worker.task_id = "killed", None
-        self.killed.append(worker.pid)
-
-    def next_respawn(self):
-        return self.respawn_at
 
 
 def _scheduler(workers=1, max_queue=0, grace=10.0, **limits) -> tuple[Scheduler, FakePool]:

@@ -22,8 +22,8 @@ from service.pool import WorkerPool
 from service.protocol import decode_solution
 from service.scheduler import Scheduler
 from service.worker import solve_job
-from tests.planner.collocation.test_refine import _double_integrator
-from tests.service.test_protocol import POINT_MASS
+from tests.planner.collocation.references import double_integrator
+from tests.service.support import POINT_MASS
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -172,7 +172,7 @@ def test_the_gather_refines_the_mesh_as_the_sequential_path_does():
     """With transcription.tol the gather part refines the chosen start's mesh: the double
     integrator's minimum time is 2 s to 1e-6 (bang-bang, switch between knots of N = 21), with the
     sequential answer's rounds and starts.  Rules out a fan-out that skips the refinement."""
-    data = _double_integrator("hermite_simpson", 21, 1e-4)
+    data = double_integrator("hermite_simpson", 21, 1e-4)
     data["solver"]["starts"] = 2
     sequential = solve(data)
     base = {"problem": parse_problem(data), "request_id": "refined"}

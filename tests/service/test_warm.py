@@ -23,20 +23,7 @@ from service.protocol import ErrorCode, ServiceError, make_request, parse_reques
 from service.scheduler import Scheduler
 from service.warm import UNKNOWN, USED, WarmStore, pack, unpack
 from service.worker import solve_job
-from tests.service.test_protocol import POINT_MASS
-from tests.service.test_scheduler import FakePool, Reply
-
-PENDULUM = {"model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
-            "initial": {"q": [-1.5707963267948966], "qd": [0.0]}, "final": {"q": [1.5707963267948966], "qd": [0.0]},
-            "horizon": {"T": 3.0}, "limits": {"tau_max": [3.0]}, "cost": {"effort": 1.0},
-            "transcription": {"method": "hermite_simpson", "N": 30, "tol": 1e-3}, "output": {"dt": 0.05}}
-
-
-def _moved(data: dict, dq: float = 0.05) -> dict:
-    out = json.loads(json.dumps(data))
-    out["initial"]["q"] = [q + dq for q in out["initial"]["q"]]
-    return out
-
+from tests.service.support import PENDULUM, POINT_MASS, FakePool, Reply, moved
 
 # --- the store ----------------------------------------------------------------------------------
 
@@ -98,7 +85,7 @@ def test_a_warm_point_starts_a_neighbour_exactly_as_the_whole_solution_does(pend
     assert point.trajectory is None and point.spec is None and point.verification.passed is False
     assert point.multipliers is not None and point.knots is not None
     assert len(pack(pendulum_first)) < len(pickle.dumps(pendulum_first, protocol=pickle.HIGHEST_PROTOCOL))
-    near = _moved(PENDULUM)
+    near = moved(PENDULUM)
     whole = planner.solve(near, warm_start=pendulum_first)
     packed = planner.solve(near, warm_start=point)
     cold = planner.solve(near)
@@ -239,10 +226,10 @@ def test_the_worker_job_returns_its_point_and_starts_from_a_given_one(pendulum_f
     problem = parse_problem(PENDULUM)
     kind, _body, info = solve_job({"problem": problem, "request_id": "a", "keep_warm": True})
     assert kind == "ok" and unpack(info["warm"]).multipliers is not None
-    kind, body, info2 = solve_job({"problem": parse_problem(_moved(PENDULUM)), "request_id": "b",
+    kind, body, info2 = solve_job({"problem": parse_problem(moved(PENDULUM)), "request_id": "b",
                                    "warm_start": info["warm"]})
     assert kind == "ok" and "warm" not in info2  # not asked for
-    direct = planner.solve(_moved(PENDULUM), warm_start=pendulum_first)
+    direct = planner.solve(moved(PENDULUM), warm_start=pendulum_first)
     answer = Solution.from_json(body)
     assert answer.stats.iterations == direct.stats.iterations
     assert answer.objective == pytest.approx(direct.objective, rel=1e-9)

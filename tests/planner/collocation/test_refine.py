@@ -4,12 +4,12 @@
 - the Drake-benchmark pendulum swing-up (free T, cost int u^2 + T) converges to the local optimum
   28.20394 at T = 5.40304 of the benchmark's high-order reference;
 - a bang-bang minimum-time arm motion against a shooting solution of its switching structure
-  (bench.bench_refine.shooting_minimum_time: scipy's DOP853 on the model's forward dynamics,
+  (references.shooting_minimum_time: scipy's DOP853 on the model's forward dynamics,
   switch times and T by Newton);
 - ``passed`` means the defect is within tolerance: it fails on a coarse fixed mesh and passes once
   refined;
 - hp (Radau p-refinement) on a smooth swing-up reaches the maximum principle's optimum
-  (bench.bench_refine.pmp_minimum_effort: scipy's solve_bvp, then shooting) to the same tolerance
+  (references.pmp_minimum_effort: scipy's solve_bvp, then shooting) to the same tolerance
   with fewer NLP variables than h-only; the degree decay estimate tells a smooth arc from a kink.
 """
 
@@ -19,30 +19,23 @@ import math
 
 import numpy as np
 import pytest
-from bench.bench_refine import arm_bang_bang, pendulum_effort, pmp_minimum_effort, shooting_minimum_time
 from numpy.polynomial import polynomial as P
 from planner import load_problem, solve
 from planner.collocation.refine import choose_degree, degree_decay, next_mesh
 from planner.errors import CollocateError
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
+from tests.planner.collocation.references import (arm_bang_bang, double_integrator, pendulum_effort,
+                                                  pmp_minimum_effort, shooting_minimum_time)
 
 PI = math.pi
 
 
-def _double_integrator(method: str, N: int, tol: float | None) -> dict:
-    return dict(name="di", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
-                final={"q": [1.0], "qd": [0.0]}, horizon={"T_min": 0.5, "T_max": 10.0, "T_guess": 3.0},
-                limits={"tau_max": [1.0]}, cost={"time": 1.0},
-                transcription={"method": method, "N": N, "tol": tol, "max_rounds": 10},
-                solver={"tol": 1e-10}, output={"dt": 0.01})
-
-
 @pytest.mark.parametrize("method", ["hermite_simpson", "trapezoidal", "radau"])
 def test_double_integrator_minimum_time_is_2_to_1e6_with_refinement(method):
-    fixed = solve(_double_integrator(method, 21, None))
+    fixed = solve(double_integrator(method, 21, None))
     assert abs(fixed.final_time - 2.0) > 1e-4  # the switch (t = 1) falls inside an interval
-    sol = solve(_double_integrator(method, 21, 1e-4))
+    sol = solve(double_integrator(method, 21, 1e-4))
     assert sol.ok and sol.verification.passed
     assert abs(sol.final_time - 2.0) < 1e-6
     rounds = sol.stats.rounds
@@ -171,10 +164,10 @@ def test_combined_starts_rank_verified_first_then_the_lower_objective():
 
 
 def test_bad_refinement_fields_name_the_field():
-    data = _double_integrator("radau", 20, 0.0)
+    data = double_integrator("radau", 20, 0.0)
     with pytest.raises(CollocateError, match="transcription.tol"):
         solve(data)
-    data = _double_integrator("radau", 20, None)
+    data = double_integrator("radau", 20, None)
     data["solver"]["starts"] = 0
     with pytest.raises(CollocateError, match="solver.starts"):
         solve(data)
@@ -230,7 +223,7 @@ def test_choose_degree_raises_it_where_the_decay_is_fast_and_splits_where_it_is_
 
 
 def test_max_degree_below_degree_names_the_field():
-    data = _double_integrator("radau", 20, 1e-4)
+    data = double_integrator("radau", 20, 1e-4)
     data["transcription"].update(degree=5, max_degree=4)
     with pytest.raises(CollocateError, match="transcription.max_degree"):
         solve(data)
@@ -253,10 +246,10 @@ def test_a_refined_warm_start_of_another_scheme_lends_no_mesh():
     from planner.collocation.refine import warm_mesh
     from planner.problem import bind, parse_problem
 
-    radau = solve(_double_integrator("radau", 21, 1e-4))
+    radau = solve(double_integrator("radau", 21, 1e-4))
     assert radau.ok and len(radau.stats.rounds) > 1
-    same = bind(parse_problem(_double_integrator("radau", 21, 1e-4)))
-    other = bind(parse_problem(_double_integrator("hermite_simpson", 21, 1e-4)))
+    same = bind(parse_problem(double_integrator("radau", 21, 1e-4)))
+    other = bind(parse_problem(double_integrator("hermite_simpson", 21, 1e-4)))
     lent = warm_mesh(same, radau)
     assert lent is not None and len(lent) == radau.stats.rounds[-1].intervals
     assert warm_mesh(other, radau) is None

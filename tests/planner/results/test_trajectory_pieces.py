@@ -17,7 +17,7 @@ import pytest
 from planner.results.piecewise import PiecewisePolynomial
 from planner.problem import bind
 from planner.results.trajectory import CollocationTrajectory, PiecewiseTrajectory, sample, sample_times
-from tests.planner.verify.test_verify import local_coeffs
+from tests.planner.support import local_coeffs
 
 BREAKS = np.array([0.0, 0.25, 0.6, 1.0])
 Q, QD, QDD, TAU = [[0, -1, 0, 1]], [[-1, 0, 3]], [[0, 6]], [[2, 1]]

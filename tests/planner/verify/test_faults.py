@@ -18,7 +18,7 @@ from planner.verify import dense as verify_dense, integrators as verify_integrat
 from planner.problem import bind
 from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial
 from planner.verify import LIMIT_RTOL, dense_grid, effort_scale, limit_violations, verify
-from tests.planner.verify.test_verify import BREAKS, local_coeffs, point_mass, trajectory
+from tests.planner.support import BREAKS, local_coeffs, point_mass, trajectory
 
 
 def _exact(x0, c0, c1, h, s):

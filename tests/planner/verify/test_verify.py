@@ -21,45 +21,11 @@ from planner.results.trajectory import (CollocationTrajectory, PiecewisePolynomi
                                 polynomial_from_basis, sample, sample_times)
 from planner.verify import (DEFAULT_DEFECT_TOL, LIMIT_RTOL, defect_tolerance, dense_grid, effort_scale,
                             limit_violations, verify)
+from tests.planner.support import BREAKS, local_coeffs, point_mass, trajectory
 
 from pathlib import Path
 
 PROBLEMS = Path(__file__).resolve().parents[3] / "problems"
-
-
-def local_coeffs(global_coeffs, breaks) -> np.ndarray:
-    """Per-interval monomial coefficients in s = (t - t_k) / h_k of polynomials of t.
-
-    Args:
-        global_coeffs: one coefficient list (lowest power first) per output dimension.
-        breaks: shape (N + 1,).
-
-    Returns:
-        (N, deg + 1, dim).
-    """
-    deg = max(len(c) for c in global_coeffs) - 1
-    out = np.zeros((len(breaks) - 1, deg + 1, len(global_coeffs)))
-    for k in range(len(breaks) - 1):
-        sub = Polynomial([breaks[k], breaks[k + 1] - breaks[k]])
-        for d, c in enumerate(global_coeffs):
-            loc = Polynomial(c)(sub).coef
-            out[k, : len(loc), d] = loc
-    return out
-
-
-def trajectory(breaks, q, qd, tau) -> CollocationTrajectory:
-    """A second-order CollocationTrajectory from global polynomials (coefficient lists per joint)."""
-    breaks = np.asarray(breaks, dtype=float)
-    return CollocationTrajectory(float(breaks[-1]), breaks, "test", PiecewisePolynomial(breaks, local_coeffs(q, breaks)),
-                                 PiecewisePolynomial(breaks, local_coeffs(qd, breaks)),
-                                 PiecewisePolynomial(breaks, local_coeffs(tau, breaks)))
-
-
-def point_mass(**extra):
-    pr = {"model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.0]}, "final": {"q": [1.0], "qd": [0.0]},
-          "horizon": {"T": 1.0}, "cost": {"effort": 1.0}}
-    pr.update(extra)
-    return bind(pr)
 
 
 # --- limit checks, each limit on each side -------------------------------------------------------
@@ -289,9 +255,6 @@ def test_the_defect_tolerance_comes_from_transcription_tol_when_set():
     assert defect_tolerance(fake) == 1e-6
     fake.problem.transcription.tol = None
     assert defect_tolerance(fake) == DEFAULT_DEFECT_TOL
-
-
-BREAKS = np.linspace(0.0, 1.0, 9)  # h = 0.125
 
 
 def test_an_exact_trajectory_passes_with_zero_defect_and_zero_local_error():
