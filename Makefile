@@ -1,11 +1,12 @@
-# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves.
+# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves (so does `make lint`).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+LINT_STAMP := $(VENV)/.installed-lint
 
-.PHONY: setup demo test bench mutate mutate-planted clean
+.PHONY: setup demo test lint bench mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -30,6 +31,16 @@ PYTEST_JOBS ?= 2
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) $(PYTEST_ARGS)
+
+# ruff alone, at the version pyproject's test extra names (its quoted "ruff..." entry); [tool.ruff] configures it
+RUFF_SPEC := $(shell grep -o '"ruff[^"]*"' pyproject.toml)
+
+$(LINT_STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet $(RUFF_SPEC)
+	touch $(LINT_STAMP)
+
+lint: $(LINT_STAMP)
+	$(BIN)/ruff check .
 
 bench: $(STAMP)
 	$(BIN)/python -m bench

@@ -84,7 +84,7 @@ def _cartpole_system():
     """Kelly's cart-pole as a Drake SymbolicVectorSystem (x = [cart, theta, cart', theta'], theta = 0 down)."""
     from pydrake.symbolic import Variable, cos, sin
     from pydrake.systems.primitives import SymbolicVectorSystem
-    m1, m2, l, g = 1.0, 0.3, 0.5, 9.81
+    m1, m2, l, g = 1.0, 0.3, 0.5, 9.81  # noqa: E741 - Kelly's symbols: l is the pole's length (m)
     x = [Variable(n) for n in ("x", "th", "xd", "thd")]
     u = Variable("u")
     th, thd = x[1], x[3]
@@ -217,7 +217,7 @@ def main() -> None:
         return
     N = args.N
     try:
-        import pydrake  # noqa: F401
+        import pydrake  # noqa: F401 - only whether Drake is installed
         have_drake = True
     except ImportError:
         have_drake = False

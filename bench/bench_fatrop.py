@@ -65,7 +65,7 @@ PANDA_GOAL = [1.2, -0.2, 0.6, -1.6, 0.5, 2.2, 1.6]
 
 def chain_problem(N: int) -> tuple[dict, str]:
     """The 7-joint problem: the Panda when example-robot-data is installed, else a planar 7-link chain."""
-    from planner.dynamics.urdf import shipped_model  # noqa: PLC0415 - checks the optional robots extra
+    from planner.dynamics.urdf import shipped_model  # checks the optional robots extra
 
     common = {"transcription": {"method": "hermite_simpson", "N": N}, "output": {"dt": 0.01},
               "solver": {"tol": 1e-8}, "cost": {"effort": 1e-3, "time": 1.0}}

@@ -35,9 +35,10 @@ import numpy as np
 
 os.environ.setdefault("COLLOCATE_COMPILE", "off")
 
-from bench.report import RESULTS, write_result  # noqa: E402
-from planner import load_problem, solve  # noqa: E402 - after the compile mode
-from tests.planner.collocation.references import (  # noqa: E402 - after the compile mode
+# after the compile mode is set
+from bench.report import RESULTS, write_result
+from planner import load_problem, solve
+from tests.planner.collocation.references import (
     arm_bang_bang, double_integrator, pendulum_effort, pmp_minimum_effort, shooting_minimum_time)
 
 HP_HEADING = "## hp (Radau p-refinement) against h-only (max_degree = degree)"

@@ -108,7 +108,7 @@ def run(repeats: int) -> list[str]:
         return (f"| {label} | {seconds * 1e3:.2f} | {t_warm / seconds:.1f}x | {duration:.4f} | "
                 f"{duration / sol_c.final_time:.3f} | {peak_text} | {status} | {note} |")
 
-    peak_of = lambda sol: float(np.max(np.abs(sol.trajectory.tau)))  # noqa: E731
+    peak_of = lambda sol: float(np.max(np.abs(sol.trajectory.tau)))
     rows = [
         "| run | wall ms | speed-up vs collocation (warm) | duration s | duration / collocation | max abs tau on samples N m | status | note |",
         "|---|---|---|---|---|---|---|---|",

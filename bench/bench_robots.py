@@ -22,14 +22,15 @@ from pathlib import Path
 
 os.environ["COLLOCATE_COMPILE"] = "off"  # in-memory builds: the disk cache would make "cold" warm
 
-from bench.report import write_result  # noqa: E402
-import planner  # noqa: E402 - after the environment is set
-from planner.terms.task_space import obstacles as _obstacles  # noqa: E402
-from planner.verify import integrators as verify_integrators  # noqa: E402
-from planner.dynamics import kinematics as _kinematics  # noqa: E402
-from planner.dynamics import models as _models  # noqa: E402
-from planner.dynamics import urdf as _urdf  # noqa: E402
-from planner.nlp.compiled import CACHE  # noqa: E402
+# after the environment is set
+from bench.report import write_result
+import planner
+from planner.terms.task_space import obstacles as _obstacles
+from planner.verify import integrators as verify_integrators
+from planner.dynamics import kinematics as _kinematics
+from planner.dynamics import models as _models
+from planner.dynamics import urdf as _urdf
+from planner.nlp.compiled import CACHE
 
 ROOT = Path(__file__).resolve().parent.parent
 

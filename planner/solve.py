@@ -11,7 +11,7 @@ import time
 import traceback
 from typing import Mapping
 
-import planner.collocation  # noqa: F401 - registers the collocation method
+import planner.collocation  # registers the collocation method
 import planner.retiming  # noqa: F401 - registers toppra, ruckig and collocation+toppra
 from planner.errors import CollocateError
 from planner.problem.methods import get_method

@@ -43,12 +43,12 @@ class Answer:
             self._done = True
         try:
             send(self._query)
-        except Exception:  # noqa: BLE001 - the querier may be gone; the query is still dropped
+        except Exception:  # the querier may be gone; the query is still dropped
             log.exception("could not send a reply")
         finally:
             try:
                 self._query.drop()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("could not drop a query")
             self._query = None
         return True

@@ -142,7 +142,7 @@ class PlannerClient:
             return
         try:
             self._watch.undeclare()
-        except Exception:  # noqa: BLE001
+        except Exception:  # noqa: BLE001 - closing anyway: a failed undeclare must not keep the session open
             pass
         session.close()
 
@@ -203,7 +203,7 @@ class PlannerClient:
         try:
             for h in self.health(timeout=0.5):
                 self.note_load(str(h.get("instance", "")), h)
-        except Exception:  # noqa: BLE001 - best effort; replies carry the load too
+        except Exception:  # best effort; replies carry the load too
             log.debug("load poll failed", exc_info=True)
         finally:
             with self._cond:
@@ -387,7 +387,7 @@ class PlannerClient:
                 self.note_load(meta.instance or target or "", meta.extra.get("load"))
                 try:
                     solution = decode_reply(body, encoding)
-                except Exception as exc:  # noqa: BLE001
+                except Exception as exc:  # noqa: BLE001 - any reply that does not decode is a malformed reply
                     raise ServiceError(ErrorCode.INTERNAL, None, f"malformed reply from {meta.instance or target}: "
                                        f"{exc}", request_id=rid, instance=meta.instance or target) from None
                 return PlanResult(solution=solution, instance=meta.instance or target or "", request_id=rid,

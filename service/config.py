@@ -84,7 +84,7 @@ def zenoh_config(*, role: Literal["server", "client"] = "server", mode: Mode | N
             raise ConfigError(f"--config: no such file: {path}")
         try:
             conf = zenoh.Config.from_file(str(path))
-        except Exception as exc:  # zenoh raises its own ZError with the parser's message
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError with the parser's message
             raise ConfigError(f"--config: {path}: {exc}") from None
     else:
         conf = zenoh.Config()
@@ -102,7 +102,7 @@ def zenoh_config(*, role: Literal["server", "client"] = "server", mode: Mode | N
             conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
         if connect is not None:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - zenoh's own ZError for a setting it refuses
         raise ConfigError(f"invalid Zenoh setting: {exc}") from None
     return conf
 

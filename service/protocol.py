@@ -43,8 +43,7 @@ from planner.errors import CollocateError
 from planner.problem import Problem, parse_problem
 from service.errors import ErrorCode, ServiceError
 from service.limits import RequestLimits, check_limits, check_raw_sizes, find_bad_text
-from service.encoding import (BINARY_MAGIC, BINARY_MEDIA_TYPE, ENCODINGS, JSON_MEDIA_TYPE, decode_reply,
-                              decode_solution, encode_solution, media_type)
+from service.encoding import ENCODINGS, decode_reply, decode_solution, encode_solution, media_type
 
 PROTOCOL_VERSION = 1
 DEFAULT_PREFIX = "collocate/v1"

@@ -187,7 +187,7 @@ class Scheduler:
     def _run(self) -> None:
         try:
             self._loop()
-        except Exception:  # noqa: BLE001 - last resort: answer everything, never leave a querier hanging
+        except Exception:  # last resort: answer everything, never leave a querier hanging
             log.exception("scheduler failed")
             self._abort_all(ServiceError(ErrorCode.INTERNAL, None, "internal error: the scheduler failed",
                                          retryable=True, instance=self.instance))
@@ -280,7 +280,7 @@ class Scheduler:
                 task.request_id = exc.request_id or ""
                 self._finish(task, error=exc)
                 continue
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 log.exception("request parsing failed")
                 self._finish(task, error=ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}"))
                 continue

@@ -98,7 +98,7 @@ class PlannerServer:
         for name in self.config.plugins:
             try:
                 importlib.import_module(name)
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 - whatever a plugin's import raises fails the start-up, naming it
                 raise RuntimeError(f"--plugin {name}: cannot import: {type(exc).__name__}: {exc}") from None
         problems_dir = Path(self.config.problems_dir) if self.config.problems_dir else default_problems_dir()
         self._info = {
@@ -118,7 +118,7 @@ class PlannerServer:
         self.listen = endpoints_of(zconf, "listen")
         try:
             self._session = zenoh.open(zconf)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh's own errors: the session could not open
             self._pool.close(0)
             raise RuntimeError(f"cannot open the Zenoh session: {exc}") from None
         self._scheduler = Scheduler(self.config, self.keys.instance, self._pool)
@@ -164,7 +164,7 @@ class PlannerServer:
         for q in self._declared:
             try:
                 q.undeclare()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("undeclare failed")
         self._declared = []
         if self._pool is not None:
@@ -222,7 +222,7 @@ class PlannerServer:
             if reason is not None:
                 scheduler.count("BUSY")
                 answer.err(ServiceError(ErrorCode.BUSY, None, reason, instance=self.keys.instance))
-        except Exception as exc:  # noqa: BLE001 - the query still gets its one answer
+        except Exception as exc:  # the query still gets its one answer
             log.exception("plan callback failed")
             if not answer.done:
                 answer.err(ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}", retryable=True,

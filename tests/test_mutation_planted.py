@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.mutation.planted import FAULTS, ROOT
+from tests.mutation.planted import FAULTS
+from tests.mutation.run import ROOT
 
 
 def test_every_planted_fault_has_a_unique_id():

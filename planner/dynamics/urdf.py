@@ -175,7 +175,7 @@ _STDERR_LOCK = threading.Lock()
 
 def _pin_model(text: str, field: str):
     """pin's model of a URDF text; urdfdom's complaint (written to fd 2) becomes the error's reason."""
-    import pinocchio as pin  # noqa: PLC0415 - heavy optional dependency of the URDF path only
+    import pinocchio as pin  # heavy optional dependency of the URDF path only
 
     with _STDERR_LOCK, tempfile.TemporaryFile(mode="w+b") as sink:
         saved = os.dup(2)

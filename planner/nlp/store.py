@@ -225,5 +225,5 @@ def function_library(parts: tuple[str, ...], names: tuple[str, ...], make: Calla
         return None
 
 
-__all__ = ["load_or_build", "refreshed", "function_library", "entry_of", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
+__all__ = ["function_library", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
            "compile_entry", "discard", "entries", "info", "clear", "NLP_FUNCTIONS", "CFLAGS", "COMPILER"]

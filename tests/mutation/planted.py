@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from tests.mutation.run import ROOT, copy_tree  # noqa: E402
+from tests.mutation.run import copy_tree
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from tests.service.support import BOMB, POINT_MASS, with_changes
 
 pytestmark = pytest.mark.timeout(60)
 
+
 def _refusal(data, limits: RequestLimits = RequestLimits()) -> ServiceError:
     payload = data if isinstance(data, (bytes, str)) else json.dumps(data)
     with pytest.raises(ServiceError) as info:
@@ -120,7 +121,6 @@ def test_sizes_read_binary_units(text, value):
 def test_a_bad_size_is_refused():
     with pytest.raises(ValueError, match="4G"):
         parse_size("lots")
-
 
 
 @pytest.mark.parametrize("target, fieldname, code", [

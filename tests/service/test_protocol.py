@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from planner.results.solution import Knots, Solution, Status, Stats, Trajectory, Verification
 from service.config import (ConfigError, ServiceConfig, endpoints_of, validate_instance, validate_prefix,
@@ -19,6 +21,7 @@ from service.protocol import (ErrorCode, Keys, ReplyMeta, RequestLimits, Service
 from tests.service.support import FUZZ_JSON, FUZZ_KEYS, POINT_MASS, with_changes
 
 pytestmark = pytest.mark.timeout(60)
+
 
 def _err(payload, limits: RequestLimits = RequestLimits()) -> ServiceError:
     with pytest.raises(ServiceError) as info:
@@ -330,8 +333,6 @@ def test_serve_with_a_bad_option_exits_2(capsys):
 
 # --- fuzzing ----------------------------------------------------------------------------------------
 
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(max_size=200) | FUZZ_JSON.map(lambda v: json.dumps(v).encode()))

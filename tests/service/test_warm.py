@@ -27,6 +27,7 @@ from tests.service.support import PENDULUM, POINT_MASS, FakePool, Reply, moved
 
 # --- the store ----------------------------------------------------------------------------------
 
+
 def test_the_store_forgets_the_least_recently_used_entry_beyond_its_count():
     """Three entries in a store of two: the one not used since it was kept goes, and a ``get``
     counts as a use.  Rules out an unbounded store, and forgetting the newest or in put order."""

@@ -238,7 +238,7 @@ def test_function_library_is_none_with_compilation_off_or_without_a_compiler(tmp
     import casadi as ca
 
     x = ca.SX.sym("x")
-    make = lambda: [ca.Function("twice", [x], [2 * x])]  # noqa: E731
+    make = lambda: [ca.Function("twice", [x], [2 * x])]
     monkeypatch.setenv("COLLOCATE_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("COLLOCATE_COMPILE", "off")
     assert nlp_store.function_library(("t", "off"), ("twice",), make, wait=True) is None

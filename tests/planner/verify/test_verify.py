@@ -459,7 +459,7 @@ def test_the_local_error_of_a_swing_up_matches_an_independent_dop853_integration
     errs = []
     for k in range(len(breaks) - 1):
         h = breaks[k + 1] - breaks[k]
-        tau = lambda tt: np.polynomial.polynomial.polyval((tt - breaks[k]) / h, coeffs[k])  # noqa: E731
+        tau = lambda tt: np.polynomial.polynomial.polyval((tt - breaks[k]) / h, coeffs[k])
         sim = solve_ivp(lambda tt, x: np.asarray(ode(x, tau(tt)), dtype=float).ravel(), (breaks[k], breaks[k + 1]),
                         x_ref[k * per], method="DOP853", t_eval=t[k * per + 1:(k + 1) * per + 1], rtol=1e-12, atol=1e-12)
         errs.append(np.max(np.abs(sim.y.T - x_ref[k * per + 1:(k + 1) * per + 1])))
