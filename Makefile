@@ -1,11 +1,12 @@
-# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves.
+# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves (so does `make lint`).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+LINT_STAMP := $(VENV)/.installed-lint
 
-.PHONY: setup demo test bench mutate mutate-planted clean
+.PHONY: setup demo test lint bench mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -31,12 +32,22 @@ PYTEST_JOBS ?= 2
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) $(PYTEST_ARGS)
 
+# ruff alone, at the version pyproject's test extra names (its quoted "ruff..." entry); [tool.ruff] configures it
+RUFF_SPEC := $(shell grep -o '"ruff[^"]*"' pyproject.toml)
+
+$(LINT_STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet $(RUFF_SPEC)
+	touch $(LINT_STAMP)
+
+lint: $(LINT_STAMP)
+	$(BIN)/ruff check .
+
 bench: $(STAMP)
 	$(BIN)/python -m bench
 
 # Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
 # each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's
-# [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation_run.py --list`); MUTATE_JOBS
+# [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation/run.py --list`); MUTATE_JOBS
 # sets the parallel runs, MUTATE_ARGS passes more options (e.g. --every 1 for every mutant).
 MUTATE_MODULES ?= chain retiming service client
 MUTATE_JOBS ?= 1
@@ -44,11 +55,11 @@ MUTATE_ARGS ?=
 
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,mutate]"
-	$(BIN)/python tests/mutation_run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
+	$(BIN)/python tests/mutation/run.py --jobs $(MUTATE_JOBS) $(MUTATE_ARGS) $(MUTATE_MODULES)
 
 # the faults mutmut cannot make (decorated functions, module constants), planted by hand
 mutate-planted: $(STAMP)
-	$(BIN)/python tests/mutation_planted.py $(PLANTED_ARGS)
+	$(BIN)/python tests/mutation/planted.py $(PLANTED_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache mutants
