@@ -42,7 +42,9 @@ class ModelSpec(_Strict):
     """
 
     name: str | None = Field(default=None, description="registered model name, e.g. acrobot; a label for a URDF")
-    params: dict[str, Number | list[Number] | list[int]] = Field(default_factory=dict)
+    params: dict[str, Number | list[Number] | list[int]] = Field(
+        default_factory=dict, description="model parameters by name; the rest keep their defaults (collocate models "
+                                          "lists them with their units)")
     urdf: str | None = Field(default=None, description="URDF file path (relative to the problem file)")
     urdf_text: str | None = Field(default=None, max_length=URDF_TEXT_LIMIT,
                                   description=f"inline URDF text, at most {URDF_TEXT_LIMIT} characters")
@@ -177,7 +179,8 @@ Cost = create_model(
 class Transcription(_Strict):
     """How the continuous problem becomes an NLP."""
 
-    method: Literal["trapezoidal", "hermite_simpson", "radau"] = "hermite_simpson"
+    method: Literal["trapezoidal", "hermite_simpson", "radau"] = Field(
+        default="hermite_simpson", description="collocation scheme (radau: of transcription.degree)")
     N: int = Field(default=50, ge=2, le=5000, description="number of intervals")
     degree: int = Field(default=3, ge=1, le=9, description="collocation points per interval (radau)")
     variant: Literal["separated", "compressed"] = Field(
@@ -220,10 +223,10 @@ class Solver(_Strict):
     """NLP solver settings."""
 
     name: Literal["ipopt"] = Field(default="ipopt", description="the NLP solver (IPOPT with MUMPS)")
-    tol: Number = Field(default=1e-8, gt=0, lt=1)
-    max_iter: int = Field(default=3000, ge=1, le=100000)
+    tol: Number = Field(default=1e-8, gt=0, lt=1, description="IPOPT's convergence tolerance (its tol option)")
+    max_iter: int = Field(default=3000, ge=1, le=100000, description="IPOPT's iteration limit per solve")
     max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")
-    print_level: int = Field(default=0, ge=0, le=12)
+    print_level: int = Field(default=0, ge=0, le=12, description="IPOPT's print_level (0: silent)")
     starts: int = Field(default=1, ge=1, le=64,
                         description="solve from this many starts (the usual one, then final times across the "
                                     "horizon with joint paths of sine modes, the same on every run), each "
@@ -240,9 +243,9 @@ class InitialGuess(_Strict):
     """Starting point: linear interpolation of the boundary states (default), or a trajectory."""
 
     t: list[Number] | None = Field(default=None, description="sample times of a guess trajectory, s")
-    q: list[list[Number]] | None = None
-    qd: list[list[Number]] | None = None
-    tau: list[list[Number]] | None = None
+    q: list[list[Number]] | None = Field(default=None, description="joint positions, one row of nq per time in t")
+    qd: list[list[Number]] | None = Field(default=None, description="joint velocities, one row of nq per time in t")
+    tau: list[list[Number]] | None = Field(default=None, description="actuator efforts, one row of nu per time in t")
     T: Number | None = Field(default=None, gt=0, description="final time of the guess, s")
 
 
@@ -265,25 +268,27 @@ class Output(_Strict):
     """How the answer is sampled."""
 
     dt: Number = Field(default=0.01, gt=0, description="sample period of the returned trajectory, s")
-    max_samples: int = Field(default=200000, ge=2)
+    max_samples: int = Field(default=200000, ge=2, description="the most samples the returned trajectory may have; "
+                                                             "an output.dt that gives more is refused")
 
 
 class Problem(_Strict):
     """An optimal-control or retiming problem, as in ``problems/*.toml``."""
 
-    name: str = "problem"
-    description: str = ""
+    name: str = Field(default="problem", description="label of the problem and of its Solution, 1 to 200 characters")
+    description: str = Field(default="", description="free text (shown by collocate problems)")
     method: str = Field(default="collocation", description="how the problem is answered (planner.problem.methods)")
-    model: ModelSpec
-    initial: Boundary = Field(default_factory=Boundary)
-    final: Boundary = Field(default_factory=Boundary)
-    horizon: Horizon | None = None
-    limits: Limits = Field(default_factory=Limits)
-    cost: Cost = Field(default_factory=Cost)
-    transcription: Transcription = Field(default_factory=Transcription)
-    solver: Solver = Field(default_factory=Solver)
-    initial_guess: InitialGuess | None = None
-    path: PathSpec | None = None
+    model: ModelSpec = Field(description="the dynamics: a registered model or a URDF robot")
+    initial: Boundary = Field(default_factory=Boundary, description="the state at t = 0")
+    final: Boundary = Field(default_factory=Boundary, description="the state at t = T")
+    horizon: Horizon | None = Field(default=None, description="the final time, fixed or free (collocation needs it)")
+    limits: Limits = Field(default_factory=Limits, description="effort, joint, velocity, acceleration and jerk limits")
+    cost: Cost = Field(default_factory=Cost, description="the objective: weighted cost terms")
+    transcription: Transcription = Field(default_factory=Transcription,
+                                         description="the collocation scheme, its mesh and mesh refinement")
+    solver: Solver = Field(default_factory=Solver, description="IPOPT, the time budget and the starts")
+    initial_guess: InitialGuess | None = Field(default=None, description="a trajectory to start the solve from")
+    path: PathSpec | None = Field(default=None, description="the geometric path a retiming method times")
     waypoints: list[Waypoint] | None = Field(
         default=None, description="collocation via-points, in order: {t = 1.2, q = [...]} or "
                                   "{t = \"free\", q = [...], tol = 1e-3} (planner.terms.constraints)")
@@ -293,9 +298,9 @@ class Problem(_Strict):
     obstacles: Obstacles | None = Field(
         default=None, description="spheres and boxes the link capsules keep a margin away from "
                                   "(URDF robots, collocation; planner.terms.task_space)")
-    output: Output = Field(default_factory=Output)
+    output: Output = Field(default_factory=Output, description="how the returned trajectory is sampled")
     sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
-    # MoveIt's MotionPlanRequest names and meanings (docs/problems.md)
+    # MoveIt's MotionPlanRequest names and meanings (docs/interfaces.md)
     max_velocity_scaling_factor: Number = Field(
         default=1.0, gt=0, le=1, description="MoveIt: scales every joint velocity limit (limits.qd_max), in (0, 1]")
     max_acceleration_scaling_factor: Number = Field(

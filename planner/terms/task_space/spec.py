@@ -130,8 +130,8 @@ class Obstacles(_Spec):
     buffer: Number = Field(default=0.0, ge=0, description="extra distance asked at the collocation points only, m: "
                            "between them the interpolated motion can pass closer than at them, and verification "
                            "checks the margin on its dense grid")
-    spheres: list[Sphere] = Field(default_factory=list)
-    boxes: list[Box] = Field(default_factory=list)
+    spheres: list[Sphere] = Field(default_factory=list, description="balls to keep away from")
+    boxes: list[Box] = Field(default_factory=list, description="boxes to keep away from")
 
 
 # --- what the blocks share ----------------------------------------------------------------------
