@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: setup demo test bench mutate mutate-planted clean
+.PHONY: setup demo test bench docs mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -33,6 +33,13 @@ test: $(TEST_STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
+
+# the files generated from the problem schema: the JSON Schemas of planner/schemas/ and the field
+# reference docs/problem_reference.md (tests/test_cli.py and tests/test_docs.py fail when they are stale)
+docs: $(STAMP)
+	$(BIN)/collocate schema > planner/schemas/problem.schema.json
+	$(BIN)/collocate schema --solution > planner/schemas/solution.schema.json
+	$(BIN)/python -m planner.problem.reference
 
 # Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
 # each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's

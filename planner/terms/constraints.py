@@ -128,6 +128,11 @@ def register_block(block: ConstraintBlock) -> ConstraintBlock:
     return block
 
 
+def constraint_blocks() -> tuple[ConstraintBlock, ...]:
+    """Every registered block, in registration order."""
+    return tuple(_BLOCKS.values())
+
+
 # --- jerk --------------------------------------------------------------------------------------
 
 def jerk_bernstein(scheme) -> np.ndarray:
@@ -483,6 +488,6 @@ def dense_checks(bound, t: np.ndarray, q: np.ndarray) -> list[DenseCheck]:
     return out
 
 
-__all__ = ["ConstraintBlock", "DenseCheck", "check_blocks", "dense_checks", "Waypoint", "PathConstraint",
+__all__ = ["ConstraintBlock", "DenseCheck", "constraint_blocks", "check_blocks", "dense_checks", "Waypoint", "PathConstraint",
            "register_block", "register_path_constraint", "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement",
            "waypoint_times", "jerk_bernstein", "structure_extras", "add_variables", "constraint_rows", "fill_bounds"]
