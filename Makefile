@@ -42,7 +42,7 @@ docs: $(STAMP)
 	$(BIN)/python -m planner.problem.reference
 
 # Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
-# each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's
+# each target's mutants and its survivors, triaged in docs/engineering/testing.md.  The targets are pyproject's
 # [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation_run.py --list`); MUTATE_JOBS
 # sets the parallel runs, MUTATE_ARGS passes more options (e.g. --every 1 for every mutant).
 MUTATE_MODULES ?= chain retiming service client

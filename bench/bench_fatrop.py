@@ -333,7 +333,7 @@ def main() -> None:
     ap.add_argument("--dynamics", nargs="+", default=["implicit"], choices=["implicit", "explicit"],
                     help="the form of the stage-wise NLP (and of collocate's reference solve)")
     ap.add_argument("--solvers", nargs="+", default=["fatrop", "ipopt"], choices=SOLVERS,
-                    help="sqp_hpipm is off by default: it did not converge here (see docs/performance.md)")
+                    help="sqp_hpipm is off by default: it did not converge here (see docs/engineering/performance.md)")
     ap.add_argument("--repeats", type=int, default=2, help="solves per solver (the fastest counts)")
     ap.add_argument("--max-iter", type=int, default=3000)
     ap.add_argument("--chain-explicit", action="store_true", help="also the 7-joint chain in the explicit form")

@@ -144,7 +144,7 @@ def diverse_starts(setup: Setup, count: int, per_start: int = 1, start: int | No
     ``per_start`` = S (``solver.screen``) the sequence has S points per diverse start, and start i
     takes points i, i + K - 1, ... (:func:`planner.collocation.starts.solve_start`); its first
     ``count - 1`` points are those of S = 1.  Measured on the Drake-benchmark acrobot
-    (docs/accuracy.md): with ``solver.starts = 8`` the answer is 3.5 / 5.8 / 7.1 / 5.8 % above the
+    (docs/engineering/accuracy.md): with ``solver.starts = 8`` the answer is 3.5 / 5.8 / 7.1 / 5.8 % above the
     best of 50 refined random starts for seeds 0-3 with S = 4 (7.1 / 5.8 / 7.1 / 7.1 % with S = 1).
     """
     bound, nlp = setup.bound, setup.nlp

@@ -9,7 +9,7 @@ else among the converged ones; ``stats.starts`` lists every start's status and o
 With ``solver.screen = S > 1`` (the default, 4) each diverse start is the best of S candidates:
 start i solves candidates i, i + K - 1, i + 2 (K - 1), ... of the same sequence on the first mesh
 (one attempt each, at most ``SCREEN_MAX_ITER`` iterations) and continues from the one with the
-lowest converged objective.  Measured on that acrobot (docs/accuracy.md): the 32 first Halton
+lowest converged objective.  Measured on that acrobot (docs/engineering/accuracy.md): the 32 first Halton
 candidates' first-mesh objectives range from 46.2 to 373; the lowest refined to 47.2, while the
 first 7 candidates alone refine to 49.6 at best.
 

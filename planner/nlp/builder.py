@@ -125,7 +125,7 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
     CasADi's virtual machine evaluates it to the same bits as the compiled code, so a query
     answered before the compile finished and one answered after it end in the same local optimum
     (from the SX expression they did not: random acrobot starts ended in 57.41 against 61.37 and
-    51.57 against 64.00, docs/performance.md).  It is also the faster first solve where iterations
+    51.57 against 64.00, docs/engineering/performance.md).  It is also the faster first solve where iterations
     are few (the MX graph builds in 0.09-0.15 s against SX's 0.2-0.5 s; each iteration is slower).
 
     Args:

@@ -16,7 +16,7 @@ LIMIT_RTOL = 1e-6  # a limit counts as held within LIMIT_RTOL * max(1, |limit|)
 
 
 # Largest dynamics defect between collocation points, relative to the effort scale, that passes:
-# 0.1 % of an actuator's range.  Measured on the shipped problems (docs/testing.md): 1e-15 to 8e-4
+# 0.1 % of an actuator's range.  Measured on the shipped problems (docs/engineering/testing.md): 1e-15 to 8e-4
 # for the accurate meshes, 1.2e-3 to 1.6e-2 for four coarse ones, 0.39 for the Drake-benchmark
 # acrobot at N = 100.
 DEFAULT_DEFECT_TOL = 1e-3
