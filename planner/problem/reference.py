@@ -29,7 +29,7 @@ from planner.problem.methods import FEATURES, get_method, method_names
 from planner.problem.reading import problem_json_schema
 from planner.problem.schema import Problem
 from planner.terms.constraints import constraint_blocks
-from planner.terms.costs import cost_terms
+from planner.terms.costs import ANY_MODEL, cost_terms
 
 DEFAULT_OUTPUT = Path("docs") / "problem_reference.md"
 COMMAND = "python -m planner.problem.reference"
@@ -72,6 +72,7 @@ def _cell(text: str) -> str:
 
 
 def _number(value: float | int) -> str:
+    """A number as written in a problem file: ``0.01``, ``1e-8``, ``200000``."""
     if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
         return str(int(value)) if abs(value) >= 1e6 else repr(value)
     return re.sub(r"e([+-])0*(\d)", r"e\1\2", repr(value)).replace("e+", "e")
@@ -96,10 +97,15 @@ def _value(value: Any) -> str:
 
 def _range(node: dict) -> str:
     """``>= 0``, ``> 0``, ``2 to 5000``, ``in (0, 1]``: a number's bounds, or ``""``."""
-    lo = ("[", node["minimum"]) if "minimum" in node else ("(", node["exclusiveMinimum"]) \
-        if "exclusiveMinimum" in node else None
-    hi = ("]", node["maximum"]) if "maximum" in node else (")", node["exclusiveMaximum"]) \
-        if "exclusiveMaximum" in node else None
+    def side(inclusive: str, exclusive: str, brackets: str) -> tuple[str, float] | None:
+        if inclusive in node:
+            return brackets[0], node[inclusive]
+        if exclusive in node:
+            return brackets[1], node[exclusive]
+        return None
+
+    lo = side("minimum", "exclusiveMinimum", "[(")
+    hi = side("maximum", "exclusiveMaximum", "])")
     if lo and hi:
         if lo[0] == "[" and hi[0] == "]":
             return f" {_number(lo[1])} to {_number(hi[1])}"
@@ -112,6 +118,7 @@ def _range(node: dict) -> str:
 
 
 def _length(node: dict, what: str) -> str:
+    """An array's or a string's length bounds in words (``what``: ``Items`` or ``Length``), or ``""``."""
     lo, hi = node.get(f"min{what}"), node.get(f"max{what}")
     if lo is not None and lo == hi:
         return f"{lo}"
@@ -287,9 +294,10 @@ def _cost_terms() -> list[str]:
             entry = "table"
         else:
             entry = "weight, any sign" if term.linear else "weight >= 0"
-        models = "any" if term.models == frozenset({"mechanical", "ode"}) else ", ".join(sorted(term.models))
+        models = "any" if term.models == ANY_MODEL else ", ".join(sorted(term.models))
         mesh = "uniform (raises N)" if term.uniform_mesh else "any mesh"
-        lines.append(f"| `{term.name}` | {entry} | {models} | {_yes(term.retiming)} | {mesh} | {_cell(_text(term.doc))} |")
+        lines.append(f"| `{term.name}` | {entry} | {models} | {_yes(term.retiming)} | {mesh} "
+                     f"| {_cell(_text(term.doc))} |")
     return lines
 
 
