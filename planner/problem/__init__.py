@@ -4,7 +4,8 @@
   files, JSON queries and Python callers);
 - :mod:`~planner.problem.reading`: :func:`parse_problem`, :func:`load_problem`, the JSON Schema;
 - :mod:`~planner.problem.binding`: :func:`bind`, the problem checked against its model as arrays;
-- :mod:`~planner.problem.methods`: the methods and what each supports.
+- :mod:`~planner.problem.methods`: the methods and what each supports;
+- :mod:`~planner.problem.reference`: docs/problem_reference.md, generated from the schema and the registries.
 """
 
 from planner.problem.binding import Bound, bind, model_from_spec, validate
