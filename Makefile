@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 LINT_STAMP := $(VENV)/.installed-lint
 
-.PHONY: setup demo test lint bench mutate mutate-planted clean
+.PHONY: setup demo test lint bench docs mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -45,8 +45,15 @@ lint: $(LINT_STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m bench
 
+# the files generated from the problem schema: the JSON Schemas of planner/schemas/ and the field
+# reference docs/problem_reference.md (tests/app/test_cli.py and tests/test_docs.py fail when they are stale)
+docs: $(STAMP)
+	$(BIN)/collocate schema > planner/schemas/problem.schema.json
+	$(BIN)/collocate schema --solution > planner/schemas/solution.schema.json
+	$(BIN)/python -m planner.problem.reference
+
 # Mutation testing (not in CI; minutes to hours on 2 cores): the score of a deterministic sample of
-# each target's mutants and its survivors, triaged in docs/testing.md.  The targets are pyproject's
+# each target's mutants and its survivors, triaged in docs/engineering/testing.md.  The targets are pyproject's
 # [tool.collocate.mutate.*] tables (`.venv/bin/python tests/mutation/run.py --list`); MUTATE_JOBS
 # sets the parallel runs, MUTATE_ARGS passes more options (e.g. --every 1 for every mutant).
 MUTATE_MODULES ?= chain retiming service client
