@@ -265,10 +265,10 @@ def solve_one(problem: Problem | Mapping, *, label: str = "", source: str = "", 
     return result
 
 
-# --- tasks ------------------------------------------------------------------------------------
+# --- problem files ----------------------------------------------------------------------------
 
 @dataclass
-class Task:
+class ProblemFile:
     """One problem file: its members to solve in order, or the error that stops it."""
 
     source: str
@@ -279,7 +279,7 @@ class Task:
 
     @property
     def size(self) -> int:
-        """How many results this task will give."""
+        """How many results this file will give."""
         return max(1, len(self.members))
 
 
@@ -352,11 +352,11 @@ def reject_solution_file(path: Path) -> None:
         raise ProblemError(None, "this is a saved Solution, not a problem file")
 
 
-def load_tasks(files: Sequence[Path]) -> list[Task]:
+def load_tasks(files: Sequence[Path]) -> list[ProblemFile]:
     """Read and validate each file and expand its sweep; a broken file becomes a failed task."""
     tasks = []
     for path, stem in zip(files, _unique_stems(files)):
-        task = Task(source=str(path), stem=stem)
+        task = ProblemFile(source=str(path), stem=stem)
         try:
             reject_solution_file(path)
             problem = load_problem(path)
@@ -368,7 +368,7 @@ def load_tasks(files: Sequence[Path]) -> list[Task]:
     return tasks
 
 
-def output_stem(task: Task, result: Result) -> str:
+def output_stem(task: ProblemFile, result: Result) -> str:
     """File stem of a result: the file's stem, plus ``_k`` for a sweep member (no ``#``: it starts a
     URL fragment and a shell comment)."""
     return task.stem if result.index is None else member_stem(task.stem, result.index)
@@ -379,7 +379,7 @@ def member_stem(stem: str, index: int) -> str:
     return f"{stem}_{index}"
 
 
-def run_task(task: Task) -> list[Result]:
+def run_task(task: ProblemFile) -> list[Result]:
     """Solve one task (in a worker process): its members in order, warm-starting along a sweep."""
     if task.error:
         return [Result(name=task.stem, source=task.source, error=task.error, invalid=task.invalid)]
@@ -410,8 +410,8 @@ def import_plugins(names: Sequence[str]) -> None:
             raise CollocateError("--plugin", f"cannot import {name!r}: {type(exc).__name__}: {exc}") from None
 
 
-def run_local(tasks: Sequence[Task], jobs: int, on_done: Callable[[Task, list[Result]], None], *,
-              runner: Callable[[Task], list[Result]] = run_task, plugins: Sequence[str] = ()) -> list[Result]:
+def run_local(tasks: Sequence[ProblemFile], jobs: int, on_done: Callable[[ProblemFile, list[Result]], None], *,
+              runner: Callable[[ProblemFile], list[Result]] = run_task, plugins: Sequence[str] = ()) -> list[Result]:
     """Run tasks in a spawn-context process pool; failed files are reported without a worker.
 
     A worker that dies (a crash in native code, the OOM killer) breaks a
@@ -445,8 +445,8 @@ def run_local(tasks: Sequence[Task], jobs: int, on_done: Callable[[Task, list[Re
     return [r for i in range(len(tasks)) for r in by_task[i]]
 
 
-def _run_pool(indices: Sequence[int], tasks: Sequence[Task], jobs: int, by_task: dict[int, list[Result]],
-              on_done: Callable[[Task, list[Result]], None], runner: Callable[[Task], list[Result]],
+def _run_pool(indices: Sequence[int], tasks: Sequence[ProblemFile], jobs: int, by_task: dict[int, list[Result]],
+              on_done: Callable[[ProblemFile, list[Result]], None], runner: Callable[[ProblemFile], list[Result]],
               plugins: Sequence[str] = ()) -> list[int]:
     """Run ``tasks[indices]`` in one pool; returns the indices lost to a broken pool."""
     if not indices:
@@ -476,8 +476,8 @@ def _run_pool(indices: Sequence[int], tasks: Sequence[Task], jobs: int, by_task:
     return sorted(broken)
 
 
-def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | None,
-               on_done: Callable[[Task, list[Result]], None]) -> list[Result]:
+def run_remote(tasks: Sequence[ProblemFile], client: Any, jobs: int, timeout: float | None,
+               on_done: Callable[[ProblemFile, list[Result]], None]) -> list[Result]:
     """Send every problem to running service instances (``client.plan(problem, timeout)``).
 
     Sweep members are independent requests (a remote solve has no warm start), sent ``jobs`` at a
@@ -487,7 +487,7 @@ def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | N
     def remote_solve(problem: Problem, **_ignored) -> Solution:
         return client.plan(problem) if timeout is None else client.plan(problem, timeout)
 
-    def plan(task: Task) -> list[Result]:
+    def plan(task: ProblemFile) -> list[Result]:
         if task.error:
             return run_task(task)
         results = []
@@ -511,5 +511,5 @@ def run_remote(tasks: Sequence[Task], client: Any, jobs: int, timeout: float | N
     return [r for i in range(len(tasks)) for r in by_task[i]]
 
 
-__all__ = ["Result", "Task", "import_plugins", "solver_output_to_stderr", "member_stem", "reject_solution_file", "sweep_members", "run_sweep", "solve_one", "expand_paths", "load_tasks", "run_task",
+__all__ = ["Result", "ProblemFile", "import_plugins", "solver_output_to_stderr", "member_stem", "reject_solution_file", "sweep_members", "run_sweep", "solve_one", "expand_paths", "load_tasks", "run_task",
            "run_local", "run_remote", "output_stem", "default_jobs", "describe_error", "error_result", "is_input_error"]

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import planner
 from collocate import render
-from collocate.batch import (Result, Task, default_jobs, expand_paths, load_tasks, member_stem, output_stem,
+from collocate.batch import (Result, ProblemFile, default_jobs, expand_paths, load_tasks, member_stem, output_stem,
                              reject_solution_file, run_local, run_remote, run_sweep, sweep_members)
 from planner.verify.saved import check_saved
 from planner.dynamics import model_catalog
@@ -162,7 +162,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
                         TextColumn("[red]failed {task.fields[failed]}"), TimeElapsedColumn(),
                         TextColumn("ETA"), TimeRemainingColumn(), console=err, transient=False)
 
-    def on_done(task: Task, results: list[Result]) -> None:
+    def on_done(task: ProblemFile, results: list[Result]) -> None:
         nonlocal failed
         for r in results:
             if r.solution is not None:

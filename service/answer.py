@@ -1,4 +1,4 @@
-"""One admitted query and its single answer (shared by the Zenoh callbacks and the scheduler)."""
+"""One admitted plan query and its single answer (shared by the Zenoh callbacks and the scheduler)."""
 
 from __future__ import annotations
 
@@ -65,11 +65,12 @@ class Answer:
 
 
 @dataclass(eq=False)
-class Task:
-    """An admitted plan query, from intake to its answer.
+class AdmittedQuery:
+    """An admitted plan query, from intake to its answer (what the scheduler holds; a worker runs
+    the :mod:`service.jobs` it becomes).
 
     Attributes:
-        task_id: the instance's sequence number of the query.
+        query_id: the instance's sequence number of the query (``task=`` in the log line).
         answer: where the single answer goes.
         payload: the raw query payload (emptied once parsed).
         received: ``time.monotonic()`` at admission.
@@ -84,7 +85,7 @@ class Task:
         warm: for a request naming a ``warm_start``: ``used`` or ``unknown`` (:mod:`service.warm`).
     """
 
-    task_id: int
+    query_id: int
     answer: Answer
     payload: bytes
     received: float
@@ -99,4 +100,4 @@ class Task:
     warm: str = ""
 
 
-__all__ = ["Answer", "Task"]
+__all__ = ["Answer", "AdmittedQuery"]

@@ -32,7 +32,8 @@ from planner.collocation.starts import StartRun, missing_start
 from planner.problem import Problem
 from planner.problem.methods import get_method
 from planner.results.solution import Status
-from service.answer import Task
+from service.answer import AdmittedQuery
+from service.jobs import GatherJob, JobId, StartJob, WorkerJob, WorkerResult
 from service.protocol import ErrorCode, ServiceError
 
 GATHER = -1  # the part number of the gather part (start parts are 0 to K - 1)
@@ -63,23 +64,23 @@ class FanOut:
     """The parts of one fanned-out query.
 
     Attributes:
-        task: the query.
-        job: the fields every part's job shares (problem, encoding, request id, limits).
+        query: the query.
+        job: what every part's job shares (problem, encoding, request id, limits, warm start).
         count: K.
         started: when its first part was dispatched (monotonic).
         starts_until: the start parts' planner deadline (monotonic).
         gather_by: starts not reported by then are given up; the gather part's planner deadline.
         hard: a part's worker still busy then is killed.
         todo: start numbers not dispatched yet.
-        running: part id ``(task_id, start)`` -> start number, of the start parts out.
+        running: part id ``(query_id, start)`` -> start number, of the start parts out.
         runs: start number -> the pickled result (bytes) or a missing start.
         state: ``starts`` (parts out or to send), ``gather`` (ready for its gather part),
             ``gathering`` (the gather part is out).
         error: the first death's error (the answer if no start has a result).
     """
 
-    task: Task
-    job: dict
+    query: AdmittedQuery
+    job: WorkerJob
     count: int
     started: float
     starts_until: float
@@ -105,48 +106,47 @@ class FanOut:
 
     def owns(self, part: tuple) -> bool:
         """True when ``part`` is one of its parts still awaited (else a late result)."""
-        return part in self.running or (part == (self.task.task_id, GATHER) and self.state == "gathering")
+        return part in self.running or (part == (self.query.query_id, GATHER) and self.state == "gathering")
 
-    def next_start(self) -> tuple[tuple, dict]:
+    def next_start(self) -> tuple[JobId, StartJob]:
         """``(part id, job)`` of the next start part."""
         index = self.todo.popleft()
-        part = (self.task.task_id, index)
+        part = (self.query.query_id, index)
         self.running[part] = index
-        job = dict(self.job, start=index, deadline_at=self.starts_until)
+        shared = vars(self.job) | {"deadline_at": self.starts_until}
         if index != 0:  # only the usual start begins from a re-plan's warm start
-            job.pop("warm_start", None)
-        return part, job
+            shared["warm_start"] = None
+        return part, StartJob(**shared, start=index)
 
-    def gather_job(self, now: float) -> tuple[tuple, dict]:
+    def gather_job(self, now: float) -> tuple[JobId, GatherJob]:
         """``(part id, job)`` of the gather part (state ``gather`` -> ``gathering``)."""
         self.state = "gathering"
-        job = dict(self.job, runs=[self.runs[i] for i in range(self.count)], deadline_at=self.gather_by,
-                   elapsed=now - self.started)
-        job.pop("warm_start", None)  # the starts used it
-        return (self.task.task_id, GATHER), job
+        shared = vars(self.job) | {"deadline_at": self.gather_by, "warm_start": None}  # the starts used it
+        return (self.query.query_id, GATHER), GatherJob(**shared, runs=[self.runs[i] for i in range(self.count)],
+                                                        elapsed=now - self.started)
 
-    def send(self, pool, worker, part: tuple, job: dict) -> None:
+    def send(self, pool, worker, part: JobId, job: WorkerJob) -> None:
         """Send a part to an idle worker of ``pool``; one it cannot take goes out again later."""
         try:
-            pool.assign(worker, part, job, request_id=self.task.request_id, hard_deadline=self.hard)
+            pool.assign(worker, part, job, request_id=self.query.request_id, hard_deadline=self.hard)
         except (OSError, ValueError):  # the worker just died: its death comes next and concerns no part
-            worker.task_id = None
+            worker.job_id = None
             if part[1] == GATHER:
                 self.state = "gather"
             else:
                 self.todo.appendleft(self.running.pop(part))
 
-    def record(self, part: tuple, result: str, body: bytes) -> ServiceError | None:
-        """A start part's ``done`` message; returns the error to answer the query with now, if any.
+    def record(self, part: tuple, result: WorkerResult) -> ServiceError | None:
+        """A start part's result; returns the error to answer the query with now, if any.
 
         A failure of the request itself (a bad field: every start would say the same) is the
         answer; an internal failure loses only this start.
         """
-        if result == "ok":
-            self.runs[self.running.pop(part)] = body
+        if result.ok:
+            self.runs[self.running.pop(part)] = result.body
             self._check()
             return self.failure()
-        error = ServiceError.from_bytes(body)
+        error = ServiceError.from_bytes(result.body)
         if error.code != ErrorCode.INTERNAL:
             return error
         return self.lost(part, Status.ERROR, f"failed: {error.reason}", error)
@@ -165,8 +165,8 @@ class FanOut:
         ``TIMEOUT``), else ``None``."""
         if self.state != "gather" or any(not isinstance(r, StartRun) for r in self.runs.values()):
             return None
-        return self.error or ServiceError(ErrorCode.TIMEOUT, self.task.budget_field, f"no start of solver.starts "
-                                          f"= {self.count} finished within the {self.task.budget:.3g} s budget",
+        return self.error or ServiceError(ErrorCode.TIMEOUT, self.query.budget_field, f"no start of solver.starts "
+                                          f"= {self.count} finished within the {self.query.budget:.3g} s budget",
                                           retryable=False)
 
     def stop_starting(self, reason: str) -> ServiceError | None:

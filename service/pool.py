@@ -2,8 +2,9 @@
 
 Workers are our own ``spawn`` processes rather than a ``concurrent.futures.ProcessPoolExecutor``:
 when a worker dies, the executor turns into ``BrokenProcessPool`` and fails *every* pending
-future and every warm worker with it, while here only the task that worker was running is
-reported (a ``died`` event) and only that worker is replaced.  The same mechanism kills a worker
+future and every warm worker with it, while here only the job that worker was running is
+reported (a ``died`` event) and only that worker is replaced.  The pipes carry the typed
+messages of :mod:`service.jobs`.  The same mechanism kills a worker
 whose solve overruns its time budget.  Replacement workers are spawned, never forked, so no
 child inherits Zenoh's runtime threads.
 """
@@ -19,6 +20,7 @@ from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_for
 from typing import Any, Sequence
 
+from service.jobs import JobDone, JobId, JobOrder, WorkerFatal, WorkerReady, WorkerResult
 from service.worker import DEFAULT_JOB, worker_main
 
 PAGE_SIZE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
@@ -31,11 +33,11 @@ class _Worker:
     conn: Connection
     state: str = "starting"  # starting | idle | busy | retiring | killed | dead
     pid: int | None = None
-    task_id: int | None = None
+    job_id: JobId | None = None
     request_id: str | None = None
     since: float = field(default_factory=time.monotonic)
     hard_deadline: float | None = None
-    tasks_done: int = 0
+    jobs_done: int = 0
     ready: bool = False
     memory: int = 0  # address space at the last sample while busy, bytes
 
@@ -45,14 +47,12 @@ class WorkerEvent:
     """Something that happened in the pool, reported by :meth:`WorkerPool.collect`.
 
     Attributes:
-        kind: ``ready``, ``done`` (a task finished), ``died`` (the process ended) or ``fatal``
+        kind: ``ready``, ``done`` (a job finished), ``died`` (the process ended) or ``fatal``
             (a worker could not start).
         worker: index of the worker slot.
         pid: the worker's process id.
-        task_id: the task concerned (``done``; ``died`` while busy), else ``None``.
-        result: ``ok`` or ``error`` (``done``).
-        body: the encoded solution or error body (``done``).
-        info: worker-side details (``done``: ``elapsed``, ``status``...).
+        job_id: the job concerned (``done``; ``died`` while busy), else ``None``.
+        result: the job's result (``done``).
         message: a readable description (``died``, ``fatal``).
         memory: the worker's address space at its last sample while busy (``died``), bytes.
     """
@@ -60,10 +60,8 @@ class WorkerEvent:
     kind: str
     worker: int
     pid: int | None = None
-    task_id: int | None = None
-    result: str = ""
-    body: bytes = b""
-    info: dict = field(default_factory=dict)
+    job_id: JobId | None = None
+    result: WorkerResult | None = None
     message: str = ""
     memory: int = 0
 
@@ -87,7 +85,8 @@ class WorkerPool:
     Args:
         size: number of workers.
         plugins: modules every worker imports at start-up (custom models).
-        job: ``"module:function"`` run for each task; the default solves problems.
+        job: ``"module:function"`` run for each job (it returns a :class:`~service.jobs.WorkerResult`);
+            the default solves problems (:func:`service.worker.solve_job`).
         prewarm: problem files whose NLPs every worker compiles at start-up.
         max_memory: address-space limit of each worker (``RLIMIT_AS``), bytes, or ``None``.
     """
@@ -161,7 +160,7 @@ class WorkerPool:
         return [w for w in list(self._workers) if w is not None]
 
     def idle(self) -> list[_Worker]:
-        """Workers ready for a task, the one idle the longest first (work spreads evenly)."""
+        """Workers ready for a job, the one idle the longest first (work spreads evenly)."""
         return sorted((w for w in self.workers() if w.state == "idle"), key=lambda w: w.since)
 
     def sample_memory(self) -> None:
@@ -186,24 +185,24 @@ class WorkerPool:
         """When the next delayed respawn is due (monotonic), if any."""
         return min(self._respawn_at.values()) if self._respawn_at else None
 
-    # -- tasks
-    def assign(self, worker: _Worker, task_id: int, task: dict, *, request_id: str, hard_deadline: float | None) -> None:
-        """Send a task to an idle worker.
+    # -- jobs
+    def assign(self, worker: _Worker, job_id: JobId, job: Any, *, request_id: str, hard_deadline: float | None) -> None:
+        """Send a job to an idle worker (a :class:`~service.jobs.WorkerJob` for the default job).
 
         Raises:
             OSError: the pipe is broken (the worker just died; its death is reported next).
         """
         worker.state = "busy"
-        worker.task_id = task_id
+        worker.job_id = job_id
         worker.request_id = request_id
         worker.since = time.monotonic()
         worker.hard_deadline = hard_deadline
-        worker.conn.send((task_id, task))
+        worker.conn.send(JobOrder(job_id, job))
 
     def kill(self, worker: _Worker) -> None:
-        """Kill a worker (e.g. an overrunning solve); its task is *not* reported when it dies."""
+        """Kill a worker (e.g. an overrunning solve); its job is *not* reported when it dies."""
         worker.state = "killed"
-        worker.task_id = None
+        worker.job_id = None
         try:
             worker.process.kill()
         except (OSError, ValueError):
@@ -235,21 +234,19 @@ class WorkerPool:
         try:
             while w.conn.poll():
                 msg = w.conn.recv()
-                if msg[0] == "ready":
-                    w.state, w.pid, w.ready, w.since = "idle", msg[1], True, time.monotonic()
+                if isinstance(msg, WorkerReady):
+                    w.state, w.pid, w.ready, w.since = "idle", msg.pid, True, time.monotonic()
                     events.append(WorkerEvent("ready", w.index, pid=w.pid))
-                elif msg[0] == "fatal":
+                elif isinstance(msg, WorkerFatal):
                     w.state = "dead"
-                    events.append(WorkerEvent("fatal", w.index, pid=w.pid, message=msg[1]))
-                elif msg[0] == "done":
-                    _, task_id, result, body, info = msg
-                    if w.state == "busy" and w.task_id == task_id:
-                        w.task_id, w.request_id, w.hard_deadline = None, None, None
-                        w.state = "retiring" if info.get("exiting") else "idle"  # retiring: it exits next
-                        w.tasks_done += 1
+                    events.append(WorkerEvent("fatal", w.index, pid=w.pid, message=msg.message))
+                elif isinstance(msg, JobDone):
+                    if w.state == "busy" and w.job_id == msg.job_id:
+                        w.job_id, w.request_id, w.hard_deadline = None, None, None
+                        w.state = "retiring" if msg.result.exiting else "idle"  # retiring: it exits next
+                        w.jobs_done += 1
                         w.since, w.memory = time.monotonic(), 0
-                        events.append(WorkerEvent("done", w.index, pid=w.pid, task_id=task_id, result=result,
-                                                  body=body, info=info))
+                        events.append(WorkerEvent("done", w.index, pid=w.pid, job_id=msg.job_id, result=msg.result))
         except (EOFError, OSError):
             w.state = "dead" if w.state != "killed" else w.state
             w.process.join(1.0)
@@ -263,7 +260,7 @@ class WorkerPool:
             w.process.kill()
             w.process.join(1.0)
         was_starting = not w.ready
-        event = WorkerEvent("died", w.index, pid=w.pid, task_id=w.task_id, memory=w.memory,
+        event = WorkerEvent("died", w.index, pid=w.pid, job_id=w.job_id, memory=w.memory,
                             message=f"worker process {w.pid} {_exit_text(w.process.exitcode)}")
         w.conn.close()
         self._workers[w.index] = None

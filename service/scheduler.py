@@ -42,9 +42,10 @@ from multiprocessing.connection import wait as wait_for
 
 from planner.dynamics import list_models
 from planner.results.solution import Status
-from service.answer import Answer, Task
+from service.answer import AdmittedQuery, Answer
 from service.config import ServiceConfig
 from service.fanout import GATHER, FanOut, fans_out, max_held, weight
+from service.jobs import WorkerJob
 from service.limits import estimate_memory
 from service.pool import WorkerEvent, WorkerPool
 from service.protocol import ErrorCode, ReplyMeta, ServiceError, media_type, parse_request
@@ -76,13 +77,13 @@ class Scheduler:
         self.instance = instance
         self.pool = pool
         self._lock = threading.Lock()
-        self._intake: deque[Task] = deque()
+        self._intake: deque[AdmittedQuery] = deque()
         self._inflight = 0
         self._closing = False
-        self._pending: deque[Task] = deque()
-        self._running: dict[int, Task] = {}
-        self._fanouts: dict[int, FanOut] = {}  # task_id -> the parts of a fanned-out solver.starts query
-        self._weights: dict[int, int] = {}  # task_id -> admission slots, when more than 1 (a fan-out)
+        self._pending: deque[AdmittedQuery] = deque()
+        self._running: dict[int, AdmittedQuery] = {}
+        self._fanouts: dict[int, FanOut] = {}  # query_id -> the parts of a fanned-out solver.starts query
+        self._weights: dict[int, int] = {}  # query_id -> admission slots, when more than 1 (a fan-out)
         self._next_id = 0
         self._counts: Counter[str] = Counter()
         self._warm = WarmStore(config.warm_starts, config.warm_start_memory)  # answers kept for re-plans
@@ -148,7 +149,7 @@ class Scheduler:
                         f"{self.config.max_queue}); retry later or elsewhere")
             self._inflight += 1
             self._next_id += 1
-            self._intake.append(Task(self._next_id, answer, data, time.monotonic()))
+            self._intake.append(AdmittedQuery(self._next_id, answer, data, time.monotonic()))
         self.wake()
         return None
 
@@ -180,7 +181,7 @@ class Scheduler:
             "counts": counts,
             "warm_starts": self._warm.snapshot(),
             "worker_processes": [{"pid": w.pid, "state": w.state, "request_id": w.request_id,
-                                  "tasks_done": w.tasks_done} for w in workers],
+                                  "tasks_done": w.jobs_done} for w in workers],
         }
 
     # -- the scheduler thread ---------------------------------------------------------------------
@@ -229,41 +230,41 @@ class Scheduler:
             due.append(self._shutdown_at)
         return max(0.0, min(due) - now)
 
-    def _finish(self, task: Task, *, payload: bytes | None = None, encoding: str = "json",
+    def _finish(self, query: AdmittedQuery, *, payload: bytes | None = None, encoding: str = "json",
                 meta: ReplyMeta | None = None, error: ServiceError | None = None, status: str = "") -> None:
-        """Answer an admitted task exactly once and free its slot (first, so that a caller who
+        """Answer an admitted query exactly once and free its slot (first, so that a caller who
         has its answer sees the slot free), then log one line about it."""
-        self._fanouts.pop(task.task_id, None)  # its parts still out are dropped when they report
+        self._fanouts.pop(query.query_id, None)  # its parts still out are dropped when they report
         with self._lock:
-            self._inflight -= self._weights.pop(task.task_id, 1)
+            self._inflight -= self._weights.pop(query.query_id, 1)
             self._counts[error.code if error is not None else "solved"] += 1
         if error is not None:
-            error.request_id = error.request_id or task.request_id or None
+            error.request_id = error.request_id or query.request_id or None
             error.instance = self.instance
-            task.answer.err(error)
+            query.answer.err(error)
         else:
-            task.answer.ok(payload or b"", media_type(encoding), meta.to_bytes() if meta else None)
-        self._log_answer(task, error.code if error is not None else f"ok:{status or '?'}")
+            query.answer.ok(payload or b"", media_type(encoding), meta.to_bytes() if meta else None)
+        self._log_answer(query, error.code if error is not None else f"ok:{status or '?'}")
 
-    def _log_answer(self, task: Task, outcome: str) -> None:
-        """The request's INFO line: id, the instance's task number, key, model/method, outcome (``ok:<status>`` or the error
+    def _log_answer(self, query: AdmittedQuery, outcome: str) -> None:
+        """The request's INFO line: id, the instance's query number (``task=``), key, model/method, outcome (``ok:<status>`` or the error
         code), queue wait and solve time in seconds (``-`` for a phase it never reached)."""
         now = time.monotonic()
-        problem = task.request.problem if task.request is not None else None
+        problem = query.request.problem if query.request is not None else None
         what = f"{problem.model.name}/{problem.method}" if problem is not None else "-"
-        queued = (task.dispatched if task.dispatched is not None else now) - task.received
-        solve = f"{now - task.dispatched:.3f}" if task.dispatched is not None else "-"
-        log.info("request %s task=%d key=%s method=%s outcome=%s queued_s=%.3f solve_s=%s", task.request_id or "-",
-                 task.task_id, task.answer.key, what, outcome, queued, solve)
+        queued = (query.dispatched if query.dispatched is not None else now) - query.received
+        solve = f"{now - query.dispatched:.3f}" if query.dispatched is not None else "-"
+        log.info("request %s task=%d key=%s method=%s outcome=%s queued_s=%.3f solve_s=%s", query.request_id or "-",
+                 query.query_id, query.answer.key, what, outcome, queued, solve)
 
     def _take_intake(self) -> None:
         while True:
             with self._lock:
                 if not self._intake:
                     return
-                task = self._intake.popleft()
+                query = self._intake.popleft()
             try:
-                request = parse_request(task.payload, self.config.limits)
+                request = parse_request(query.payload, self.config.limits)
                 spec = request.problem.model
                 if spec.urdf is not None:  # a request never makes the server read its files
                     raise ServiceError(ErrorCode.BAD_REQUEST, "model.urdf",
@@ -277,49 +278,49 @@ class Scheduler:
                                        f"unknown model {name!r} (known: {', '.join(sorted(models))})",
                                        retryable=False, request_id=request.request_id)
             except ServiceError as exc:
-                task.request_id = exc.request_id or ""
-                self._finish(task, error=exc)
+                query.request_id = exc.request_id or ""
+                self._finish(query, error=exc)
                 continue
             except Exception as exc:
                 log.exception("request parsing failed")
-                self._finish(task, error=ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}"))
+                self._finish(query, error=ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}"))
                 continue
-            task.payload = b""
-            task.request = request
-            task.request_id = request.request_id or uuid.uuid4().hex[:12]
+            query.payload = b""
+            query.request = request
+            query.request_id = request.request_id or uuid.uuid4().hex[:12]
             if request.deadline is not None:
-                task.deadline_at = task.received + request.deadline
+                query.deadline_at = query.received + request.deadline
             slots = weight(request.problem, self.config.workers)
             if slots > 1:  # a fan-out counts for the workers it may hold
-                self._weights[task.task_id] = slots
+                self._weights[query.query_id] = slots
                 with self._lock:
                     self._inflight += slots - 1
-            self._pending.append(task)
+            self._pending.append(query)
 
     def _expire(self, now: float) -> None:
-        for task in [t for t in self._pending if t.deadline_at is not None and t.deadline_at <= now]:
-            self._pending.remove(task)
-            self._finish(task, error=ServiceError(
-                ErrorCode.TIMEOUT, "deadline", f"the deadline of {task.request.deadline:g} s passed while the "
+        for query in [q for q in self._pending if q.deadline_at is not None and q.deadline_at <= now]:
+            self._pending.remove(query)
+            self._finish(query, error=ServiceError(
+                ErrorCode.TIMEOUT, "deadline", f"the deadline of {query.request.deadline:g} s passed while the "
                 f"request waited for a worker", retryable=True))
         for fan in [f for f in self._fanouts.values() if f.state == "starts" and f.gather_by <= now]:
             self._settle(fan, fan.give_up())  # the starts not reported count as not converged
-        for task in [t for t in self._running.values() if t.answer_by is not None and t.answer_by <= now]:
+        for query in [q for q in self._running.values() if q.answer_by is not None and q.answer_by <= now]:
             # the worker goes on (a cold NLP build cannot be interrupted; the planner stops at the
             # budget's end) until its hard deadline; its late result is dropped
-            del self._running[task.task_id]
-            self._finish(task, error=ServiceError(
-                ErrorCode.TIMEOUT, task.budget_field, f"the solve did not finish within its {task.budget:.3g} s "
+            del self._running[query.query_id]
+            self._finish(query, error=ServiceError(
+                ErrorCode.TIMEOUT, query.budget_field, f"the solve did not finish within its {query.budget:.3g} s "
                 "budget (the NLP build counts too)", retryable=False))
         for worker in self.pool.workers():
             if worker.state == "busy" and worker.hard_deadline is not None and worker.hard_deadline <= now:
-                part, task = worker.task_id, self._task_of(worker.task_id)
+                part, query = worker.job_id, self._query_of(worker.job_id)
                 self.pool.kill(worker)
                 log.warning("worker %s killed: still busy %g s after its budget", worker.pid,
                             self.config.hard_timeout_grace)
-                if task is not None:
+                if query is not None:
                     self._lose(part, Status.TIMEOUT, "killed, still running after the budget", ServiceError(
-                        ErrorCode.TIMEOUT, task.budget_field, f"the solve was still running "
+                        ErrorCode.TIMEOUT, query.budget_field, f"the solve was still running "
                         f"{self.config.hard_timeout_grace:g} s after its time budget ran out; its worker was "
                         "killed and is being replaced", retryable=False))
 
@@ -335,149 +336,146 @@ class Scheduler:
             if gathers_only:
                 return
             fan = min((f for f in self._fanouts.values() if f.wants_worker(cap)),
-                      key=lambda f: (f.held, f.task.received), default=None)
-            if self._pending and (fan is None or (0, self._pending[0].received) <= (fan.held, fan.task.received)):
+                      key=lambda f: (f.held, f.query.received), default=None)
+            if self._pending and (fan is None or (0, self._pending[0].received) <= (fan.held, fan.query.received)):
                 self._start(worker, self._pending.popleft(), now)
             elif fan is not None:
                 fan.send(self.pool, worker, *fan.next_start())
             else:
                 return
 
-    def _start(self, worker, task: Task, now: float) -> None:
+    def _start(self, worker, query: AdmittedQuery, now: float) -> None:
         """Dispatch a waiting query: its budget, then its one job (or its first start part)."""
         limits = self.config.limits
-        request = task.request
+        request = query.request
         problem = request.problem
         solver, output = problem.solver, problem.output
         # one budget: the request's own wall time (if it set one), the server's cap, the deadline
         candidates = [(limits.max_solve_time, "solver.max_wall_time")]
         if "max_wall_time" in solver.model_fields_set and solver.max_wall_time is not None:
             candidates.append((solver.max_wall_time, "solver.max_wall_time"))
-        if task.deadline_at is not None:
-            candidates.append((task.deadline_at - now, "deadline"))
-        wall, task.budget_field = min(candidates, key=lambda c: c[0])
+        if query.deadline_at is not None:
+            candidates.append((query.deadline_at - now, "deadline"))
+        wall, query.budget_field = min(candidates, key=lambda c: c[0])
         wall = max(wall, 1e-3)
         capped = output.max_samples > limits.max_samples
         problem = problem.model_copy(update={
             "solver": solver.model_copy(update={"max_wall_time": wall, "print_level": 0}),
             "output": output.model_copy(update={"max_samples": min(output.max_samples, limits.max_samples)})})
-        task.budget = wall
-        task.answer_by = now + wall * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK
+        query.budget = wall
+        query.answer_by = now + wall * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK
         hard = now + wall + self.config.hard_timeout_grace  # from the server's own limit, at most
-        task.dispatched = now
-        task.worker_pid = worker.pid
-        self._running[task.task_id] = task
+        query.dispatched = now
+        query.worker_pid = worker.pid
+        self._running[query.query_id] = query
         # the planner stops a little before the budget ends, so that its own answer (a solution
         # with status timeout: sampled, verified, encoded) still arrives in time
         reserve = min(PACKAGING_RESERVE_MAX, PACKAGING_RESERVE_FRACTION * wall)
-        job = {"problem": problem, "encoding": request.encoding, "request_id": task.request_id,
-               "deadline_at": now + wall - reserve, "max_horizon": limits.max_horizon, "samples_capped": capped,
-               "size_field": estimate_memory(request.problem)[1], "keep_warm": self._warm.enabled}
+        job = WorkerJob(problem=problem, request_id=query.request_id, encoding=request.encoding,
+                        deadline_at=now + wall - reserve, max_horizon=limits.max_horizon, samples_capped=capped,
+                        size_field=estimate_memory(request.problem)[1], keep_warm=self._warm.enabled)
         if request.warm_start is not None:  # a re-plan: start from that answer if this instance holds it
-            blob = self._warm.get(request.warm_start)
-            task.warm = USED if blob is not None else UNKNOWN
-            if blob is not None:
-                job["warm_start"] = blob
+            job.warm_start = self._warm.get(request.warm_start)
+            query.warm = USED if job.warm_start is not None else UNKNOWN
         if fans_out(problem, self.config.workers):
-            fan = FanOut(task, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
+            fan = FanOut(query, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
                          gather_by=now + wall - reserve, hard=hard)
-            self._fanouts[task.task_id] = fan
+            self._fanouts[query.query_id] = fan
             fan.send(self.pool, worker, *fan.next_start())
             return
         try:
-            self.pool.assign(worker, task.task_id, job, request_id=task.request_id, hard_deadline=hard)
+            self.pool.assign(worker, query.query_id, job, request_id=query.request_id, hard_deadline=hard)
         except (OSError, ValueError):
             # the worker died between its last message and now: requeue, its death comes next
-            self._running.pop(task.task_id, None)
-            worker.task_id = None
-            task.answer_by = None
-            self._pending.appendleft(task)
+            self._running.pop(query.query_id, None)
+            worker.job_id = None
+            query.answer_by = None
+            self._pending.appendleft(query)
 
-    def _death_error(self, task: Task, event: WorkerEvent) -> ServiceError:
+    def _death_error(self, query: AdmittedQuery, event: WorkerEvent) -> ServiceError:
         """The error of a query whose worker died while solving it."""
         limit = self.config.limits.max_worker_memory
         if event.memory >= OOM_FRACTION * limit:
             # out of memory: the same request would exhaust any worker, so it is not retryable
             return ServiceError(
-                ErrorCode.TOO_LARGE, estimate_memory(task.request.problem)[1],
+                ErrorCode.TOO_LARGE, estimate_memory(query.request.problem)[1],
                 f"{event.message} at {event.memory / 1024 ** 3:.2f} GiB of its {limit / 1024 ** 3:.2f} GiB "
                 "memory limit while solving this request; make the problem smaller", retryable=False)
         return ServiceError(ErrorCode.INTERNAL, None, f"{event.message} while solving this request; the worker is "
                             "being replaced", retryable=True)
 
-    def _answer_done(self, task: Task, event: WorkerEvent, solve_s: float) -> None:
+    def _answer_done(self, query: AdmittedQuery, event: WorkerEvent, solve_s: float) -> None:
         """Answer a query with a worker's ``done`` event (its solution or its error)."""
-        if event.result == "ok":
-            blob = event.info.get("warm")
-            if blob is not None:
-                self._warm.put(task.request_id, blob)
+        result = event.result
+        if result.ok:
+            if result.warm is not None:
+                self._warm.put(query.request_id, result.warm)
             load = self.load()
-            load["in_flight"] -= self._weights.get(task.task_id, 1)  # freed with its answer, before the reply
-            meta = ReplyMeta(request_id=task.request_id, instance=self.instance,
-                             encoding=task.request.encoding,
-                             queued_s=round((task.dispatched or task.received) - task.received, 6),
+            load["in_flight"] -= self._weights.get(query.query_id, 1)  # freed with its answer, before the reply
+            meta = ReplyMeta(request_id=query.request_id, instance=self.instance,
+                             encoding=query.request.encoding,
+                             queued_s=round((query.dispatched or query.received) - query.received, 6),
                              solve_s=round(solve_s, 6), worker=event.pid,
-                             extra={"load": load, "status": event.info.get("status")})
-            if task.warm:
-                meta.extra["warm_start"] = task.warm
-            self._finish(task, payload=event.body, encoding=task.request.encoding, meta=meta,
-                         status=str(event.info.get("status", "")))
+                             extra={"load": load, "status": result.status})
+            if query.warm:
+                meta.extra["warm_start"] = query.warm
+            self._finish(query, payload=result.body, encoding=query.request.encoding, meta=meta,
+                         status=result.status or "")
         else:
-            self._finish(task, error=ServiceError.from_bytes(event.body))
+            self._finish(query, error=ServiceError.from_bytes(result.body))
 
     def _on_event(self, event: WorkerEvent) -> None:
-        task = self._task_of(event.task_id)
-        if event.kind == "done" and task is not None and "traceback" in event.info:
-            log.error("request %s failed in worker %s:\n%s", task.request_id, event.pid, event.info["traceback"])
-        if event.kind == "done" and isinstance(event.task_id, tuple):
+        query = self._query_of(event.job_id)
+        if event.kind == "done" and query is not None and event.result.traceback is not None:
+            log.error("request %s failed in worker %s:\n%s", query.request_id, event.pid, event.result.traceback)
+        if event.kind == "done" and isinstance(event.job_id, tuple):
             self._on_part(event)
         elif event.kind == "done":
-            task = self._running.pop(event.task_id, None)
-            if task is None:  # already answered (timed out): say how the worker's solve ended
+            query = self._running.pop(event.job_id, None)
+            if query is None:  # already answered (timed out): say how the worker's solve ended
                 log.info("task %d: late result from worker %s dropped (result=%s status=%s solve_s=%.3f)",
-                         event.task_id, event.pid, event.result, event.info.get("status", "-"),
-                         float(event.info.get("elapsed", 0.0)))
+                         event.job_id, event.pid, _outcome(event), event.result.status or "-", event.result.elapsed)
                 return
-            self._answer_done(task, event, float(event.info.get("elapsed", 0.0)))
+            self._answer_done(query, event, event.result.elapsed)
         elif event.kind == "died":
             log.warning("%s", event.message)
-            if task is not None:
-                self._lose(event.task_id, Status.ERROR, f"lost: {event.message}", self._death_error(task, event))
+            if query is not None:
+                self._lose(event.job_id, Status.ERROR, f"lost: {event.message}", self._death_error(query, event))
         elif event.kind == "fatal":
             log.error("worker %d could not start: %s", event.worker, event.message)
 
     def _on_part(self, event: WorkerEvent) -> None:
         """A fan-out part's result: a start's is recorded, the gather part's is the answer."""
-        part = event.task_id
+        part = event.job_id
         fan = self._fanouts.get(part[0])
         if fan is None or not fan.owns(part):
             log.info("part %s: late result from worker %s dropped (result=%s status=%s)", part, event.pid,
-                     event.result, event.info.get("status", "-"))
+                     _outcome(event), event.result.status or "-")
         elif part[1] == GATHER:
             self._answer_done(self._running.pop(part[0]), event, time.monotonic() - fan.started)
         else:
-            self._settle(fan, fan.record(part, event.result, event.body))
+            self._settle(fan, fan.record(part, event.result))
 
-    def _task_of(self, task_id) -> Task | None:
-        """The running query a task id or a fan-out's part id (still awaited) belongs to."""
-        if isinstance(task_id, tuple):
-            fan = self._fanouts.get(task_id[0])
-            return fan.task if fan is not None and fan.owns(task_id) else None
-        return self._running.get(task_id) if task_id is not None else None
+    def _query_of(self, job_id) -> AdmittedQuery | None:
+        """The running query a job id (a query's id, or a fan-out's part id still awaited) belongs to."""
+        if isinstance(job_id, tuple):
+            fan = self._fanouts.get(job_id[0])
+            return fan.query if fan is not None and fan.owns(job_id) else None
+        return self._running.get(job_id) if job_id is not None else None
 
-    def _lose(self, task_id, status: Status, reason: str, error: ServiceError) -> None:
-        """A task or part that will not report: a task (or a gather part) is answered ``error``, a
+    def _lose(self, job_id, status: Status, reason: str, error: ServiceError) -> None:
+        """A job that will not report: a query's job (or a gather part) is answered ``error``, a
         lost start is listed as ``status`` with ``reason`` and the others go on."""
-        fan = self._fanouts.get(task_id[0]) if isinstance(task_id, tuple) else None
-        if fan is not None and task_id[1] != GATHER:
-            self._settle(fan, fan.lost(task_id, status, reason, error))
+        fan = self._fanouts.get(job_id[0]) if isinstance(job_id, tuple) else None
+        if fan is not None and job_id[1] != GATHER:
+            self._settle(fan, fan.lost(job_id, status, reason, error))
         else:
-            self._finish(self._running.pop(task_id[0] if fan is not None else task_id), error=error)
+            self._finish(self._running.pop(job_id[0] if fan is not None else job_id), error=error)
 
     def _settle(self, fan: FanOut, error: ServiceError | None) -> None:
         """Answer a fan-out's query with ``error`` now (if any)."""
         if error is not None:
-            self._finish(self._running.pop(fan.task.task_id), error=error)
+            self._finish(self._running.pop(fan.query.query_id), error=error)
 
     def _shutdown_step(self, now: float) -> bool:
         """One step of the drain; True when the scheduler may exit."""
@@ -490,8 +488,8 @@ class Scheduler:
         self._dispatch(now, gathers_only=True)
         if self._running and now < self._shutdown_at:
             return False
-        for task in list(self._running.values()):
-            self._finish(task, error=ServiceError(
+        for query in list(self._running.values()):
+            self._finish(query, error=ServiceError(
                 ErrorCode.INTERNAL, None, "this instance shut down before the solve finished", retryable=True))
         self._running.clear()
         return True
@@ -505,13 +503,18 @@ class Scheduler:
         with self._lock:
             self._closing = True
             intake, self._intake = list(self._intake), deque()
-        for task in intake:
-            self._finish(task, error=ServiceError(ErrorCode.BUSY, None, error.reason, retryable=True))
-        for task in list(self._pending) + list(self._running.values()):
-            if not task.answer.done:
-                self._finish(task, error=ServiceError(error.code, error.field, error.reason, retryable=True))
+        for query in intake:
+            self._finish(query, error=ServiceError(ErrorCode.BUSY, None, error.reason, retryable=True))
+        for query in list(self._pending) + list(self._running.values()):
+            if not query.answer.done:
+                self._finish(query, error=ServiceError(error.code, error.field, error.reason, retryable=True))
         self._pending.clear()
         self._running.clear()
+
+
+def _outcome(event: WorkerEvent) -> str:
+    """``ok`` or ``error``: how a job ended, for a log line."""
+    return "ok" if event.result is not None and event.result.ok else "error"
 
 
 __all__ = ["Scheduler"]

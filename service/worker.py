@@ -1,9 +1,10 @@
 """The worker side of the service: one long-lived solver process (spawn context).
 
 A worker imports the plugins (custom models), compiles the NLPs of the prewarm problems into its
-cache, then solves the tasks the server sends over its pipe, one at a time, until told to stop.
-Every task gets one ``("done", task_id, kind, body, info)`` message back: ``kind`` is ``ok``
-(``body`` is the encoded solution) or ``error`` (``body`` is a JSON error body).
+cache, then runs the jobs the server sends over its pipe, one at a time, until told to stop.
+Every :class:`~service.jobs.JobOrder` gets one :class:`~service.jobs.JobDone` back, whose
+:class:`~service.jobs.WorkerResult` holds the encoded solution or a JSON error body
+(:mod:`service.jobs` lists every message of the pipe).
 """
 
 from __future__ import annotations
@@ -18,70 +19,60 @@ import sys
 import time
 import traceback
 from multiprocessing.connection import Connection
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from planner.collocation.starts import combine_starts, solve_start
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem
 from planner.problem.methods import get_method
 from planner.solve import solve
+from service.jobs import GatherJob, JobDone, JobOrder, StartJob, WorkerFatal, WorkerJob, WorkerReady, WorkerResult
 from service.protocol import ErrorCode, ServiceError, encode_solution
 from service.warm import pack, unpack
 
 DEFAULT_JOB = "service.worker:solve_job"
-JobResult = tuple[str, bytes, dict]
 
 
-def solve_job(task: dict) -> JobResult:
+def solve_job(job: WorkerJob) -> WorkerResult:
     """The default worker job: solve one problem (or one part of a fanned-out one) and encode it.
 
     Args:
-        task: ``{"problem": Problem, "encoding": "json" | "binary", "request_id": str}`` and
-            optionally ``deadline_at`` (a ``time.monotonic()`` instant the solve stops at, the NLP
-            build included), ``max_horizon`` (s: a longer retimed motion is refused) and
-            ``samples_capped`` (``output.max_samples`` was lowered to the service's limit).
-            A part of a ``solver.starts`` fan-out (:mod:`service.fanout`) also has ``start``
-            (solve that start alone) or ``runs`` (the K starts' results: combine them into the
-            answer, ``elapsed`` s after the first start was dispatched).  A re-plan has
-            ``warm_start`` (a packed earlier answer, :mod:`service.warm`); ``keep_warm`` asks for
-            this answer's warm point back, packed, as ``info["warm"]``.
+        job: a :class:`~service.jobs.WorkerJob`; a :class:`~service.jobs.StartJob` solves that
+            start alone, a :class:`~service.jobs.GatherJob` combines the K starts' results into
+            the answer (``elapsed`` s after the first start was dispatched).
 
     Returns:
-        ``("ok", payload, info)`` with the encoded solution (a start: its pickled
-        :class:`~planner.collocation.starts.StartRun`), or ``("error", body, info)`` with a
-        JSON error body when the problem does not fit its model (``planner.problem.bind``) or
-        its answer exceeds the service's limits (``TOO_LARGE``).
+        A :class:`~service.jobs.WorkerResult`: ``ok`` with the encoded solution (a start: its
+        pickled :class:`~planner.collocation.starts.StartRun`) and, when ``keep_warm`` asked for
+        it, the packed warm point; or not ``ok`` with a JSON error body when the problem does not
+        fit its model (``planner.problem.bind``) or its answer exceeds the service's limits
+        (``TOO_LARGE``).
     """
-    rid = task.get("request_id")
-    warm = unpack(task["warm_start"]) if task.get("warm_start") is not None else None
+    rid = job.request_id
+    warm = unpack(job.warm_start) if job.warm_start is not None else None
     try:
-        if "start" in task:
-            run = solve_start(bind(task["problem"]), task["start"], warm, deadline_at=task.get("deadline_at"))
-            return "ok", pickle.dumps(run), {"status": run.solution.status.value if run.solution else run.status}
-        if "runs" in task:
-            started = time.perf_counter() - task["elapsed"]
-            runs = [pickle.loads(r) if isinstance(r, bytes) else r for r in task["runs"]]
+        if isinstance(job, StartJob):
+            run = solve_start(bind(job.problem), job.start, warm, deadline_at=job.deadline_at)
+            return WorkerResult(True, pickle.dumps(run), status=run.solution.status.value if run.solution else run.status)
+        if isinstance(job, GatherJob):
+            started = time.perf_counter() - job.elapsed
+            runs = [pickle.loads(r) if isinstance(r, bytes) else r for r in job.runs]
             solution = combine_starts(runs)  # each start part refined its own mesh
             solution.stats.total_time = time.perf_counter() - started
         else:
-            solution = solve(task["problem"], warm_start=warm, deadline_at=task.get("deadline_at"))
+            solution = solve(job.problem, warm_start=warm, deadline_at=job.deadline_at)
     except CollocateError as exc:
         err = ServiceError.from_collocate(exc, request_id=rid)
-        if task.get("samples_capped") and exc.field == "output.dt":
+        if job.samples_capped and exc.field == "output.dt":
             err = ServiceError(ErrorCode.TOO_LARGE, exc.field, f"{exc.reason}: the service's limit of returned "
                                "samples", retryable=False, request_id=rid)
-        return "error", err.to_bytes(), {}
-    max_horizon = task.get("max_horizon")
-    if max_horizon is not None and solution.final_time is not None and solution.final_time > max_horizon:
-        return "error", ServiceError(ErrorCode.TOO_LARGE, "limits", f"the retimed motion lasts "
-                                     f"{solution.final_time:.4g} s, above this service's limit of {max_horizon:g} s",
-                                     retryable=False, request_id=rid).to_bytes(), {}
-    info = {"status": solution.status.value}
-    if task.get("keep_warm"):
-        blob = pack(solution)
-        if blob is not None:
-            info["warm"] = blob
-    return "ok", encode_solution(solution, task.get("encoding", "json")), info
+        return WorkerResult(False, err.to_bytes())
+    if job.max_horizon is not None and solution.final_time is not None and solution.final_time > job.max_horizon:
+        return WorkerResult(False, ServiceError(
+            ErrorCode.TOO_LARGE, "limits", f"the retimed motion lasts {solution.final_time:.4g} s, above this "
+            f"service's limit of {job.max_horizon:g} s", retryable=False, request_id=rid).to_bytes())
+    blob = pack(solution) if job.keep_warm else None
+    return WorkerResult(True, encode_solution(solution, job.encoding), status=solution.status.value, warm=blob)
 
 
 def out_of_memory(exc: BaseException) -> bool:
@@ -96,7 +87,7 @@ def _limit_memory(max_memory: int | None) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (int(max_memory), int(max_memory)))
 
 
-def _resolve(path: str) -> Callable[[dict], JobResult]:
+def _resolve(path: str) -> Callable[[Any], WorkerResult]:
     module, _, name = path.partition(":")
     return getattr(importlib.import_module(module), name)
 
@@ -123,10 +114,10 @@ def _prewarm(paths: Sequence[str]) -> None:
 def worker_main(conn: Connection, plugins: Sequence[str], job_path: str, prewarm: Sequence[str] = (),
                 max_memory: int | None = None) -> None:
     """Entry point of a worker process: bound its memory, import plugins, compile the prewarm
-    problems' NLPs, then solve tasks until told to stop (a ``None`` message or a closed pipe).
+    problems' NLPs, then run jobs until told to stop (a ``None`` message or a closed pipe).
 
-    A task that runs out of memory is answered ``TOO_LARGE`` (not retryable: the same request
-    would exhaust any worker) naming the task's ``size_field``, and the worker then exits so that
+    A job that runs out of memory is answered ``TOO_LARGE`` (not retryable: the same request
+    would exhaust any worker) naming the job's ``size_field``, and the worker then exits so that
     a fresh one replaces it."""
     # Ctrl-C (and `timeout`, `kill -- -pgid`) signal the whole process group: the server decides
     # when its workers stop, and kills them with SIGKILL; PR_SET_PDEATHSIG covers a killed server.
@@ -137,45 +128,49 @@ def worker_main(conn: Connection, plugins: Sequence[str], job_path: str, prewarm
         _limit_memory(max_memory)
         for name in plugins:
             importlib.import_module(name)
-        job = _resolve(job_path)
+        run = _resolve(job_path)
         if job_path == DEFAULT_JOB:
             _prewarm(prewarm)
     except BaseException as exc:  # noqa: BLE001 - reported to the server, which fails its start-up
-        conn.send(("fatal", f"{type(exc).__name__}: {exc}"))
+        conn.send(WorkerFatal(f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(("ready", os.getpid()))
+    conn.send(WorkerReady(os.getpid()))
     while True:
         try:
-            msg = conn.recv()
+            order = conn.recv()
         except (EOFError, OSError):
             return
-        if msg is None:
+        if not isinstance(order, JobOrder):
             return
-        task_id, task = msg
         started = time.perf_counter()
-        exhausted = False
+        result = _run_one(run, order.job, max_memory)
+        result.elapsed = time.perf_counter() - started
         try:
-            kind, body, info = job(task)
-        except Exception as exc:  # noqa: BLE001 - every task gets an answer
-            kind = "error"
-            exhausted = out_of_memory(exc)
-            if exhausted:
-                limit = f" of {max_memory / 1024 ** 3:.2g} GiB" if max_memory else ""
-                body = ServiceError(ErrorCode.TOO_LARGE, task.get("size_field"), f"the solve ran out of the worker's "
-                                    f"memory{limit} ({type(exc).__name__}); make the problem smaller",
-                                    retryable=False, request_id=task.get("request_id")).to_bytes()
-                info = {"exiting": True}
-            else:
-                body = ServiceError(ErrorCode.INTERNAL, None, f"internal error: {type(exc).__name__}: {exc}",
-                                    retryable=False, request_id=task.get("request_id")).to_bytes()
-                info = {"traceback": traceback.format_exc(limit=8)}
-        info["elapsed"] = time.perf_counter() - started
-        try:
-            conn.send(("done", task_id, kind, body, info))
+            conn.send(JobDone(order.job_id, result))
         except (BrokenPipeError, OSError):
             return
-        if exhausted:  # the heap may be fragmented or half-freed: start afresh
+        if result.exiting:  # the heap may be fragmented or half-freed: start afresh
             return
 
 
-__all__ = ["DEFAULT_JOB", "JobResult", "solve_job", "worker_main", "out_of_memory"]
+def _run_one(run: Callable[[Any], WorkerResult], job: Any, max_memory: int | None) -> WorkerResult:
+    """One job's result, whatever happens in it (an exception becomes an error body)."""
+    request_id = getattr(job, "request_id", None) or None
+    try:
+        result = run(job)
+        if not isinstance(result, WorkerResult):
+            raise TypeError(f"a worker job must return a WorkerResult, got {type(result).__name__}")
+        return result
+    except Exception as exc:  # noqa: BLE001 - every job gets an answer
+        if out_of_memory(exc):
+            limit = f" of {max_memory / 1024 ** 3:.2g} GiB" if max_memory else ""
+            body = ServiceError(ErrorCode.TOO_LARGE, getattr(job, "size_field", None), f"the solve ran out of the "
+                                f"worker's memory{limit} ({type(exc).__name__}); make the problem smaller",
+                                retryable=False, request_id=request_id).to_bytes()
+            return WorkerResult(False, body, exiting=True)
+        body = ServiceError(ErrorCode.INTERNAL, None, f"internal error: {type(exc).__name__}: {exc}",
+                            retryable=False, request_id=request_id).to_bytes()
+        return WorkerResult(False, body, traceback=traceback.format_exc(limit=8))
+
+
+__all__ = ["DEFAULT_JOB", "solve_job", "worker_main", "out_of_memory"]

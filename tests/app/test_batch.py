@@ -152,10 +152,10 @@ def crash_on_doomed(task):
 
 
 def test_a_dying_worker_fails_only_its_own_task(tmp_path):
-    from collocate.batch import Task, run_local
+    from collocate.batch import ProblemFile, run_local
 
-    tasks = [Task(source=f"{name}.toml", stem=name, members=[(name, {})]) for name in ("a", "doomed", "b", "c")]
-    tasks.append(Task(source="bad.toml", stem="bad", error="bad.toml: horizon.T: must be > 0"))
+    tasks = [ProblemFile(source=f"{name}.toml", stem=name, members=[(name, {})]) for name in ("a", "doomed", "b", "c")]
+    tasks.append(ProblemFile(source="bad.toml", stem="bad", error="bad.toml: horizon.T: must be > 0"))
     done = []
     results = run_local(tasks, 2, lambda task, rs: done.append(task.stem), runner=crash_on_doomed)
     by_name = {r.name: r for r in results}

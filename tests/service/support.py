@@ -88,8 +88,8 @@ class Reply:
 class FakeWorker:
     def __init__(self, index: int, since: float) -> None:
         self.index, self.pid, self.state, self.since = index, 1000 + index, "idle", since
-        self.task_id = self.request_id = self.hard_deadline = None
-        self.tasks_done = 0
+        self.job_id = self.request_id = self.hard_deadline = None
+        self.jobs_done = 0
 
 
 class FakePool:
@@ -107,12 +107,12 @@ class FakePool:
     def idle(self):
         return sorted((w for w in self._workers if w.state == "idle"), key=lambda w: w.since)
 
-    def assign(self, worker, task_id, task, *, request_id, hard_deadline):
-        worker.state, worker.task_id, worker.request_id, worker.hard_deadline = "busy", task_id, request_id, hard_deadline
-        self.assigned.append((worker.pid, task_id, task, hard_deadline))
+    def assign(self, worker, job_id, job, *, request_id, hard_deadline):
+        worker.state, worker.job_id, worker.request_id, worker.hard_deadline = "busy", job_id, request_id, hard_deadline
+        self.assigned.append((worker.pid, job_id, job, hard_deadline))
 
     def kill(self, worker):
-        worker.state, worker.task_id = "killed", None
+        worker.state, worker.job_id = "killed", None
         self.killed.append(worker.pid)
 
     def next_respawn(self):

@@ -11,6 +11,7 @@ from multiprocessing.connection import wait
 import pytest
 
 from service.config import ServiceConfig
+from service.jobs import WorkerJob, WorkerResult
 from service.limits import RequestLimits
 from service.protocol import ServiceError
 from service.scheduler import Scheduler
@@ -22,8 +23,11 @@ pytestmark = pytest.mark.timeout(90)
 JOB = "tests.service.test_pool:stand_in_job"
 
 
-def stand_in_job(task: dict):
-    """A worker job for these tests: sleep, then echo, raise, exit or eat memory as the task says."""
+def stand_in_job(task):
+    """A worker job for these tests: sleep, then echo, raise, exit or eat memory as the task says
+    (a dict of test switches sent by the tests themselves, or a WorkerJob sent by the scheduler)."""
+    if not isinstance(task, dict):  # a WorkerJob without a problem eats memory
+        task = {"problem": task.problem, "hog": task.problem is None}
     time.sleep(task.get("sleep", 0.0))
     problem = task.get("problem")
     if problem is not None and problem.name == "reserve-then-die":  # sent through the scheduler
@@ -41,7 +45,7 @@ def stand_in_job(task: dict):
         os._exit(3)
     if task.get("raise"):
         raise ValueError("stand-in failure")
-    return "ok", json.dumps({"pid": os.getpid(), "value": task.get("value")}).encode(), {"custom": True}
+    return WorkerResult(True, json.dumps({"pid": os.getpid(), "value": task.get("value")}).encode(), status="custom")
 
 
 def _address_space() -> int:
@@ -73,10 +77,10 @@ def test_tasks_come_back_from_distinct_long_lived_workers(pool):
     pool.assign(b, 2, {"value": "y"}, request_id="r2", hard_deadline=None)
     assert not pool.idle()
     events = _drive(pool, lambda ev: sum(e.kind == "done" for e in ev) == 2)
-    done = {e.task_id: e for e in events if e.kind == "done"}
+    done = {e.job_id: e.result for e in events if e.kind == "done"}
     assert {json.loads(done[1].body)["value"], json.loads(done[2].body)["value"]} == {"x", "y"}
     assert json.loads(done[1].body)["pid"] != json.loads(done[2].body)["pid"]
-    assert done[1].info["custom"] and done[1].info["elapsed"] >= 0
+    assert done[1].status == "custom" and done[1].elapsed >= 0
     assert len(pool.idle()) == 2
     pids = {w.pid for w in pool.workers()}
     pool.assign(pool.idle()[0], 3, {"value": "z"}, request_id="r3", hard_deadline=None)
@@ -92,22 +96,22 @@ def test_a_killed_worker_loses_only_its_own_task_and_is_replaced(pool):
     events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev) and any(e.kind == "done" for e in ev)
                     and any(e.kind == "ready" for e in ev))
     died = [e for e in events if e.kind == "died"]
-    assert len(died) == 1 and died[0].task_id == 10 and "SIGKILL" in died[0].message
-    assert [e.task_id for e in events if e.kind == "done"] == [11]
+    assert len(died) == 1 and died[0].job_id == 10 and "SIGKILL" in died[0].message
+    assert [e.job_id for e in events if e.kind == "done"] == [11]
     assert len(pool.workers()) == 2 and a.pid not in {w.pid for w in pool.workers()}
     worker = next(w for w in pool.idle() if w.pid != b.pid)
     pool.assign(worker, 12, {"value": "after"}, request_id="after", hard_deadline=None)
     events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
-    assert json.loads(events[-1].body)["value"] == "after"
+    assert json.loads(events[-1].result.body)["value"] == "after"
 
 
 def test_an_exception_in_a_job_is_an_internal_error_and_the_worker_survives(pool):
     worker = pool.idle()[0]
     pool.assign(worker, 20, {"raise": True, "request_id": "boom"}, request_id="boom", hard_deadline=None)
     events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
-    err = ServiceError.from_bytes(events[-1].body)
+    err = ServiceError.from_bytes(events[-1].result.body)
     assert err.code == "INTERNAL" and "stand-in failure" in str(err) and not err.retryable
-    assert "traceback" in events[-1].info
+    assert events[-1].result.traceback is not None
     assert worker.state == "idle" and worker.process.is_alive()
 
 
@@ -116,7 +120,7 @@ def test_a_worker_that_exits_mid_task_is_reported(pool):
     pool.assign(worker, 30, {"exit": True}, request_id="x", hard_deadline=None)
     events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev))
     died = next(e for e in events if e.kind == "died")
-    assert died.task_id == 30 and "code 3" in died.message
+    assert died.job_id == 30 and "code 3" in died.message
 
 
 def test_kill_reports_the_death_without_the_task(pool):
@@ -124,7 +128,7 @@ def test_kill_reports_the_death_without_the_task(pool):
     pool.assign(worker, 40, {"sleep": 30.0}, request_id="x", hard_deadline=time.monotonic())
     pool.kill(worker)
     events = _drive(pool, lambda ev: any(e.kind == "died" for e in ev))
-    assert next(e for e in events if e.kind == "died").task_id is None
+    assert next(e for e in events if e.kind == "died").job_id is None
     assert not any(e.kind == "done" for e in events)
 
 
@@ -141,7 +145,7 @@ def test_sequential_tasks_go_to_the_worker_idle_the_longest(pool):
         worker = pool.idle()[0]
         pool.assign(worker, 50 + i, {"value": i}, request_id=f"seq{i}", hard_deadline=None)
         events = _drive(pool, lambda ev: any(e.kind == "done" for e in ev))
-        served.append(json.loads(next(e for e in events if e.kind == "done").body)["pid"])
+        served.append(json.loads(next(e for e in events if e.kind == "done").result.body)["pid"])
     assert len(set(served)) == 2 and served[0::2] == [served[0]] * 3 and served[1::2] == [served[1]] * 3
 
 
@@ -152,20 +156,20 @@ def test_a_task_that_exhausts_the_memory_limit_is_too_large_and_the_worker_is_re
     try:
         (worker,) = p.idle()
         pid = worker.pid
-        p.assign(worker, 60, {"hog": True, "request_id": "bomb", "size_field": "transcription.N"},
+        p.assign(worker, 60, WorkerJob(None, request_id="bomb", size_field="transcription.N"),
                  request_id="bomb", hard_deadline=None)
         events = _drive(p, lambda ev: any(e.kind == "done" for e in ev) and any(e.kind == "ready" for e in ev))
         done = next(e for e in events if e.kind == "done")
-        err = ServiceError.from_bytes(done.body)
+        err = ServiceError.from_bytes(done.result.body)
         assert (err.code, err.field, err.retryable) == ("TOO_LARGE", "transcription.N", False)
         assert "memory" in str(err) and "1.5 GiB" in str(err)
         died = [e for e in events if e.kind == "died"]
-        assert len(died) == 1 and died[0].pid == pid and died[0].task_id is None  # its answer was already given
+        assert len(died) == 1 and died[0].pid == pid and died[0].job_id is None  # its answer was already given
         (fresh,) = p.idle()
         assert fresh.pid != pid
         p.assign(fresh, 61, {"value": "after"}, request_id="after", hard_deadline=None)
         events = _drive(p, lambda ev: any(e.kind == "done" for e in ev))
-        assert json.loads(events[-1].body)["value"] == "after"
+        assert json.loads(events[-1].result.body)["value"] == "after"
     finally:
         p.close(timeout=5)
 

@@ -22,6 +22,7 @@ from service.config import ServiceConfig
 from service.limits import RequestLimits, estimate_memory
 from service.pool import WorkerEvent, WorkerPool, _Worker
 from service.protocol import ErrorCode, ServiceError, decode_reply
+from service.jobs import JobDone, JobOrder, WorkerJob, WorkerResult
 from service.worker import out_of_memory, solve_job
 from service.scheduler import (ANSWER_SLACK, ANSWER_SLACK_FRACTION, MEMORY_SAMPLE_PERIOD, OOM_FRACTION,
                                PACKAGING_RESERVE_MAX, Scheduler)
@@ -122,15 +123,15 @@ def test_the_budget_is_the_smallest_of_the_cap_the_wall_time_and_what_is_left_of
     ((pid, task_id, job, hard),) = pool.assigned
     assert task.budget == pytest.approx(budget, rel=1e-12) and task.budget_field == field
     reserve = min(PACKAGING_RESERVE_MAX, 0.1 * budget)
-    assert job["deadline_at"] == pytest.approx(103.0 + budget - reserve, rel=1e-12)
-    assert job["problem"].solver.max_wall_time == pytest.approx(budget, rel=1e-12)
-    assert job["problem"].solver.print_level == 0
+    assert job.deadline_at == pytest.approx(103.0 + budget - reserve, rel=1e-12)
+    assert job.problem.solver.max_wall_time == pytest.approx(budget, rel=1e-12)
+    assert job.problem.solver.print_level == 0
     assert task.answer_by == pytest.approx(103.0 + budget * (1 + ANSWER_SLACK_FRACTION) + ANSWER_SLACK, rel=1e-12)
     assert hard == pytest.approx(103.0 + budget + 4.0, rel=1e-12)
-    assert job["deadline_at"] < 103.0 + budget < min(task.answer_by, hard)
-    assert (pid, task_id, task.dispatched, task.worker_pid) == (1000, task.task_id, 103.0, 1000)
-    assert job["request_id"] == "r" and job["max_horizon"] == 600.0 and job["samples_capped"] is False
-    assert job["size_field"] == estimate_memory(task.request.problem)[1] == "transcription.N"
+    assert job.deadline_at < 103.0 + budget < min(task.answer_by, hard)
+    assert (pid, task_id, task.dispatched, task.worker_pid) == (1000, task.query_id, 103.0, 1000)
+    assert job.request_id == "r" and job.max_horizon == 600.0 and job.samples_capped is False
+    assert job.size_field == estimate_memory(task.request.problem)[1] == "transcription.N"
 
 
 def test_returned_samples_are_capped_at_the_service_limit_and_the_worker_is_told():
@@ -144,8 +145,8 @@ def test_returned_samples_are_capped_at_the_service_limit_and_the_worker_is_told
     pool._workers[0].state = "idle"
     s._dispatch(0.0)
     (_, _, first, _), (_, _, second, _) = pool.assigned
-    assert first["problem"].output.max_samples == 500 and first["samples_capped"] is True
-    assert second["problem"].output.max_samples == 500 and second["samples_capped"] is False
+    assert first.problem.output.max_samples == 500 and first.samples_capped is True
+    assert second.problem.output.max_samples == 500 and second.samples_capped is False
 
 
 def test_queued_requests_go_to_the_worker_idle_the_longest_in_arrival_order():
@@ -156,7 +157,7 @@ def test_queued_requests_go_to_the_worker_idle_the_longest_in_arrival_order():
     for rid in ("a", "b", "c"):
         _admitted(s, _payload(request_id=rid), 0.0)
     s._dispatch(1.0)
-    assert [(pid, job["request_id"]) for pid, _, job, _ in pool.assigned] == [(1000, "a"), (1001, "b")]
+    assert [(pid, job.request_id) for pid, _, job, _ in pool.assigned] == [(1000, "a"), (1001, "b")]
     assert [t.request_id for t in s._pending] == ["c"] and set(s._running) == {1, 2}
 
 
@@ -211,8 +212,8 @@ def test_a_solve_that_overruns_is_answered_timeout_then_its_worker_is_killed_at_
     s._expire(9.0)
     assert pool.killed == [1000]
     with caplog.at_level("INFO", logger="service.scheduler"):
-        s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"late",
-                                info={"status": "timeout", "elapsed": 5.25}))
+        s._on_event(WorkerEvent("done", 0, pid=1000, job_id=1,
+                                result=WorkerResult(True, b"late", status="timeout", elapsed=5.25)))
     assert len(reply.replies) == 1
     assert "task 1: late result from worker 1000 dropped (result=ok status=timeout solve_s=5.250)" in caplog.text
 
@@ -242,8 +243,8 @@ def test_a_result_in_time_is_the_answer_with_its_times():
     s, _ = _scheduler(workers=1, max_queue=1)
     reply = _admitted(s, _payload(wall=5.0, request_id="in-time"), received=1.0)
     s._dispatch(1.25)
-    s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="ok", body=b"solution",
-                            info={"elapsed": 0.5, "status": "optimal"}))
+    s._on_event(WorkerEvent("done", 0, pid=1000, job_id=1,
+                            result=WorkerResult(True, b"solution", elapsed=0.5, status="optimal")))
     ((kind, payload, encoding, attachment),) = reply.replies
     meta = json.loads(attachment)
     assert (kind, payload, encoding) == ("ok", b"solution", "application/json")
@@ -262,7 +263,7 @@ def test_a_worker_death_is_out_of_memory_from_90_percent_of_its_limit(fraction, 
     s, _ = _scheduler(max_worker_memory=2 * GiB)
     reply = _admitted(s, _payload(), received=0.0)
     s._dispatch(0.0)
-    s._on_event(WorkerEvent("died", 0, pid=1000, task_id=1, memory=math.ceil(fraction * 2 * GiB),
+    s._on_event(WorkerEvent("died", 0, pid=1000, job_id=1, memory=math.ceil(fraction * 2 * GiB),
                             message="worker process 1000 was killed by SIGKILL"))
     err = reply.error
     assert (err.code, err.retryable) == (code, retryable)
@@ -280,8 +281,8 @@ def test_a_job_error_is_the_answer_and_its_traceback_is_logged(caplog):
     s._dispatch(0.0)
     body = ServiceError(ErrorCode.INTERNAL, None, "internal error: ZeroDivisionError", retryable=False).to_bytes()
     with caplog.at_level("INFO", logger="service.scheduler"):
-        s._on_event(WorkerEvent("done", 0, pid=1000, task_id=1, result="error", body=body,
-                                info={"traceback": "Traceback: the frames"}))
+        s._on_event(WorkerEvent("done", 0, pid=1000, job_id=1,
+                                result=WorkerResult(False, body, traceback="Traceback: the frames")))
         s._on_event(WorkerEvent("fatal", 0, pid=1000, message="ImportError: no plugin"))
     err = reply.error
     assert (err.code, err.reason, err.request_id, err.instance) == ("INTERNAL", "internal error: ZeroDivisionError",
@@ -316,11 +317,11 @@ def test_the_deadline_reaches_the_solver_in_the_worker_job():
     the answer still came.  Rules out a job that ignores ``deadline_at`` (only the scheduler giving
     up), or one that turns the timeout into an error without a solution."""
     problem = parse_problem(POINT_MASS)
-    kind, body, info = solve_job({"problem": problem, "request_id": "free"})
-    assert (kind, info["status"]) == ("ok", "optimal")
-    kind, body, info = solve_job({"problem": problem, "request_id": "late", "deadline_at": time.monotonic()})
-    assert (kind, info["status"]) == ("ok", "timeout")
-    assert decode_reply(body, "json").status is Status.TIMEOUT
+    result = solve_job(WorkerJob(problem, request_id="free"))
+    assert (result.ok, result.status) == (True, "optimal")
+    result = solve_job(WorkerJob(problem, request_id="late", deadline_at=time.monotonic()))
+    assert (result.ok, result.status) == (True, "timeout")
+    assert decode_reply(result.body, "json").status is Status.TIMEOUT
 
 
 @pytest.mark.parametrize("max_horizon, refused", [(0.999, True), (1.0, False), (None, False)])
@@ -328,14 +329,13 @@ def test_a_motion_longer_than_the_service_horizon_is_too_large_naming_the_limits
     """The 1 s motion against a 0.999 s limit is TOO_LARGE (not retryable, naming ``limits``: the
     retimed duration comes from the limits); at exactly 1 s, or with no limit, it is the answer.
     Rules out ``>=`` for ``>`` and a check that is never made."""
-    kind, body, info = solve_job({"problem": parse_problem(POINT_MASS), "request_id": "h",
-                                  "max_horizon": max_horizon})
+    result = solve_job(WorkerJob(parse_problem(POINT_MASS), request_id="h", max_horizon=max_horizon))
     if refused:
-        err = ServiceError.from_bytes(body)
-        assert (kind, err.code, err.field, err.retryable, err.request_id) == ("error", "TOO_LARGE", "limits", False, "h")
+        err = ServiceError.from_bytes(result.body)
+        assert (result.ok, err.code, err.field, err.retryable, err.request_id) == (False, "TOO_LARGE", "limits", False, "h")
         assert "lasts 1 s, above this service's limit of 0.999 s" in err.reason
     else:
-        assert (kind, info["status"]) == ("ok", "optimal")
+        assert (result.ok, result.status) == (True, "optimal")
 
 
 @pytest.mark.parametrize("capped, code", [(True, "TOO_LARGE"), (False, "BAD_REQUEST")])
@@ -344,9 +344,9 @@ def test_too_many_samples_is_too_large_only_when_the_service_capped_them(capped,
     the service imposed is TOO_LARGE naming the service's limit.  Rules out blaming the caller for
     the service's cap and the reverse."""
     problem = parse_problem({**POINT_MASS, "output": {"dt": 0.001, "max_samples": 100}})
-    kind, body, _ = solve_job({"problem": problem, "request_id": "s", "samples_capped": capped})
-    err = ServiceError.from_bytes(body)
-    assert (kind, err.code, err.field, err.retryable) == ("error", code, "output.dt", False)
+    result = solve_job(WorkerJob(problem, request_id="s", samples_capped=capped))
+    err = ServiceError.from_bytes(result.body)
+    assert (result.ok, err.code, err.field, err.retryable) == (False, code, "output.dt", False)
     assert ("the service's limit of returned samples" in err.reason) is capped
 
 
@@ -382,19 +382,20 @@ def test_a_result_clears_the_workers_hard_deadline_and_a_stale_one_is_ignored(ex
     it and frees the worker (``retiring`` when the worker said it exits next).  Rules out a stale
     result freeing a busy worker, and a hard deadline left armed after the answer (a later kill
     of an idle worker)."""
-    info = {"elapsed": 0.1, "exiting": True} if exiting else {"elapsed": 0.1}
+    result = WorkerResult(True, b"mine", elapsed=0.1, exiting=exiting)
     pool, worker = _pool_worker([])
     sent = []
     worker.conn.send = sent.append
-    pool.assign(worker, 7, {"x": 1}, request_id="r7", hard_deadline=123.0)
-    assert (worker.state, worker.task_id, worker.request_id, worker.hard_deadline) == ("busy", 7, "r7", 123.0)
-    assert sent == [(7, {"x": 1})]
-    worker.conn.messages = [("done", 6, "ok", b"stale", {})]
+    job = WorkerJob(parse_problem(POINT_MASS), request_id="r7")
+    pool.assign(worker, 7, job, request_id="r7", hard_deadline=123.0)
+    assert (worker.state, worker.job_id, worker.request_id, worker.hard_deadline) == ("busy", 7, "r7", 123.0)
+    assert sent == [JobOrder(7, job)]
+    worker.conn.messages = [JobDone(6, WorkerResult(True, b"stale"))]
     assert pool._drain(worker) == [] and worker.state == "busy" and worker.hard_deadline == 123.0
-    worker.conn.messages = [("done", 7, "ok", b"mine", info)]
+    worker.conn.messages = [JobDone(7, result)]
     (event,) = pool._drain(worker)
-    assert (event.kind, event.task_id, event.body, event.pid, event.info) == ("done", 7, b"mine", 42, info)
-    assert (worker.state, worker.task_id, worker.hard_deadline, worker.tasks_done) == (state, None, None, 1)
+    assert (event.kind, event.job_id, event.result, event.pid) == ("done", 7, result, 42)
+    assert (worker.state, worker.job_id, worker.hard_deadline, worker.jobs_done) == (state, None, None, 1)
 
 
 def test_kill_forgets_the_task_so_its_death_is_not_reported_twice():
@@ -403,9 +404,9 @@ def test_kill_forgets_the_task_so_its_death_is_not_reported_twice():
     killed = []
     pool, worker = _pool_worker([])
     worker.process = SimpleNamespace(kill=lambda: killed.append(True))
-    worker.state, worker.task_id = "busy", 9
+    worker.state, worker.job_id = "busy", 9
     pool.kill(worker)
-    assert (worker.state, worker.task_id, killed) == ("killed", None, [True])
+    assert (worker.state, worker.job_id, killed) == ("killed", None, [True])
 
 
 def test_a_broken_pipe_of_an_exited_worker_marks_it_dead():
@@ -426,8 +427,8 @@ def test_the_worker_job_encodes_the_answer_as_the_request_asked():
     """A binary request gets the binary encoding (not JSON), decoding to the same answer.  Rules
     out a job that ignores the request's encoding."""
     problem = parse_problem(POINT_MASS)
-    _, as_json, _ = solve_job({"problem": problem, "request_id": "j", "encoding": "json"})
-    _, as_binary, _ = solve_job({"problem": problem, "request_id": "b", "encoding": "binary"})
+    as_json = solve_job(WorkerJob(problem, request_id="j", encoding="json")).body
+    as_binary = solve_job(WorkerJob(problem, request_id="b", encoding="binary")).body
     assert as_binary != as_json and not as_binary.startswith(b"{")
     assert decode_reply(as_binary, "binary").objective == pytest.approx(decode_reply(as_json, "json").objective,
                                                                          rel=1e-9)
@@ -438,14 +439,14 @@ def test_the_worker_job_encodes_the_answer_as_the_request_asked():
 def _free(pool: FakePool, pid: int) -> None:
     """The stand-in worker ``pid`` reported its part: it is idle again (the real pool does this)."""
     worker = next(w for w in pool.workers() if w.pid == pid)
-    worker.state, worker.task_id = "idle", None
+    worker.state, worker.job_id = "idle", None
     worker.since = time.monotonic() + pid  # idle the shortest: the others go first
 
 
 def _part_done(s: Scheduler, pool: FakePool, part, body=b"run", result="ok", status="optimal") -> None:
-    pid = next(w.pid for w in pool.workers() if w.task_id == part)
+    pid = next(w.pid for w in pool.workers() if w.job_id == part)
     _free(pool, pid)
-    s._on_event(WorkerEvent("done", 0, pid=pid, task_id=part, result=result, body=body, info={"status": status}))
+    s._on_event(WorkerEvent("done", 0, pid=pid, job_id=part, result=WorkerResult(result == "ok", body, status=status)))
 
 
 def _parts(pool: FakePool) -> list:
@@ -463,8 +464,8 @@ def test_a_starts_query_goes_out_as_one_part_per_start_then_one_gather_of_every_
     s._dispatch(0.0)
     assert _parts(pool) == [(1, 0), (1, 1)]
     jobs = [a[2] for a in pool.assigned]
-    assert [j["start"] for j in jobs] == [0, 1]
-    assert jobs[0]["deadline_at"] == pytest.approx(20.0 - 2 * PACKAGING_RESERVE_MAX)  # the starts' planner stops
+    assert [j.start for j in jobs] == [0, 1]
+    assert jobs[0].deadline_at == pytest.approx(20.0 - 2 * PACKAGING_RESERVE_MAX)  # the starts' planner stops
     _part_done(s, pool, (1, 1), body=b"one")
     s._dispatch(1.0)
     assert _parts(pool)[-1] == (1, 2)
@@ -474,8 +475,8 @@ def test_a_starts_query_goes_out_as_one_part_per_start_then_one_gather_of_every_
     _part_done(s, pool, (1, 0), body=b"zero")
     s._dispatch(3.0)
     part, job = pool.assigned[-1][1], pool.assigned[-1][2]
-    assert part == (1, -1) and job["runs"] == [b"zero", b"one", b"two"]
-    assert job["elapsed"] == 3.0 and job["deadline_at"] == pytest.approx(20.0 - PACKAGING_RESERVE_MAX)
+    assert part == (1, -1) and job.runs == [b"zero", b"one", b"two"]
+    assert job.elapsed == 3.0 and job.deadline_at == pytest.approx(20.0 - PACKAGING_RESERVE_MAX)
     _part_done(s, pool, (1, -1), body=b"answer")
     ((kind, payload, _, attachment),) = reply.replies
     assert (kind, payload) == ("ok", b"answer")
@@ -509,7 +510,7 @@ def test_another_query_gets_the_next_free_worker_before_more_starts():
     _part_done(s, pool, (1, 1))
     s._dispatch(1.5)
     assert _parts(pool)[-1] == (1, 2)
-    s._on_event(WorkerEvent("done", 0, pid=pool.assigned[2][0], task_id=2, result="ok", body=b"x", info={}))
+    s._on_event(WorkerEvent("done", 0, pid=pool.assigned[2][0], job_id=2, result=WorkerResult(True, b"x")))
     assert other.done and not fan.done
 
 
@@ -531,8 +532,8 @@ def test_a_deadline_mid_fan_out_answers_the_best_of_the_finished_starts():
     _part_done(s, pool, (1, 2))  # late: its worker is free, its result is not used
     s._dispatch(9.05)
     part, job = pool.assigned[-1][1], pool.assigned[-1][2]
-    assert part == (1, -1) and job["runs"][0] == b"zero"
-    assert [(r.status, r.reason) for r in job["runs"][1:]] == [("timeout", "not finished by the deadline")] * 2
+    assert part == (1, -1) and job.runs[0] == b"zero"
+    assert [(r.status, r.reason) for r in job.runs[1:]] == [("timeout", "not finished by the deadline")] * 2
 
 
 def test_a_fan_out_without_any_result_by_the_deadline_is_answered_timeout():
@@ -554,11 +555,11 @@ def test_a_dead_worker_loses_only_its_start_and_when_every_start_dies_the_answer
     reply = _admitted(s, _payload(solver__starts=2), received=0.0)
     s._dispatch(0.0)
     _free(pool, 1001)
-    s._on_event(WorkerEvent("died", 1, pid=1001, task_id=(1, 1), message="worker process 1001 was killed by SIGKILL"))
+    s._on_event(WorkerEvent("died", 1, pid=1001, job_id=(1, 1), message="worker process 1001 was killed by SIGKILL"))
     assert not reply.done
     _part_done(s, pool, (1, 0), body=b"zero")
     s._dispatch(1.0)
-    runs = pool.assigned[-1][2]["runs"]
+    runs = pool.assigned[-1][2].runs
     assert runs[0] == b"zero" and (runs[1].status, runs[1].reason) == (
         "error", "lost: worker process 1001 was killed by SIGKILL")
     s2, pool2 = _scheduler(workers=2, max_queue=2)
@@ -566,7 +567,7 @@ def test_a_dead_worker_loses_only_its_start_and_when_every_start_dies_the_answer
     s2._dispatch(0.0)
     for pid, part in ((1000, (1, 0)), (1001, (1, 1))):
         _free(pool2, pid)
-        s2._on_event(WorkerEvent("died", 0, pid=pid, task_id=part, message=f"worker process {pid} died"))
+        s2._on_event(WorkerEvent("died", 0, pid=pid, job_id=part, message=f"worker process {pid} died"))
     assert (reply2.error.code, reply2.error.retryable) == ("INTERNAL", True)
     assert reply2.error.reason.startswith("worker process 1000 died")
 
@@ -599,7 +600,7 @@ def test_the_drain_sends_no_more_starts_and_gathers_those_out():
     _part_done(s, pool, (1, 1), body=b"one")
     assert s._shutdown_step(2.0) is False
     part, job = pool.assigned[-1][1], pool.assigned[-1][2]
-    assert part == (1, -1) and job["runs"][:2] == [b"zero", b"one"]
-    assert {r.reason for r in job["runs"][2:]} == {"not begun: the instance is shutting down"}
+    assert part == (1, -1) and job.runs[:2] == [b"zero", b"one"]
+    assert {r.reason for r in job.runs[2:]} == {"not begun: the instance is shutting down"}
     _part_done(s, pool, (1, -1), body=b"answer")
     assert reply.replies[0][:2] == ("ok", b"answer") and s._shutdown_step(2.5) is True

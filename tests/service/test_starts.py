@@ -21,6 +21,7 @@ from service.config import ServiceConfig
 from service.pool import WorkerPool
 from service.protocol import decode_solution
 from service.scheduler import Scheduler
+from service.jobs import GatherJob, StartJob
 from service.worker import solve_job
 from tests.planner.collocation.references import double_integrator
 from tests.service.support import POINT_MASS
@@ -103,7 +104,7 @@ def _same_start(a, b) -> bool:
 
 def test_starts_fanned_out_over_two_workers_give_the_sequential_answer(service, sequential):
     scheduler, pool = service
-    done_before = {w.pid: w.tasks_done for w in pool.workers()}
+    done_before = {w.pid: w.jobs_done for w in pool.workers()}
     sol = _ask(scheduler, "fanned", SWING).solution()
     assert sequential.ok and len(sequential.stats.starts) == 3
     assert sol.objective == pytest.approx(sequential.objective, rel=1e-9)
@@ -111,7 +112,7 @@ def test_starts_fanned_out_over_two_workers_give_the_sequential_answer(service, 
     assert sol.stats.iterations == sequential.stats.iterations  # the sum over the same three solves
     assert sol.final_time == pytest.approx(sequential.final_time, rel=1e-9)
     # three start parts and one gather, on both workers
-    parts = {w.pid: w.tasks_done - done_before.get(w.pid, 0) for w in pool.workers()}
+    parts = {w.pid: w.jobs_done - done_before.get(w.pid, 0) for w in pool.workers()}
     assert sum(parts.values()) == 4 and min(parts.values()) >= 1
 
 
@@ -122,7 +123,7 @@ def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequenti
     victim = None
     while victim is None:
         assert time.monotonic() < deadline, "start 1 never went out"
-        victim = next((w.pid for w in pool.workers() if isinstance(w.task_id, tuple) and w.task_id[1] == 1
+        victim = next((w.pid for w in pool.workers() if isinstance(w.job_id, tuple) and w.job_id[1] == 1
                        and w.request_id == "killed"), None)
         time.sleep(0.005)
     os.kill(victim, signal.SIGKILL)
@@ -150,15 +151,13 @@ def test_the_gather_of_finished_and_missing_starts_ranks_like_the_sequential_pat
     """The worker's own job, in this process: starts 0 and 2 solved as parts, start 1 missing
     (not finished by the deadline): the answer is the better of 0 and 2, start 1 listed as timeout."""
     problem = parse_problem(SWING)
-    base = {"problem": problem, "request_id": "parts"}
     runs = []
     for i in (0, 2):
-        kind, body, info = solve_job(dict(base, start=i))
-        assert kind == "ok"
-        runs.append(body)
+        result = solve_job(StartJob(problem, request_id="parts", start=i))
+        assert result.ok
+        runs.append(result.body)
     runs.insert(1, missing_start(1, Status.TIMEOUT, "not finished by the deadline"))
-    kind, body, info = solve_job(dict(base, runs=runs, elapsed=0.0))
-    sol = decode_solution(body)
+    sol = decode_solution(solve_job(GatherJob(problem, request_id="parts", runs=runs, elapsed=0.0)).body)
     seq = sequential.stats.starts
     assert [s.status for s in sol.stats.starts] == [seq[0].status, "timeout", seq[2].status]
     assert "not finished by the deadline" in sol.stats.starts[1].label
@@ -175,9 +174,9 @@ def test_the_gather_refines_the_mesh_as_the_sequential_path_does():
     data = double_integrator("hermite_simpson", 21, 1e-4)
     data["solver"]["starts"] = 2
     sequential = solve(data)
-    base = {"problem": parse_problem(data), "request_id": "refined"}
-    runs = [solve_job(dict(base, start=i))[1] for i in range(2)]
-    sol = decode_solution(solve_job(dict(base, runs=runs, elapsed=0.0))[1])
+    problem = parse_problem(data)
+    runs = [solve_job(StartJob(problem, request_id="refined", start=i)).body for i in range(2)]
+    sol = decode_solution(solve_job(GatherJob(problem, request_id="refined", runs=runs, elapsed=0.0)).body)
     assert sol.ok and abs(sol.final_time - 2.0) < 1e-6
     assert sol.final_time == pytest.approx(sequential.final_time, rel=1e-12)
     assert [r.intervals for r in sol.stats.rounds] == [r.intervals for r in sequential.stats.rounds]

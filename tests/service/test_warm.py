@@ -22,6 +22,7 @@ from service.pool import WorkerEvent
 from service.protocol import ErrorCode, ServiceError, make_request, parse_request
 from service.scheduler import Scheduler
 from service.warm import UNKNOWN, USED, WarmStore, pack, unpack
+from service.jobs import WorkerJob, WorkerResult
 from service.worker import solve_job
 from tests.service.support import PENDULUM, POINT_MASS, FakePool, Reply, moved
 
@@ -132,15 +133,15 @@ def _ask(s: Scheduler, pool: FakePool, now: float, problem=POINT_MASS, **options
     assert s.admit(reply, make_request(problem, **options)) is None
     s._take_intake()
     s._dispatch(now)
-    pid, task_id, job, _ = pool.assigned[-1]
-    return reply, task_id, job
+    pid, job_id, job, _ = pool.assigned[-1]
+    return reply, job_id, job
 
 
-def _done(s: Scheduler, pool: FakePool, task_id: int, info: dict) -> None:
-    worker = next(w for w in pool.workers() if w.task_id == task_id)
-    worker.state, worker.task_id = "idle", None
-    s._on_event(WorkerEvent("done", 0, pid=worker.pid, task_id=task_id, result="ok", body=b"sol",
-                            info=dict(info, elapsed=0.1, status="optimal")))
+def _done(s: Scheduler, pool: FakePool, job_id: int, warm: bytes | None = None) -> None:
+    worker = next(w for w in pool.workers() if w.job_id == job_id)
+    worker.state, worker.job_id = "idle", None
+    s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=job_id,
+                            result=WorkerResult(True, b"sol", warm=warm, elapsed=0.1, status="optimal")))
 
 
 def _extra(reply: Reply) -> dict:
@@ -157,16 +158,16 @@ def test_an_answer_is_kept_under_its_request_id_and_a_re_plan_that_names_it_gets
     or a missing one failing the request."""
     s, pool = _scheduler()
     first, tid, job = _ask(s, pool, 0.0, request_id="a")
-    assert job["keep_warm"] is True and "warm_start" not in job
-    _done(s, pool, tid, {"warm": b"point-a"})
+    assert job.keep_warm is True and job.warm_start is None
+    _done(s, pool, tid, b"point-a")
     assert "warm_start" not in _extra(first)
     again, tid, job = _ask(s, pool, 1.0, request_id="b", warm_start="a")
-    assert job["warm_start"] == b"point-a"
-    _done(s, pool, tid, {"warm": b"point-b"})
+    assert job.warm_start == b"point-a"
+    _done(s, pool, tid, b"point-b")
     assert _extra(again)["warm_start"] == USED
     stray, tid, job = _ask(s, pool, 2.0, request_id="c", warm_start="nobody")
-    assert "warm_start" not in job
-    _done(s, pool, tid, {})
+    assert job.warm_start is None
+    _done(s, pool, tid)
     assert _extra(stray)["warm_start"] == UNKNOWN
     assert s.snapshot()["warm_starts"]["entries"] == 2  # a and b; c's worker sent no point
 
@@ -175,10 +176,10 @@ def test_a_store_of_no_entries_asks_workers_for_nothing():
     """Rules out workers packing every answer for a store that keeps none."""
     s, pool = _scheduler(warm_starts=0)
     reply, tid, job = _ask(s, pool, 0.0, request_id="a")
-    assert job["keep_warm"] is False
-    _done(s, pool, tid, {"warm": b"point-a"})
+    assert job.keep_warm is False
+    _done(s, pool, tid, b"point-a")
     _, _, job = _ask(s, pool, 1.0, request_id="b", warm_start="a")
-    assert "warm_start" not in job
+    assert job.warm_start is None
 
 
 def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
@@ -187,33 +188,31 @@ def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
     Rules out copying the warm point into every part and losing a fan-out's answer for re-plans."""
     s, pool = _scheduler(workers=2)
     first, tid, _ = _ask(s, pool, 0.0, request_id="a")
-    _done(s, pool, tid, {"warm": b"point-a"})
+    _done(s, pool, tid, b"point-a")
     data = dict(POINT_MASS, solver={"starts": 3})
     reply = Reply()
     assert s.admit(reply, make_request(data, request_id="b", warm_start="a")) is None
     s._take_intake()
     s._dispatch(1.0)
     jobs = {a[1]: a[2] for a in pool.assigned[1:]}
-    assert jobs[(2, 0)]["warm_start"] == b"point-a" and "warm_start" not in jobs[(2, 1)]
+    assert jobs[(2, 0)].warm_start == b"point-a" and jobs[(2, 1)].warm_start is None
     for part in list(jobs):
-        worker = next(w for w in pool.workers() if w.task_id == part)
-        worker.state, worker.task_id = "idle", None
-        s._on_event(WorkerEvent("done", 0, pid=worker.pid, task_id=part, result="ok", body=b"run",
-                                info={"status": "optimal"}))
+        worker = next(w for w in pool.workers() if w.job_id == part)
+        worker.state, worker.job_id = "idle", None
+        s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=part, result=WorkerResult(True, b"run", status="optimal")))
     s._dispatch(2.0)
     while len(pool.assigned) < 5:  # start 2, then the gather
         part = pool.assigned[-1][1]
-        worker = next(w for w in pool.workers() if w.task_id == part)
-        worker.state, worker.task_id = "idle", None
-        s._on_event(WorkerEvent("done", 0, pid=worker.pid, task_id=part, result="ok", body=b"run",
-                                info={"status": "optimal"}))
+        worker = next(w for w in pool.workers() if w.job_id == part)
+        worker.state, worker.job_id = "idle", None
+        s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=part, result=WorkerResult(True, b"run", status="optimal")))
         s._dispatch(3.0)
     gather_part, gather_job = pool.assigned[-1][1], pool.assigned[-1][2]
-    assert gather_part == (2, -1) and "warm_start" not in gather_job and gather_job["keep_warm"] is True
-    worker = next(w for w in pool.workers() if w.task_id == gather_part)
-    worker.state, worker.task_id = "idle", None
-    s._on_event(WorkerEvent("done", 0, pid=worker.pid, task_id=gather_part, result="ok", body=b"answer",
-                            info={"status": "optimal", "warm": b"point-b", "elapsed": 0.1}))
+    assert gather_part == (2, -1) and gather_job.warm_start is None and gather_job.keep_warm is True
+    worker = next(w for w in pool.workers() if w.job_id == gather_part)
+    worker.state, worker.job_id = "idle", None
+    s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=gather_part,
+                            result=WorkerResult(True, b"answer", status="optimal", warm=b"point-b", elapsed=0.1)))
     assert _extra(reply)["warm_start"] == USED
     assert s._warm.get("b") == b"point-b"
 
@@ -225,11 +224,11 @@ def test_the_worker_job_returns_its_point_and_starts_from_a_given_one(pendulum_f
     solves the neighbour in the iterations of ``planner.solve(..., warm_start=)``, to the same
     optimum.  Rules out a worker that drops the point either way."""
     problem = parse_problem(PENDULUM)
-    kind, _body, info = solve_job({"problem": problem, "request_id": "a", "keep_warm": True})
-    assert kind == "ok" and unpack(info["warm"]).multipliers is not None
-    kind, body, info2 = solve_job({"problem": parse_problem(moved(PENDULUM)), "request_id": "b",
-                                   "warm_start": info["warm"]})
-    assert kind == "ok" and "warm" not in info2  # not asked for
+    first = solve_job(WorkerJob(problem, request_id="a", keep_warm=True))
+    assert first.ok and unpack(first.warm).multipliers is not None
+    again = solve_job(WorkerJob(parse_problem(moved(PENDULUM)), request_id="b", warm_start=first.warm))
+    body = again.body
+    assert again.ok and again.warm is None  # not asked for
     direct = planner.solve(moved(PENDULUM), warm_start=pendulum_first)
     answer = Solution.from_json(body)
     assert answer.stats.iterations == direct.stats.iterations
@@ -238,7 +237,6 @@ def test_the_worker_job_returns_its_point_and_starts_from_a_given_one(pendulum_f
 
 def test_a_warm_start_of_another_model_is_bad_request_naming_warm_start(pendulum_first):
     """Rules out a mismatched warm start crashing the worker or being silently ignored."""
-    kind, body, _ = solve_job({"problem": parse_problem(POINT_MASS), "request_id": "x",
-                               "warm_start": pack(pendulum_first)})
-    err = ServiceError.from_bytes(body)
-    assert kind == "error" and err.field == "warm_start" and err.code == ErrorCode.BAD_REQUEST.value
+    result = solve_job(WorkerJob(parse_problem(POINT_MASS), request_id="x", warm_start=pack(pendulum_first)))
+    err = ServiceError.from_bytes(result.body)
+    assert not result.ok and err.field == "warm_start" and err.code == ErrorCode.BAD_REQUEST.value
