@@ -7,6 +7,22 @@ Python caller and a remote Zenoh client all see the same message.
 
 from __future__ import annotations
 
+from typing import Iterable
+
+LISTED = 10  # names a message lists before it counts the rest
+
+
+def listing(names: Iterable[object], first: int = LISTED) -> str:
+    """Names for a message, bounded: the first ``first`` (sorted) and how many more there are.
+
+    ``listing(["c", "a", "b"])`` is ``"a, b, c"``; 25 names give the first 10 and ``"... and 15
+    more (25 in all)"``, so an error about a URDF of 100,000 links stays a line long.
+    """
+    items = sorted(str(n) for n in names)
+    if len(items) <= first:
+        return ", ".join(items)
+    return f"{', '.join(items[:first])}, ... and {len(items) - first} more ({len(items)} in all)"
+
 
 class CollocateError(Exception):
     """Base class of every error raised on purpose by collocate.

@@ -41,6 +41,7 @@ from collections import Counter, deque
 from multiprocessing.connection import wait as wait_for
 
 from planner.dynamics import list_models
+from planner.errors import listing
 from planner.results.solution import Status
 from service.answer import AdmittedQuery, Answer
 from service.config import ServiceConfig
@@ -275,7 +276,7 @@ class Scheduler:
                 models = list_models()
                 if not spec.is_urdf and name not in models:
                     raise ServiceError(ErrorCode.UNKNOWN_MODEL, "model.name",
-                                       f"unknown model {name!r} (known: {', '.join(sorted(models))})",
+                                       f"unknown model {name!r} (known: {listing(models)})",
                                        retryable=False, request_id=request.request_id)
             except ServiceError as exc:
                 query.request_id = exc.request_id or ""

@@ -22,7 +22,7 @@ import numpy as np
 from planner.dynamics.chain import Chain
 from planner.dynamics.compiled import compile_chain
 from planner.dynamics.families import Family, ListParam, Param, check_value
-from planner.errors import ModelError, UnknownModelError
+from planner.errors import ModelError, UnknownModelError, listing
 from planner.numeric import call
 
 ROWS_CHUNK = 1024  # samples per call of the mapped inverse dynamics (Model.inverse_dynamics_rows)
@@ -204,7 +204,7 @@ def _flatten(family: Family, params: Mapping) -> tuple[list[str], list[float], t
     for key in params:
         if key not in known:
             raise ModelError(f"model.params.{key}",
-                             f"unknown parameter for model {family.name!r} (known: {', '.join(sorted(known))})")
+                             f"unknown parameter for model {family.name!r} (known: {listing(known)})")
     names: list[str] = []
     values: list[float] = []
     lengths: dict[str, int] = {}
@@ -312,7 +312,7 @@ def build_model(name: str, params: Mapping | None = None) -> Model:
             (field ``model.params.<name>``).
     """
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {', '.join(sorted(_REGISTRY))})")
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY)})")
     family = _REGISTRY[name]
     names, values, structure = _flatten(family, params or {})
     if family.check is not None:

@@ -34,7 +34,7 @@ from planner.dynamics.compiled import compile_chain
 from planner.dynamics.geometry import robot_capsules
 from planner.dynamics.kinematics import FramePlacement
 from planner.dynamics.models import Family, Model, Param, add_catalog_source, chain_model
-from planner.errors import ModelError, UnknownModelError
+from planner.errors import ModelError, ProblemError, UnknownModelError, listing
 
 URDF_TEXT_LIMIT = 1_000_000  # bytes of URDF text accepted (inline or from a file)
 ROBOTS_EXTRA = "robots"  # the optional dependency group that installs example-robot-data
@@ -114,7 +114,7 @@ class Robot:
         """The placement of a named link frame; a ModelError naming ``field`` if it is not on the chain."""
         if name not in self.frames:
             raise ModelError(field, f"no link {name!r} rides on the chain from {self.base!r} to {self.tip!r} "
-                                    f"(links: {', '.join(sorted(self.frames))})")
+                                    f"(links: {listing(self.frames)})")
         return self.frames[name]
 
     def limits(self) -> dict[str, np.ndarray]:
@@ -147,7 +147,7 @@ def shipped_robot_text(name: str) -> str:
         ModelError: (field ``model.robot``) example-robot-data is missing.
     """
     if not isinstance(name, str) or name not in SHIPPED:
-        raise UnknownModelError("model.robot", f"unknown robot {name!r} (shipped: {', '.join(sorted(SHIPPED))})")
+        raise UnknownModelError("model.robot", f"unknown robot {name!r} (shipped: {listing(SHIPPED)})")
     path = robots_dir() / SHIPPED[name].path
     return read_urdf_file(path, "model.robot")
 
@@ -198,12 +198,196 @@ def _pin_model(text: str, field: str):
 
 
 def _check_xml(text: str, field: str) -> None:
+    """The XML checks and the physics checks of a URDF text (:func:`outline_urdf`), before pin reads it."""
+    outline_urdf(text, field)
+
+
+# --- validation: one cheap pass over the text, before any model is built --------------------------
+
+INERTIA_RTOL = 1e-6  # of the inertia's trace: printed digits may break the triangle inequality by that much
+AXIS_MIN_NORM = 1e-9  # an axis shorter than this has no direction (pin normalizes the others)
+_GEOMETRY = {"box": ("size", 3), "cylinder": (("radius", 1), ("length", 1)), "sphere": ("radius", 1),
+             "capsule": (("radius", 1), ("length", 1))}
+
+
+@dataclass(frozen=True)
+class UrdfOutline:
+    """What one pass over a URDF's XML tells before pin reads it: its links and joints.
+
+    Attributes:
+        links: link names, in document order.
+        joints: child link -> ``(joint name, joint type, parent link)``.
+    """
+
+    links: tuple[str, ...]
+    joints: dict[str, tuple[str, str, str]]
+
+    def moving_joints(self, base: str | None = None, tip: str | None = None) -> int:
+        """Moving (not ``fixed``) joints on the chain from ``base`` to ``tip``; without a tip, the
+        longest such chain below ``base`` (the estimate of a tree before its tip is named)."""
+        def count(link: str) -> int:
+            n, seen = 0, set()
+            while link in self.joints and link != base and link not in seen:
+                seen.add(link)
+                _, kind, link = self.joints[link]
+                n += kind != "fixed"
+            return n
+        if tip is not None:
+            return count(tip)
+        parents = {parent for _, _, parent in self.joints.values()}
+        leaves = [link for link in self.links if link not in parents]
+        return max((count(leaf) for leaf in leaves), default=0)
+
+
+def _numbers(element, attribute: str, count: int, where: str, field: str, default: str | None = None) -> list[float]:
+    """``count`` finite numbers from an attribute (space-separated).
+
+    Raises:
+        ProblemError: naming ``field`` and ``where`` (the link or joint): missing, not numbers, or not finite.
+    """
+    text = element.get(attribute, default) if element is not None else default
+    if text is None:
+        raise ProblemError(field, f"{where}: <{element.tag}> needs {attribute}")
+    parts = text.split()
     try:
-        root = ET.fromstring(text)
+        values = [float(v) for v in parts]
+    except ValueError:
+        raise ProblemError(field, f"{where}: {element.tag} {attribute}={text[:40]!r} is not {count} number"
+                                  f"{'s' if count > 1 else ''}") from None
+    if len(values) != count:
+        raise ProblemError(field, f"{where}: {element.tag} {attribute} has {len(values)} numbers, expected {count}")
+    if not all(math.isfinite(v) for v in values):
+        raise ProblemError(field, f"{where}: {element.tag} {attribute}={text[:40]!r} is not finite")
+    return values
+
+
+def _check_origin(parent, where: str, field: str) -> None:
+    origin = parent.find("origin")
+    if origin is not None:
+        _numbers(origin, "xyz", 3, where, field, "0 0 0")
+        _numbers(origin, "rpy", 3, where, field, "0 0 0")
+
+
+def _check_geometry(link, where: str, field: str) -> None:
+    for part in ("visual", "collision"):
+        for element in link.findall(part):
+            _check_origin(element, where, field)
+            geometry = element.find("geometry")
+            for shape in (geometry if geometry is not None else []):
+                spec = _GEOMETRY.get(shape.tag)
+                if spec is None:  # a mesh: its file is never read; only its scale is a number
+                    if shape.get("scale") is not None:
+                        _numbers(shape, "scale", 3, where, field)
+                    continue
+                for attribute, count in (spec if isinstance(spec[0], tuple) else (spec,)):
+                    if any(v < 0 for v in _numbers(shape, attribute, count, f"{where} {part}", field)):
+                        raise ProblemError(field, f"{where}: {part} {shape.tag} {attribute} must not be negative")
+
+
+def _check_inertial(link, where: str, moving: bool, field: str) -> None:
+    """Mass and inertia of one link: finite, mass > 0 on a moving link, positive semi-definite inertia
+    satisfying the triangle inequality (a thin rod's zero moment about its own axis is allowed)."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        if moving:  # pin would give it no mass at all: a massless moving body
+            raise ProblemError(field, f"{where} is moved by a joint but has no <inertial>: a moving link needs a mass "
+                                      "> 0 (a massless frame hangs from its parent by a fixed joint)")
+        return
+    _check_origin(inertial, where, field)
+    mass_element = inertial.find("mass")
+    if mass_element is None:
+        raise ProblemError(field, f"{where}: <inertial> needs a <mass value=...>")
+    (mass,) = _numbers(mass_element, "value", 1, where, field)
+    if mass < 0:
+        raise ProblemError(field, f"{where}: mass {mass:g} kg is negative")
+    inertia = inertial.find("inertia")
+    if inertia is None:
+        raise ProblemError(field, f"{where}: <inertial> needs an <inertia ixx= ... izz=>")
+    v = {k: _numbers(inertia, k, 1, where, field, "0")[0] for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    matrix = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+    if mass == 0 and moving:
+        raise ProblemError(field, f"{where} is moved by a joint but its mass is 0: a moving link needs a mass > 0 (a "
+                                  "massless frame hangs from its parent by a fixed joint)")
+    moments = np.linalg.eigvalsh(matrix)  # principal moments, ascending
+    tol = INERTIA_RTOL * max(float(np.sum(np.abs(moments))), 1e-300)
+    if moments[0] < -tol:
+        raise ProblemError(field, f"{where}: the inertia is not positive semi-definite (principal moments "
+                                  f"{', '.join(f'{m:.4g}' for m in moments)} kg m^2)")
+    if moments[0] + moments[1] < moments[2] - tol:
+        raise ProblemError(field, f"{where}: the inertia breaks the triangle inequality (principal moments "
+                                  f"{', '.join(f'{m:.4g}' for m in moments)} kg m^2: the two smaller must add up to "
+                                  "at least the largest), no rigid body has it")
+
+
+def _check_joint(joint, where: str, kind: str, field: str) -> None:
+    _check_origin(joint, where, field)
+    if kind in ("revolute", "continuous", "prismatic", "planar"):
+        axis = _numbers(joint.find("axis"), "xyz", 3, where, field, "1 0 0") if joint.find("axis") is not None else [1.0]
+        if joint.find("axis") is not None and math.sqrt(sum(a * a for a in axis)) < AXIS_MIN_NORM:
+            raise ProblemError(field, f"{where}: the axis {' '.join(f'{a:g}' for a in axis)} has no direction (a "
+                                      "unit vector is expected; a longer one is normalized)")
+    limit = joint.find("limit")
+    if limit is not None:
+        for attribute in ("lower", "upper", "effort", "velocity"):
+            if limit.get(attribute) is not None:
+                _numbers(limit, attribute, 1, where, field)
+    dynamics = joint.find("dynamics")
+    if dynamics is not None:
+        for attribute in ("damping", "friction"):
+            if dynamics.get(attribute) is not None:
+                (value,) = _numbers(dynamics, attribute, 1, where, field)
+                if value < 0:
+                    raise ProblemError(field, f"{where}: {attribute} {value:g} is negative")
+
+
+def outline_urdf(text: str, field: str = "model.urdf_text") -> UrdfOutline:
+    """Check a URDF text as XML and as physics, in one pass, and outline its links and joints.
+
+    The checks every URDF passes before a model is built from it (the CLI's files, the service's
+    ``urdf_text`` and the shipped robots alike):
+
+    * XML without a DOCTYPE or an entity (refused before anything is expanded: two parsers must
+      not read two different robots), whose root is ``<robot>``;
+    * every number finite (origins, masses, inertias, axes, limits, damping, geometry);
+    * a link moved by a joint has a mass > 0; a massless link is a frame that hangs from its parent
+      by a fixed joint (URDF's convention: no ``<inertial>``, or mass and inertia 0);
+    * inertias positive semi-definite and satisfying the triangle inequality of their principal
+      moments (to :data:`INERTIA_RTOL` of the trace);
+    * joint axes with a direction (pin normalizes a non-unit one); damping and friction >= 0.
+
+    Raises:
+        ProblemError: naming ``field`` (``model.urdf_text``, ``model.urdf`` or ``model.robot``),
+            the link or joint, and the reason.
+    """
+    import defusedxml.ElementTree as SafeET  # noqa: PLC0415 - the URDF path's parser only
+    from defusedxml import DefusedXmlException  # noqa: PLC0415
+
+    try:
+        root = SafeET.fromstring(text, forbid_dtd=True, forbid_entities=True, forbid_external=True)
+    except DefusedXmlException:
+        raise ProblemError(field, "a URDF may not declare a DOCTYPE or entities: they are refused before anything "
+                                  "is expanded, so that every reader of the text sees the same robot") from None
     except ET.ParseError as exc:
-        raise ModelError(field, f"malformed URDF (XML): {exc}") from None
+        raise ProblemError(field, f"malformed URDF (XML): {exc}") from None
     if root.tag != "robot":
-        raise ModelError(field, f"not a URDF: the root element is <{root.tag}>, expected <robot>")
+        raise ProblemError(field, f"not a URDF: the root element is <{root.tag}>, expected <robot>")
+    joints: dict[str, tuple[str, str, str]] = {}
+    for joint in root.iter("joint"):
+        if joint.find("parent") is None or joint.find("child") is None:
+            continue  # a transmission's <joint name=...> reference, or malformed: pin's reader reports it
+        name, kind = joint.get("name", "?"), joint.get("type", "?")
+        where = f"joint {name!r}"
+        _check_joint(joint, where, kind, field)
+        joints[joint.find("child").get("link", "")] = (name, kind, joint.find("parent").get("link", ""))
+    links = []
+    for link in root.iter("link"):
+        name = link.get("name", "?")
+        links.append(name)
+        where = f"link {name!r}"
+        moving = name in joints and joints[name][1] != "fixed"
+        _check_inertial(link, where, moving, field)
+        _check_geometry(link, where, field)
+    return UrdfOutline(tuple(links), joints)
 
 
 # --- picking the chain -------------------------------------------------------------------------
@@ -268,7 +452,7 @@ def _parse(text: str, digest: str, base: str | None, tip: str | None, field: str
     _check_xml(text, field)
     pin, full = _pin_model(text, field)
     bodies = _body_frames(full, pin)
-    links = ", ".join(sorted(bodies))
+    links = listing(bodies)
     for key, name in (("model.base", base), ("model.tip", tip)):
         if name is not None and name not in bodies:
             raise ModelError(key, f"no link named {name!r} in the URDF (links: {links})")

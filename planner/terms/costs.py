@@ -37,7 +37,7 @@ from pydantic import AfterValidator, Field
 from planner.terms.cost_specs import (FinalState, FinalValue, StateTracking, final_value_coefficients, nonnegative,
                                  quadratic_coefficients, state_component)
 from planner.dynamics import Model
-from planner.errors import ProblemError
+from planner.errors import ProblemError, listing
 from planner.registry import Registry
 
 MECHANICAL = frozenset({"mechanical"})
@@ -263,7 +263,7 @@ def _custom_coefficients(entry: dict, model: Model) -> np.ndarray:
     for key in entry:
         if key not in names:
             raise ProblemError(f"cost.custom.{key}", f"model {model.name} has no custom cost {key!r} "
-                                                     f"(registered: {', '.join(sorted(names)) or 'none'})")
+                                                     f"(registered: {listing(names) or 'none'})")
     return np.array([float(entry.get(c.name, c.weight)) for c in terms])
 
 

@@ -12,7 +12,7 @@ from planner.terms.constraints import ConstraintBlock, DenseCheck, register_bloc
 from planner.terms.costs import Totals
 from planner.dynamics.geometry import (box_point_distance, segment_box_distance, segment_point_distance,
                                        segment_point_distance_np)
-from planner.errors import ProblemError
+from planner.errors import ProblemError, listing
 from planner.terms.task_space.spec import CHECK_ATOL, CODE_DIGEST, Box, robot_of, rpy_matrix
 
 def _obstacle_names(obs) -> list[str]:
@@ -86,7 +86,7 @@ def _check_obstacles(problem, model) -> None:
     for i, name in enumerate(obs.links or []):
         if name not in links:
             raise ProblemError(f"obstacles.links[{i}]", f"no capsule on link {name!r} (links with capsules: "
-                                                        f"{', '.join(sorted(links))})")
+                                                        f"{listing(links)})")
     indices = _checked(robot, obs)
     if not indices:
         raise ProblemError("obstacles.links", "none of these links moves: nothing to keep clear")
