@@ -19,9 +19,15 @@ A payload with a top-level ``problem`` key is an envelope; anything else is flat
   solve has at most the remaining time as its budget, NLP build included (see
   :mod:`service.scheduler`).
 * ``encoding``: ``json`` (default), ``binary`` or ``ros`` (see :func:`encode_solution`).
-* ``warm_start``: the ``request_id`` of an earlier answer of the same instance to start from (a
-  re-plan, :mod:`service.warm`); the reply's ``extra["warm_start"]`` says ``used``, or ``unknown``
-  when the instance does not hold that answer and solved cold.
+* ``warm_start`` and ``warm_token``: the ``request_id`` of an earlier answer of the same instance
+  to start from (a re-plan, :mod:`service.warm`) and the secret token that answer's reply carried
+  (``extra["warm_token"]``): a warm start belongs to its caller.  The reply's
+  ``extra["warm_start"]`` says ``used``, or ``unknown`` (solved cold) when the instance holds no
+  answer under that id and token, whatever the reason.
+
+Numbers: JSON has no infinity or NaN, and the service takes none: ``NaN``, ``Infinity`` and a
+literal that overflows to it (``1e999``) are ``BAD_REQUEST`` naming their field, everywhere in the
+request.  An unbounded limit is written ``null`` or ``"free"`` (the ``inf`` of TOML files).
 
 Reply: one sample whose payload is the :class:`~planner.results.solution.Solution` (JSON text or the
 binary form, or the ROS ``JointTrajectory``-shaped JSON), with a JSON attachment :class:`ReplyMeta`
@@ -42,12 +48,12 @@ from typing import Any, Mapping
 from planner.errors import CollocateError
 from planner.problem import Problem, parse_problem
 from service.errors import ErrorCode, ServiceError
-from service.limits import RequestLimits, check_limits, check_raw_sizes, find_bad_text
+from service.limits import ModelSize, RequestLimits, check_complexity, check_limits, check_raw_sizes, scan_request
 from service.encoding import ENCODINGS, decode_reply, decode_solution, encode_solution, media_type
 
 PROTOCOL_VERSION = 1
 DEFAULT_PREFIX = "collocate/v1"
-RESERVED_KEYS = ("request_id", "deadline", "encoding", "warm_start")
+RESERVED_KEYS = ("request_id", "deadline", "encoding", "warm_start", "warm_token")
 ENVELOPE_KEYS = ("problem", "schema_version") + RESERVED_KEYS
 MAX_REQUEST_ID = 128
 
@@ -127,6 +133,8 @@ class Request:
         deadline: seconds the caller will wait, from receipt, or ``None``.
         encoding: ``json``, ``binary`` or ``ros``.
         warm_start: the request id of an earlier answer to start from, or ``None``.
+        warm_token: the secret token that answer's reply carried, or ``None``.
+        size: the model's size, read at parsing (:func:`service.limits.model_size`), or ``None``.
     """
 
     problem: Problem
@@ -134,6 +142,8 @@ class Request:
     deadline: float | None = None
     encoding: str = "json"
     warm_start: str | None = None
+    warm_token: str | None = None
+    size: ModelSize | None = None
 
 
 def _bad(fieldname: str | None, reason: str, code: ErrorCode = ErrorCode.BAD_REQUEST) -> ServiceError:
@@ -176,16 +186,20 @@ def _parse_encoding(value: Any) -> str:
     return str(value)
 
 
-def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits = RequestLimits()) -> Request:
+def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits = RequestLimits(),
+                  workers: int = 1) -> Request:
     """Parse and validate a query payload (either form, see the module docstring).
 
-    Only the problem's own schema (strictly: a string or a boolean is never taken for a number)
-    and the service limits are checked here; vector lengths against the model are checked by
-    the worker (``planner.problem.bind``).
+    In order: the JSON, its text and numbers (non-finite numbers refused), the complexity budget
+    and the size-limited fields on the raw data, the problem's own schema (strictly: a string or a
+    boolean is never taken for a number), then the model's size (a URDF validated as physics),
+    the vector lengths against it, and the size estimates.  What only the built model can tell
+    is checked by the worker (``planner.problem.bind``).
 
     Args:
         payload: the query payload.
         limits: the service's limits.
+        workers: the instance's workers (a ``solver.starts`` query fans out over more than one).
 
     Returns:
         The :class:`Request`.
@@ -226,16 +240,22 @@ def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits
     encoding = _parse_encoding(options.get("encoding"))
     try:
         warm_start = _parse_request_id(options.get("warm_start"), "warm_start")
+        warm_token = _parse_request_id(options.get("warm_token"), "warm_token")
     except ServiceError as exc:
         exc.request_id = request_id
         raise
     try:
-        bad_text = find_bad_text(problem_data)
+        scan = scan_request(problem_data)
     except RecursionError:
         raise _bad(None, "problem nested too deeply") from None
-    if bad_text is not None:
-        raise _bad(bad_text or None, "not valid Unicode text (a lone surrogate such as \\ud800)")
+    if scan.bad_text is not None:
+        raise _bad(scan.bad_text or None, "not valid Unicode text (a lone surrogate such as \\ud800)")
+    if scan.non_finite is not None:
+        raise ServiceError(ErrorCode.BAD_REQUEST, scan.non_finite or None, "not a finite number (JSON has no NaN or "
+                           "infinity, and a literal such as 1e999 overflows to one): write an unbounded limit as null "
+                           "or \"free\"", retryable=False, request_id=request_id)
     try:
+        check_complexity(problem_data, scan, limits)
         check_raw_sizes(problem_data, limits)
         problem = parse_problem(problem_data, strict=True)  # no "20" -> 20, no true -> 1.0
     except ServiceError as exc:
@@ -246,15 +266,18 @@ def parse_request(payload: bytes | bytearray | str | None, limits: RequestLimits
     except RecursionError:
         raise _bad(None, "problem nested too deeply", ErrorCode.BAD_REQUEST) from None
     try:
-        check_limits(problem, limits)
+        size = check_limits(problem, limits, workers)
     except ServiceError as exc:
         exc.request_id = request_id
         raise
-    return Request(problem=problem, request_id=request_id, deadline=deadline, encoding=encoding, warm_start=warm_start)
+    except CollocateError as exc:
+        raise ServiceError.from_collocate(exc, request_id=request_id) from None
+    return Request(problem=problem, request_id=request_id, deadline=deadline, encoding=encoding, warm_start=warm_start,
+                   warm_token=warm_token, size=size)
 
 
 def make_request(problem: Problem | Mapping, *, request_id: str | None = None, deadline: float | None = None,
-                 encoding: str = "json", warm_start: str | None = None) -> bytes:
+                 encoding: str = "json", warm_start: str | None = None, warm_token: str | None = None) -> bytes:
     """The envelope payload for a problem (what :class:`~service.client.PlannerClient` sends).
 
     Args:
@@ -264,6 +287,7 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
         deadline: seconds the caller will wait.
         encoding: ``json``, ``binary`` or ``ros``.
         warm_start: the request id of an earlier answer of the same instance to start from.
+        warm_token: the secret token that answer's reply carried (``extra["warm_token"]``).
     """
     if isinstance(problem, Problem):
         # what differs from the defaults: an explicit null (e.g. no wall-time limit) survives, a
@@ -282,6 +306,8 @@ def make_request(problem: Problem | Mapping, *, request_id: str | None = None, d
         envelope["deadline"] = deadline
     if warm_start is not None:
         envelope["warm_start"] = warm_start
+    if warm_token is not None:
+        envelope["warm_token"] = warm_token
     return json.dumps(envelope, allow_nan=True).encode()
 
 

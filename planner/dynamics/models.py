@@ -337,6 +337,29 @@ def build_model(name: str, params: Mapping | None = None) -> Model:
                  joint_names=joints, actuator_names=tuple(joints[int(k)] for k in np.argmax(np.abs(B), axis=0)))
 
 
+def model_dims(name: str, params: Mapping | None = None) -> tuple[int, int, bool]:
+    """``(nq, nu, mechanical)`` of a registered model, its parameters checked, without compiling it.
+
+    Cheap (the symbolic chain is built, not its Newton–Euler functions): a service sizes a request
+    with it before any worker builds the model.
+
+    Raises:
+        UnknownModelError, ModelError: as :func:`build_model`.
+    """
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY)})")
+    family = _REGISTRY[name]
+    names, values, _structure = _flatten(family, params or {})
+    if family.check is not None:
+        family.check(_table(names, values))
+    if family.kind == "ode":
+        return family.nx, family.nu, False
+    extra = _structure_extra(family, params or {}, len(names))
+    _, table = _symbolic_params(tuple(names))
+    chain, actuated = family.build(table, extra)
+    return len(chain.joints), len(actuated), True
+
+
 def _structure_extra(family: Family, params: Mapping, _np: int) -> tuple:
     """Structural (non-numeric) options: the actuated joints of a ``planar_chain``."""
     if "actuated" not in family.options:
