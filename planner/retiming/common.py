@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from planner.verify.sampled import sampled_and_verified
+from planner.verify.verdict import VerificationDeadline
 from planner.errors import ProblemError
 from planner.problem import Bound
 from planner.results.solution import Knots, Solution, Stats, Status, Verification
@@ -26,7 +27,6 @@ Kinematics = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 TAU_FIT_DEGREE = 5          # effort polynomial per piece handed to the forward simulation
 UNACTUATED_RTOL = 1e-9      # |Q - B tau| above this (relative to max(1, |Q|)) is reported
-VERIFY_COST_RATIO = 25      # verification costs up to about this many evaluations of the dense grid
 
 
 class OutOfTime(Exception):
@@ -208,30 +208,29 @@ def finish(bound: Bound, fn: RetimedTrajectory, *, method: str, status: Status, 
 
     Beyond :func:`planner.verify.verify`, it checks the unactuated residual ``Q - B tau`` on the
     dense grid and runs ``extra_checks(fn, t_dense) -> {limit name: violation}`` (e.g. jerk).
-    ``extra["samples"]`` is the number of returned samples.  With a ``budget``, an answer whose
-    sampling and verification would not fit in the time left (estimated as ``VERIFY_COST_RATIO``
-    times the dense-grid residual evaluation that precedes them) is a ``timeout``.
+    ``extra["samples"]`` is the number of returned samples.  With a ``budget``, sampling and
+    verification check its deadline as they go (:func:`planner.verify.verify`'s ``deadline_at``,
+    and the time function's own :class:`OutOfTime`): an answer they could not finish in time is a
+    ``timeout``, one they could is returned, whatever a guess of their cost would have said.
 
     Raises:
         ProblemError: ``output.dt`` gives more than ``output.max_samples`` samples over the duration.
     """
     pr = bound.problem
     started = time.perf_counter()
-    samples = check_samples(bound, fn.final_time, exact=True)
+    check_samples(bound, fn.final_time, exact=True)
     t_dense = dense_grid(fn)
-    residual, force_scale = fn.unactuated_residual(t_dense)
-    if budget is not None and math.isfinite(budget.deadline):
-        # verification cannot be interrupted: start it only when it fits.  Measured on arm2 and a point
-        # mass, it costs 6-21 times one evaluation of the dense grid (the residual just computed); a long
-        # motion's forward simulation can cost more (113 times for an 80 s ruckig motion)
-        evaluation = time.perf_counter() - started
-        need = evaluation * (VERIFY_COST_RATIO + samples / len(t_dense))
-        if need > budget.left():
-            stats.verify_time = time.perf_counter() - started
-            return failure(bound, Status.TIMEOUT, budget.timeout_message(
-                f"the verification: it would take about {need:.3g} s, {max(0.0, budget.left()):.3g} s are left (the "
-                f"{fn.final_time:.6g} s motion was found, not verified)"), stats=stats, extra=extra)
-    traj, ver, _ = sampled_and_verified(bound, fn, status.ok)
+    deadline_at = budget.deadline if budget is not None and math.isfinite(budget.deadline) else None
+    try:
+        residual, force_scale = fn.unactuated_residual(t_dense)
+        # measured, not guessed: sampling and verification check the deadline as they go
+        traj, ver, _ = sampled_and_verified(bound, fn, status.ok, deadline_at)
+    except (OutOfTime, VerificationDeadline) as exc:
+        stats.verify_time = time.perf_counter() - started
+        during = exc.during if isinstance(exc, VerificationDeadline) else str(exc)
+        return failure(bound, Status.TIMEOUT, budget.timeout_message(
+            f"the sampling and verification ({during}; the {fn.final_time:.6g} s motion was found, not verified)"),
+            stats=stats, extra=extra)
     notes = list(ver.notes)
     passed = ver.passed
     if residual > UNACTUATED_RTOL * max(1.0, force_scale):

@@ -204,9 +204,17 @@ def _too_long(bound: Bound) -> None:
                                  "acceleration or jerk limits")
 
 
-def _time_function(bound: Bound, trajectory, nq: int, phases: np.ndarray) -> RetimedTrajectory:
+KINEMATICS_CHUNK = 4096  # samples between two deadline checks (ruckig's at_time costs ~10 us a sample)
+
+
+def _time_function(bound: Bound, trajectory, nq: int, phases: np.ndarray,
+                   budget: Budget | None = None) -> RetimedTrajectory:
     def kinematics(t):
-        rows = [trajectory.at_time(float(ti)) for ti in t]
+        rows = []
+        for start in range(0, len(t), KINEMATICS_CHUNK):
+            if budget is not None and start:  # between chunks: a short evaluation never stops
+                budget.check(f"sampling ruckig's trajectory, {start} of {len(t)} samples")
+            rows.extend(trajectory.at_time(float(ti)) for ti in t[start:start + KINEMATICS_CHUNK])
         return tuple(np.array([r[k] for r in rows], dtype=float).reshape(len(t), nq) for k in range(3))
 
     return RetimedTrajectory(final_time=float(trajectory.duration), breakpoints=_refine(phases, PIECES),
@@ -281,7 +289,7 @@ def solve_ruckig(bound: Bound, warm_start: Solution | None = None, deadline_at: 
         if abs(T - T_lo) <= 1e-9 * T_lo:
             message = f"duration {T_lo:.6g} s (ruckig, time-synchronized to the horizon)"
     phases = phase_boundaries(trajectory)
-    fn = _time_function(bound, trajectory, nq, phases)
+    fn = _time_function(bound, trajectory, nq, phases, budget)
     extrema = position_extrema(fn)
     reported = [(float(e.min), float(e.max)) for e in trajectory.position_extrema]
 

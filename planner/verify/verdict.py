@@ -24,6 +24,8 @@ is at most ``defect_tol`` (``transcription.tol`` when the problem sets one, else
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from planner.problem import Bound
@@ -33,11 +35,25 @@ from planner.terms.constraints import dense_checks
 from planner.verify.dense import LIMIT_RTOL, _dense, defect_tolerance, limit_violations, polynomial_jerk
 from planner.verify.simulate import _simulate
 
+class VerificationDeadline(Exception):
+    """The deadline given to :func:`verify` passed; ``during`` names the check under way."""
+
+    def __init__(self, during: str) -> None:
+        super().__init__(f"the deadline passed during verification ({during})")
+        self.during = during
+
+
+def check_deadline(deadline_at: float | None, during: str) -> None:
+    """Raise :class:`VerificationDeadline` when ``deadline_at`` (``time.monotonic()``) has passed."""
+    if deadline_at is not None and time.monotonic() > deadline_at:
+        raise VerificationDeadline(during)
+
+
 DRIFT_NOTE = ("open-loop drift (the efforts replayed from the initial state over the whole horizon) is reported, "
               "not judged: an unstable system diverges open-loop however accurate the trajectory is")
 
 
-def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verification:
+def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: float | None = None) -> Verification:
     """Run every check on a time function.
 
     Args:
@@ -45,12 +61,19 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
         fn: the returned trajectory.
         simulate: the answer is a converged solution: integrate it (locally and open-loop).  An
             unconverged iterate is checked but not simulated, and never passes.
+        deadline_at: a ``time.monotonic()`` instant; checked between the checks (the dense grid,
+            the simulations), so verification stops within one check of it.
+
+    Raises:
+        VerificationDeadline: ``deadline_at`` passed before every check ran.
 
     Returns:
         The :class:`Verification` (see the module docstring for what ``passed`` means).
     """
     notes: list[str] = []
+    check_deadline(deadline_at, "before the dense grid")
     dense, (q, qd, qdd, tau) = _dense(bound, fn)
+    check_deadline(deadline_at, "the dense grid")
     viol = limit_violations(bound, q, qd, qdd, tau)
     for check in dense_checks(bound, dense.t, q):  # the constraint blocks' own (task-space goals, obstacles)
         viol[check.name] = check.violation
@@ -69,7 +92,9 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
     if not simulate:
         notes.append("not simulated: the solve did not converge, so this is the last iterate (not a solution)")
     else:
+        check_deadline(deadline_at, "the limits and the dynamics defect")
         sims = _simulate(bound, fn, dense)
+        check_deadline(deadline_at, "the forward simulations")
         if sims.note:
             notes.append(sims.note)
         final_err, dev = sims.final_error, sims.max_deviation
@@ -94,4 +119,4 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True) -> Verificatio
         max_limit_violation=max_viol, limit_violations=viol, dense_points=len(dense.t), notes=notes)
 
 
-__all__ = ["DRIFT_NOTE", "verify"]
+__all__ = ["DRIFT_NOTE", "VerificationDeadline", "check_deadline", "verify"]
