@@ -93,6 +93,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     lim.add_argument("--max-worker-memory", type=_size, default=_LIMIT_DEFAULTS.max_worker_memory, metavar="SIZE",
                      help="address space of each worker process (RLIMIT_AS), e.g. 4G or 1500M; requests estimated "
                           "above it are refused TOO_LARGE before they are built (default: 4G)")
+    lim.add_argument("--max-joints", type=int, default=_LIMIT_DEFAULTS.max_joints,
+                     help="most joints of a request's model, a URDF's counted in one pass over its text")
+    lim.add_argument("--max-obstacles", type=int, default=_LIMIT_DEFAULTS.max_obstacles)
+    lim.add_argument("--max-server-memory", type=_size, default=_LIMIT_DEFAULTS.max_server_memory, metavar="SIZE",
+                     help="memory the server process may hold for the answers in flight (a fanned-out "
+                          "solver.starts query holds every start's result until its gather), e.g. 1G")
+    s.add_argument("--parse-workers", type=int, default=1,
+                   help="processes that read large payloads off the scheduler thread (default: 1; 0: none)")
     serve.set_defaults(func=run_serve)
 
     query = subparsers.add_parser("query", help="send a problem (or an information query) to the service",
@@ -106,7 +114,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     query.add_argument("--request-id", default=None, help="the request's id (default: a random one)")
     query.add_argument("--warm-start", default=None, metavar="REQUEST_ID",
                        help="start from an earlier answer of the instance that gave it (a re-plan; with "
-                            "--instance, that instance); an answer the instance no longer holds is solved cold")
+                            "--instance, that instance), with --warm-token; an answer the instance does not "
+                            "hold for this caller is solved cold")
+    query.add_argument("--warm-token", default=None, metavar="TOKEN",
+                       help="the warm-start token the earlier answer's summary printed (its reply's secret)")
     query.add_argument("--info", choices=("models", "problems", "schema", "health"), default=None,
                        help="print an information key instead of solving")
     _add_zenoh_args(query, "client")
@@ -148,14 +159,16 @@ def run_serve(args: argparse.Namespace) -> int:
     try:
         limits = RequestLimits(max_payload_bytes=args.max_payload, max_N=args.max_N, max_knots=args.max_knots,
                                max_horizon=args.max_horizon, max_samples=args.max_samples,
-                               max_solve_time=args.max_solve_time, max_worker_memory=args.max_worker_memory)
+                               max_solve_time=args.max_solve_time, max_worker_memory=args.max_worker_memory,
+                               max_joints=args.max_joints, max_obstacles=args.max_obstacles,
+                               max_server_memory=args.max_server_memory)
         config = ServiceConfig(prefix=args.prefix, instance=args.instance or default_instance_id(),
                                workers=args.workers if args.workers is not None else default_workers(),
                                max_queue=args.max_queue, limits=limits, drain_timeout=args.drain_timeout,
                                hard_timeout_grace=args.hard_timeout_grace,
                                problems_dir=args.problems, plugins=tuple(args.plugin),
                                prewarm=_prewarm_files(args.prewarm), warm_starts=args.warm_starts,
-                               warm_start_memory=args.warm_start_memory)
+                               warm_start_memory=args.warm_start_memory, parse_workers=args.parse_workers)
         zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
                              config_file=args.zenoh_config)
         server = PlannerServer(config, zconf)
@@ -195,10 +208,13 @@ def summarize(result) -> str:
     """A few readable lines about a :class:`~service.client.PlanResult`."""
     sol = result.solution
     warm = result.meta.extra.get("warm_start")
+    token = result.meta.extra.get("warm_token")
     lines = [f"{sol.problem or '(problem)'}: {sol.status.value} on instance {result.instance} "
              f"({result.attempts} attempt{'s' if result.attempts != 1 else ''}, "
              f"round trip {result.round_trip_s:.3f} s, solve {result.meta.solve_s:.3f} s)",
-             f"  request id {result.request_id}" + (f"; warm start: {warm}" if warm else "")]
+             f"  request id {result.request_id}" + (f"; warm start: {warm}" if warm else "")
+             + (f"; warm token {token} (re-plan: --warm-start {result.request_id} --warm-token {token})"
+                if token else "")]
     if sol.message:
         lines.append(f"  {sol.message}")
     facts = []
@@ -249,7 +265,8 @@ def run_query(args: argparse.Namespace) -> int:
                 print(text)
             return 0
         result = client.plan_detailed(problem, args.timeout, encoding=args.encoding, instance=args.instance,
-                                      request_id=args.request_id, warm_start=args.warm_start)
+                                      request_id=args.request_id, warm_start=args.warm_start,
+                                      warm_token=args.warm_token)
     except ServiceError as exc:
         print(f"collocate query: error: {exc.code}: {exc}", file=sys.stderr)
         transient = exc.code in (ErrorCode.UNAVAILABLE.value, ErrorCode.TIMEOUT.value, ErrorCode.BUSY.value,

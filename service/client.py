@@ -286,7 +286,8 @@ class PlannerClient:
     # -- planning
     def plan(self, problem: ProblemLike, timeout: float = 60.0, *, encoding: str = "json",
              instance: str | None = None, request_id: str | None = None,
-             attempt_timeout: float | None = None, warm_start: "PlanResult | str | None" = None) -> Solution | dict:
+             attempt_timeout: float | None = None, warm_start: "PlanResult | str | None" = None,
+             warm_token: str | None = None) -> Solution | dict:
         """Solve a problem on the service.
 
         Args:
@@ -302,9 +303,12 @@ class PlannerClient:
                 (default: the whole ``timeout``).  Only useful against instances that hang without
                 dying (a dead one answers nothing at once); it must exceed the solve time.
             warm_start: a re-plan: the :class:`PlanResult` of an earlier answer (sent to the
-                instance that gave it while it is alive), or that answer's request id.  The solve
-                starts from that answer's primal-dual point when the instance still holds it, else
+                instance that gave it while it is alive, with the secret token its reply carried),
+                or that answer's request id (then give ``warm_token``).  The solve starts from that
+                answer's primal-dual point when the instance still holds it for this caller, else
                 cold; ``PlanResult.meta.extra["warm_start"]`` says which (``used``, ``unknown``).
+            warm_token: with a request id as ``warm_start``: the token of that answer's reply
+                (``PlanResult.meta.extra["warm_token"]``); without it an id alone is ``unknown``.
 
         Returns:
             The :class:`~planner.results.solution.Solution` (a dict for ``encoding="ros"``); an infeasible
@@ -316,17 +320,19 @@ class PlannerClient:
                 ``UNAVAILABLE``), or the service failed (``INTERNAL``).
         """
         return self.plan_detailed(problem, timeout, encoding=encoding, instance=instance, request_id=request_id,
-                                  attempt_timeout=attempt_timeout, warm_start=warm_start).solution
+                                  attempt_timeout=attempt_timeout, warm_start=warm_start,
+                                  warm_token=warm_token).solution
 
     def plan_detailed(self, problem: ProblemLike, timeout: float = 60.0, *, encoding: str = "json",
                       instance: str | None = None, request_id: str | None = None,
                       attempt_timeout: float | None = None,
-                      warm_start: "PlanResult | str | None" = None) -> PlanResult:
+                      warm_start: "PlanResult | str | None" = None, warm_token: str | None = None) -> PlanResult:
         """Like :meth:`plan`, also saying which instance answered, after how many attempts."""
         if not timeout > 0:
             raise ValueError(f"timeout must be > 0, got {timeout}")
         if isinstance(warm_start, PlanResult):
             warm_id, prefer = warm_start.request_id, warm_start.instance or None
+            warm_token = warm_token or warm_start.meta.extra.get("warm_token")
         elif warm_start is None or isinstance(warm_start, str):
             warm_id, prefer = warm_start, None
         else:
@@ -375,7 +381,7 @@ class PlannerClient:
             budget = remaining if attempt_timeout is None else min(remaining, attempt_timeout)
             margin = min(1.0, 0.1 * budget)
             payload = make_request(problem, request_id=rid, deadline=max(0.05, budget - margin), encoding=encoding,
-                                   warm_start=warm_id)
+                                   warm_start=warm_id, warm_token=warm_token if warm_id is not None else None)
             attempts += 1
             try:
                 kind, value, elapsed = self._query(key, payload, budget)

@@ -196,6 +196,9 @@ class ServiceConfig:
         warm_starts: answers kept for re-plans that name them (``warm_start``, :mod:`service.warm`);
             0 keeps none.
         warm_start_memory: bytes those answers may take together.
+        parse_workers: processes that read payloads larger than
+            :data:`service.intake.INLINE_PARSE_BYTES` off the scheduler thread (0: the scheduler
+            thread reads every payload).
     """
 
     prefix: str = DEFAULT_PREFIX
@@ -211,6 +214,7 @@ class ServiceConfig:
     startup_timeout: float = 120.0
     warm_starts: int = 64
     warm_start_memory: int = 64 * 1024 ** 2
+    parse_workers: int = 1
 
     def validate(self) -> "ServiceConfig":
         """Check every setting; return ``self``.
@@ -224,6 +228,8 @@ class ServiceConfig:
             raise ConfigError(f"--workers: expected 1 to 256, got {self.workers!r}")
         if not isinstance(self.max_queue, int) or not 0 <= self.max_queue <= 100_000:
             raise ConfigError(f"--max-queue: expected 0 to 100000, got {self.max_queue!r}")
+        if isinstance(self.parse_workers, bool) or not isinstance(self.parse_workers, int) or not 0 <= self.parse_workers <= 64:
+            raise ConfigError(f"--parse-workers: expected 0 to 64, got {self.parse_workers!r}")
         if isinstance(self.warm_starts, bool) or not isinstance(self.warm_starts, int) or not 0 <= self.warm_starts <= 100_000:
             raise ConfigError(f"--warm-starts: expected 0 to 100000, got {self.warm_starts!r}")
         if (isinstance(self.warm_start_memory, bool) or not isinstance(self.warm_start_memory, int)

@@ -114,6 +114,12 @@ class WorkerPool:
         self._workers[index] = worker
         return worker
 
+    def launch(self) -> None:
+        """Start every worker without waiting: each is given jobs once its ``ready`` event came
+        (:meth:`collect`), and one that cannot start is retried after a pause."""
+        for index in range(self.size):
+            self._spawn(index)
+
     def start(self, timeout: float) -> None:
         """Start every worker and wait until all are ready.
 

@@ -33,6 +33,8 @@ then to the waiting query (new, or a fan-out's next start) that holds the fewest
 from __future__ import annotations
 
 import logging
+import pickle
+import secrets
 import socket
 import threading
 import time
@@ -46,10 +48,11 @@ from planner.results.solution import Status
 from service.answer import AdmittedQuery, Answer
 from service.config import ServiceConfig
 from service.fanout import GATHER, FanOut, fans_out, max_held, weight
+from service.intake import INLINE_PARSE_BYTES, ParseJob, read_request
 from service.jobs import WorkerJob
-from service.limits import estimate_memory
+from service.limits import estimate_memory, estimate_server_memory
 from service.pool import WorkerEvent, WorkerPool
-from service.protocol import ErrorCode, ReplyMeta, ServiceError, media_type, parse_request
+from service.protocol import ErrorCode, ReplyMeta, Request, ServiceError, media_type
 from service.warm import UNKNOWN, USED, WarmStore
 
 log = logging.getLogger(__name__)
@@ -62,6 +65,7 @@ PACKAGING_RESERVE_FRACTION = 0.1  # of the budget, at most PACKAGING_RESERVE_MAX
 PACKAGING_RESERVE_MAX = 1.0
 OOM_FRACTION = 0.9  # a worker that dies above this fraction of its memory limit ran out of memory
 MEMORY_SAMPLE_PERIOD = 0.1  # s, while a worker is busy
+WARM_TOKEN_BYTES = 16  # random bytes of a warm-start token (128 bits: not guessable)
 
 
 class Scheduler:
@@ -71,12 +75,20 @@ class Scheduler:
         config: the instance's settings.
         instance: the instance id (put into every error body).
         pool: the started worker pool (driven only by the scheduler thread).
+        parsers: the started parse pool (:mod:`service.intake`), or ``None``: every payload is then
+            read on the scheduler thread.
     """
 
-    def __init__(self, config: ServiceConfig, instance: str, pool: WorkerPool) -> None:
+    def __init__(self, config: ServiceConfig, instance: str, pool: WorkerPool,
+                 parsers: WorkerPool | None = None) -> None:
         self.config = config
         self.instance = instance
         self.pool = pool
+        self.parsers = parsers
+        self._to_parse: deque[AdmittedQuery] = deque()  # large payloads waiting for a parse process
+        self._parsing: dict[int, AdmittedQuery] = {}  # query_id -> a query being read by a parse process
+        self._held = 0  # bytes of server memory the answers of the accepted queries may take
+        self._holding: dict[int, int] = {}  # query_id -> its share of _held
         self._lock = threading.Lock()
         self._intake: deque[AdmittedQuery] = deque()
         self._inflight = 0
@@ -176,7 +188,7 @@ class Scheduler:
             "state": "stopping" if closing else "serving",
             "workers_ready": sum(w.state in ("idle", "busy") for w in workers),
             "busy_workers": sum(w.state == "busy" for w in workers),
-            "queue_depth": len(self._pending) + len(self._intake),
+            "queue_depth": len(self._pending) + len(self._intake) + len(self._to_parse) + len(self._parsing),
             "running": len(self._running),
             "in_flight": in_flight,
             "counts": counts,
@@ -198,7 +210,8 @@ class Scheduler:
         while True:
             now = time.monotonic()
             timeout = self._timer(now)
-            ready = wait_for([self._wake_r, *self.pool.waitables()], timeout)
+            parse_waitables = self.parsers.waitables() if self.parsers is not None else []
+            ready = wait_for([self._wake_r, *self.pool.waitables(), *parse_waitables], timeout)
             if self._wake_r in ready:
                 try:
                     while self._wake_r.recv(4096):
@@ -208,7 +221,11 @@ class Scheduler:
             self.pool.sample_memory()
             for event in self.pool.collect(ready, respawn=self._shutdown_at is None):
                 self._on_event(event)
+            if self.parsers is not None:
+                for event in self.parsers.collect(ready, respawn=self._shutdown_at is None):
+                    self._on_parse_event(event)
             self._take_intake()
+            self._send_parses()
             now = time.monotonic()
             self._expire(now)
             if self._shutdown_at is not None:
@@ -224,9 +241,10 @@ class Scheduler:
         due.extend(t.answer_by for t in self._running.values() if t.answer_by is not None)
         due.extend(f.gather_by for f in self._fanouts.values() if f.state == "starts")
         due.extend(w.hard_deadline for w in self.pool.workers() if w.hard_deadline is not None)
-        respawn = self.pool.next_respawn()
-        if respawn is not None:
-            due.append(respawn)
+        for pool in (self.pool, self.parsers):
+            respawn = pool.next_respawn() if pool is not None else None
+            if respawn is not None:
+                due.append(respawn)
         if self._shutdown_at is not None:
             due.append(self._shutdown_at)
         return max(0.0, min(due) - now)
@@ -236,6 +254,7 @@ class Scheduler:
         """Answer an admitted query exactly once and free its slot (first, so that a caller who
         has its answer sees the slot free), then log one line about it."""
         self._fanouts.pop(query.query_id, None)  # its parts still out are dropped when they report
+        self._held -= self._holding.pop(query.query_id, 0)
         with self._lock:
             self._inflight -= self._weights.pop(query.query_id, 1)
             self._counts[error.code if error is not None else "solved"] += 1
@@ -259,25 +278,18 @@ class Scheduler:
                  query.query_id, query.answer.key, what, outcome, queued, solve)
 
     def _take_intake(self) -> None:
+        """Read the queries admitted since the last step: a small payload here, a large one in the
+        parse pool (:mod:`service.intake`), so that no caller's request delays another's answer."""
         while True:
             with self._lock:
                 if not self._intake:
                     return
                 query = self._intake.popleft()
+            if self.parsers is not None and len(query.payload) > INLINE_PARSE_BYTES:
+                self._to_parse.append(query)
+                continue
             try:
-                request = parse_request(query.payload, self.config.limits)
-                spec = request.problem.model
-                if spec.urdf is not None:  # a request never makes the server read its files
-                    raise ServiceError(ErrorCode.BAD_REQUEST, "model.urdf",
-                                       "the service reads no files: send the URDF inline as model.urdf_text, or "
-                                       "name a shipped robot with model.robot", retryable=False,
-                                       request_id=request.request_id)
-                name = spec.name
-                models = list_models()
-                if not spec.is_urdf and name not in models:
-                    raise ServiceError(ErrorCode.UNKNOWN_MODEL, "model.name",
-                                       f"unknown model {name!r} (known: {listing(models)})",
-                                       retryable=False, request_id=request.request_id)
+                request = read_request(query.payload, self.config.limits, self.config.workers)
             except ServiceError as exc:
                 query.request_id = exc.request_id or ""
                 self._finish(query, error=exc)
@@ -286,17 +298,69 @@ class Scheduler:
                 log.exception("request parsing failed")
                 self._finish(query, error=ServiceError(ErrorCode.INTERNAL, None, f"internal error: {exc}"))
                 continue
-            query.payload = b""
-            query.request = request
-            query.request_id = request.request_id or uuid.uuid4().hex[:12]
-            if request.deadline is not None:
-                query.deadline_at = query.received + request.deadline
-            slots = weight(request.problem, self.config.workers)
-            if slots > 1:  # a fan-out counts for the workers it may hold
-                self._weights[query.query_id] = slots
-                with self._lock:
-                    self._inflight += slots - 1
-            self._pending.append(query)
+            self._accept(query, request)
+
+    def _send_parses(self) -> None:
+        """Give the parse pool's idle processes the large payloads waiting, in arrival order."""
+        if self.parsers is None:
+            return
+        for worker in self.parsers.idle():
+            if not self._to_parse:
+                return
+            query = self._to_parse.popleft()
+            try:
+                self.parsers.assign(worker, query.query_id, ParseJob(query.payload, self.config.limits,
+                                                                     self.config.workers),
+                                    request_id="", hard_deadline=None)
+            except (OSError, ValueError):  # it just died: its death comes next
+                worker.job_id = None
+                self._to_parse.appendleft(query)
+                return
+            self._parsing[query.query_id] = query
+
+    def _on_parse_event(self, event: WorkerEvent) -> None:
+        """A parse process's result (the request, or its refusal) or death."""
+        if event.kind == "fatal":
+            log.error("parse process %d could not start: %s", event.worker, event.message)
+        query = self._parsing.pop(event.job_id, None) if event.job_id is not None else None
+        if query is None:
+            return
+        if event.kind == "died":
+            self._finish(query, error=ServiceError(ErrorCode.INTERNAL, None, f"{event.message} while reading this "
+                                                   "request; it is being replaced", retryable=True))
+        elif not event.result.ok:
+            error = ServiceError.from_bytes(event.result.body)
+            query.request_id = error.request_id or ""
+            if event.result.traceback is not None:
+                log.error("reading request failed in parse process %s:\n%s", event.pid, event.result.traceback)
+            self._finish(query, error=error)
+        else:
+            self._accept(query, pickle.loads(event.result.body))  # our own process's bytes
+
+    def _accept(self, query: AdmittedQuery, request: Request) -> None:
+        """A validated request joins the queue (or is answered BUSY when the server memory its answer
+        needs is held by the requests in flight)."""
+        query.payload = b""
+        query.request = request
+        query.request_id = request.request_id or uuid.uuid4().hex[:12]
+        held = estimate_server_memory(request.problem, request.size, self.config.workers)[0]
+        budget = self.config.limits.max_server_memory
+        if self._held + held > budget:
+            self._finish(query, error=ServiceError(
+                ErrorCode.BUSY, None, f"the answers of the requests in flight hold {self._held / 2 ** 20:.0f} MiB of "
+                f"this instance's {budget / 2 ** 20:.0f} MiB server memory and this one needs about "
+                f"{held / 2 ** 20:.0f} MiB; retry later or elsewhere", retryable=True))
+            return
+        self._held += held
+        self._holding[query.query_id] = held
+        if request.deadline is not None:
+            query.deadline_at = query.received + request.deadline
+        slots = weight(request.problem, self.config.workers)
+        if slots > 1:  # a fan-out counts for the workers it may hold
+            self._weights[query.query_id] = slots
+            with self._lock:
+                self._inflight += slots - 1
+        self._pending.append(query)
 
     def _expire(self, now: float) -> None:
         for query in [q for q in self._pending if q.deadline_at is not None and q.deadline_at <= now]:
@@ -374,9 +438,10 @@ class Scheduler:
         reserve = min(PACKAGING_RESERVE_MAX, PACKAGING_RESERVE_FRACTION * wall)
         job = WorkerJob(problem=problem, request_id=query.request_id, encoding=request.encoding,
                         deadline_at=now + wall - reserve, max_horizon=limits.max_horizon, samples_capped=capped,
-                        size_field=estimate_memory(request.problem)[1], keep_warm=self._warm.enabled)
-        if request.warm_start is not None:  # a re-plan: start from that answer if this instance holds it
-            job.warm_start = self._warm.get(request.warm_start)
+                        size_field=self._size_field(request), keep_warm=self._warm.enabled)
+        if request.warm_start is not None:  # a re-plan: start from that answer if this caller's is held
+            job.warm_start = (self._warm.get((request.warm_start, request.warm_token))
+                              if request.warm_token is not None else None)
             query.warm = USED if job.warm_start is not None else UNKNOWN
         if fans_out(problem, self.config.workers):
             fan = FanOut(query, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
@@ -393,13 +458,17 @@ class Scheduler:
             query.answer_by = None
             self._pending.appendleft(query)
 
+    def _size_field(self, request: Request) -> str:
+        """The field named when a solve of ``request`` runs out of memory (the estimate's)."""
+        return estimate_memory(request.problem, request.size, self.config.limits.max_worker_memory)[1]
+
     def _death_error(self, query: AdmittedQuery, event: WorkerEvent) -> ServiceError:
         """The error of a query whose worker died while solving it."""
         limit = self.config.limits.max_worker_memory
         if event.memory >= OOM_FRACTION * limit:
             # out of memory: the same request would exhaust any worker, so it is not retryable
             return ServiceError(
-                ErrorCode.TOO_LARGE, estimate_memory(query.request.problem)[1],
+                ErrorCode.TOO_LARGE, self._size_field(query.request),
                 f"{event.message} at {event.memory / 1024 ** 3:.2f} GiB of its {limit / 1024 ** 3:.2f} GiB "
                 "memory limit while solving this request; make the problem smaller", retryable=False)
         return ServiceError(ErrorCode.INTERNAL, None, f"{event.message} while solving this request; the worker is "
@@ -409,8 +478,11 @@ class Scheduler:
         """Answer a query with a worker's ``done`` event (its solution or its error)."""
         result = event.result
         if result.ok:
-            if result.warm is not None:
-                self._warm.put(query.request_id, result.warm)
+            token = None
+            if result.warm is not None:  # kept for its caller: the token is the caller's key to it
+                token = secrets.token_urlsafe(WARM_TOKEN_BYTES)
+                if not self._warm.put((query.request_id, token), result.warm):
+                    token = None
             load = self.load()
             load["in_flight"] -= self._weights.get(query.query_id, 1)  # freed with its answer, before the reply
             meta = ReplyMeta(request_id=query.request_id, instance=self.instance,
@@ -420,6 +492,8 @@ class Scheduler:
                              extra={"load": load, "status": result.status})
             if query.warm:
                 meta.extra["warm_start"] = query.warm
+            if token is not None:
+                meta.extra["warm_token"] = token
             self._finish(query, payload=result.body, encoding=query.request.encoding, meta=meta,
                          status=result.status or "")
         else:
@@ -481,9 +555,13 @@ class Scheduler:
     def _shutdown_step(self, now: float) -> bool:
         """One step of the drain; True when the scheduler may exit."""
         self._take_intake()
-        while self._pending:
-            self._finish(self._pending.popleft(), error=ServiceError(
-                ErrorCode.BUSY, None, "this instance is shutting down", retryable=True))
+        reading = list(self._to_parse) + list(self._parsing.values())  # not read yet: another instance reads it
+        self._to_parse.clear()
+        self._parsing.clear()
+        for query in reading + list(self._pending):
+            self._finish(query, error=ServiceError(ErrorCode.BUSY, None, "this instance is shutting down",
+                                                   retryable=True))
+        self._pending.clear()
         for fan in list(self._fanouts.values()):  # a running fan-out gathers the starts it has out
             self._settle(fan, fan.stop_starting("not begun: the instance is shutting down"))
         self._dispatch(now, gathers_only=True)
@@ -506,11 +584,13 @@ class Scheduler:
             intake, self._intake = list(self._intake), deque()
         for query in intake:
             self._finish(query, error=ServiceError(ErrorCode.BUSY, None, error.reason, retryable=True))
-        for query in list(self._pending) + list(self._running.values()):
+        for query in list(self._to_parse) + list(self._parsing.values()) + list(self._pending) + list(self._running.values()):
             if not query.answer.done:
                 self._finish(query, error=ServiceError(error.code, error.field, error.reason, retryable=True))
         self._pending.clear()
         self._running.clear()
+        self._to_parse.clear()
+        self._parsing.clear()
 
 
 def _outcome(event: WorkerEvent) -> str:

@@ -34,6 +34,7 @@ from planner.errors import CollocateError
 from planner.problem import load_problem, parse_problem, problem_json_schema
 from service.answer import Answer
 from service.config import ServiceConfig, default_problems_dir, endpoints_of, zenoh_config
+from service.intake import PARSE_JOB
 from service.pool import WorkerEvent, WorkerPool
 from service.protocol import PROTOCOL_VERSION, ErrorCode, Keys, ServiceError
 from service.scheduler import Scheduler
@@ -77,6 +78,7 @@ class PlannerServer:
         self._zconf = zconf
         self._job = job
         self._pool: WorkerPool | None = None
+        self._parsers: WorkerPool | None = None
         self._scheduler: Scheduler | None = None
         self._session: zenoh.Session | None = None
         self._declared: list = []
@@ -114,14 +116,20 @@ class PlannerServer:
         self._pool = WorkerPool(self.config.workers, plugins=self.config.plugins, job=self._job,
                                 prewarm=self.config.prewarm, max_memory=self.config.limits.max_worker_memory)
         self._pool.start(self.config.startup_timeout)  # before Zenoh starts its threads
+        if self.config.parse_workers:  # large payloads are read there, off the scheduler thread
+            self._parsers = WorkerPool(self.config.parse_workers, plugins=self.config.plugins, job=PARSE_JOB,
+                                       max_memory=self.config.limits.max_worker_memory)
+            self._parsers.launch()
         zconf = self._zconf if self._zconf is not None else zenoh_config()
         self.listen = endpoints_of(zconf, "listen")
         try:
             self._session = zenoh.open(zconf)
         except Exception as exc:  # noqa: BLE001 - zenoh's own errors: the session could not open
             self._pool.close(0)
+            if self._parsers is not None:
+                self._parsers.close(0)
             raise RuntimeError(f"cannot open the Zenoh session: {exc}") from None
-        self._scheduler = Scheduler(self.config, self.keys.instance, self._pool)
+        self._scheduler = Scheduler(self.config, self.keys.instance, self._pool, self._parsers)
         self._scheduler.start()
         k = self.keys
         declare = self._session.declare_queryable
@@ -149,7 +157,8 @@ class PlannerServer:
         (up to ``drain_timeout``), answer everything else, stop the workers, close the session.
 
         Idempotent.  Queued requests are answered ``BUSY`` (retryable: another instance can take
-        them); solves still running after the drain time get a retryable ``INTERNAL`` error.
+        them); solves still running after the drain time get a retryable ``INTERNAL`` error; a
+        query arriving at any time before the session closes is answered ``BUSY``.
         """
         if self._closed:
             return
@@ -161,14 +170,14 @@ class PlannerServer:
             self._token = None
         if self._scheduler is not None:
             self._scheduler.shutdown(self.config.drain_timeout if drain else 0.0)
-        for q in self._declared:
-            try:
-                q.undeclare()
-            except Exception:
-                log.exception("undeclare failed")
-        self._declared = []
         if self._pool is not None:
             self._pool.close()
+        if self._parsers is not None:
+            self._parsers.close()
+        # the queryables stay declared until the session closes: a query that reaches this instance
+        # meanwhile is answered BUSY ("shutting down") by the callback, never left without a reply
+        # (undeclaring them first left up to 0.7 s in which queries got no reply at all)
+        self._declared = []
         if self._session is not None:
             self._session.close()
             self._session = None

@@ -161,7 +161,7 @@ def test_an_answer_is_kept_under_its_request_id_and_a_re_plan_that_names_it_gets
     assert job.keep_warm is True and job.warm_start is None
     _done(s, pool, tid, b"point-a")
     assert "warm_start" not in _extra(first)
-    again, tid, job = _ask(s, pool, 1.0, request_id="b", warm_start="a")
+    again, tid, job = _ask(s, pool, 1.0, request_id="b", warm_start="a", warm_token=_extra(first)["warm_token"])
     assert job.warm_start == b"point-a"
     _done(s, pool, tid, b"point-b")
     assert _extra(again)["warm_start"] == USED
@@ -191,7 +191,8 @@ def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
     _done(s, pool, tid, b"point-a")
     data = dict(POINT_MASS, solver={"starts": 3})
     reply = Reply()
-    assert s.admit(reply, make_request(data, request_id="b", warm_start="a")) is None
+    assert s.admit(reply, make_request(data, request_id="b", warm_start="a",
+                                       warm_token=_extra(first)["warm_token"])) is None
     s._take_intake()
     s._dispatch(1.0)
     jobs = {a[1]: a[2] for a in pool.assigned[1:]}
@@ -214,7 +215,7 @@ def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
     s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=gather_part,
                             result=WorkerResult(True, b"answer", status="optimal", warm=b"point-b", elapsed=0.1)))
     assert _extra(reply)["warm_start"] == USED
-    assert s._warm.get("b") == b"point-b"
+    assert s._warm.get(("b", _extra(reply)["warm_token"])) == b"point-b"
 
 
 # --- the worker job -----------------------------------------------------------------------------
