@@ -155,9 +155,46 @@ def sweep(rng: random.Random) -> bytes:
     return _dump({**_base(), "sweep": {"horizon.T": [1, rng.uniform(1.5, 3)]}})
 
 
+def _urdf(rng: random.Random, mass: str = "1", inertia: str = "0.01 0 0 0.01 0 0.01", axis: str = "0 0 1",
+          prolog: str = "", links: int = 1) -> str:
+    ixx, ixy, ixz, iyy, iyz, izz = inertia.split()
+    body = "".join(
+        f'<link name="l{k}"><inertial><origin xyz="0.2 0 0"/><mass value="{mass if k == links - 1 else 1}"/>'
+        f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/></inertial></link>'
+        f'<joint name="j{k}" type="revolute"><parent link="{"base" if k == 0 else f"l{k - 1}"}"/><child link="l{k}"/>'
+        f'<axis xyz="{axis}"/><limit lower="-3" upper="3" effort="10" velocity="5"/></joint>' for k in range(links))
+    return f'{prolog}<robot name="{_name(rng, 4)}"><link name="base"/>{body}</robot>'
+
+
+def bad_urdf(rng: random.Random) -> bytes:
+    """A URDF that is not a robot: an entity, a non-finite or negative mass, an indefinite or
+    triangle-breaking inertia, a zero axis, broken XML, or more joints than the service takes."""
+    kind = rng.randrange(8)
+    text = {0: lambda: _urdf(rng, mass="&m;", prolog='<!DOCTYPE robot [<!ENTITY m "5">]>'),
+            1: lambda: _urdf(rng, mass=rng.choice(["nan", "inf", "-inf"])),
+            2: lambda: _urdf(rng, mass=str(-rng.uniform(0.1, 5))),
+            3: lambda: _urdf(rng, inertia="0.01 0.05 0 0.01 0 0.01"),
+            4: lambda: _urdf(rng, inertia="0.01 0 0 0.01 0 0.05"),
+            5: lambda: _urdf(rng, axis="0 0 0"),
+            6: lambda: _urdf(rng)[: rng.randint(10, 120)],
+            7: lambda: _urdf(rng, links=rng.randint(31, 60))}[kind]()
+    data = _base()
+    data["model"] = {"urdf_text": text}
+    data["initial"], data["final"] = {"q": [0.0]}, {"q": [0.1]}
+    return _dump(data)
+
+
+def bad_warm_start(rng: random.Random) -> bytes:
+    """A warm-start option of the wrong type or size (a well-formed one naming nothing is solved cold:
+    not a bad request)."""
+    key = rng.choice(["warm_start", "warm_token"])
+    value = rng.choice([3.5, True, "", "x" * rng.randint(129, 300), "line\nbreak", ["a"], {"id": "a"}])
+    return _dump({"problem": _base(), "request_id": _name(rng), key: value})
+
+
 GENERATORS: tuple[Callable[[random.Random], bytes], ...] = (
     wrong_type, out_of_range, too_large, huge_number, unknown_key, unknown_name, wrong_length, non_finite, broken_bytes,
-    not_an_object, surrogate, bad_envelope, deep, missing, sweep)
+    not_an_object, surrogate, bad_envelope, deep, missing, sweep, bad_urdf, bad_warm_start)
 
 
 def bad_requests(seed: int, count: int) -> list[tuple[str, bytes]]:
