@@ -1,6 +1,7 @@
 """``collocate batch --remote`` against a real service instance on a loopback port."""
 
 import json
+import re
 import uuid
 
 import pytest
@@ -86,7 +87,7 @@ def test_query_o_saves_a_reply_whose_function_equals_a_local_solve_at_1000_times
 
 
 def test_query_names_its_request_and_a_re_plan_names_the_earlier_one(tmp_path, service):
-    """``--request-id`` names an answer, ``--warm-start`` starts the next query from it: the
+    """``--request-id`` names an answer, ``--warm-start`` with its ``--warm-token`` starts the next query from it: the
     summary says ``warm start: used``; an id the instance does not hold says ``unknown`` and
     still answers.  Rules out flags that are parsed but never sent."""
     endpoint, prefix = service
@@ -94,7 +95,8 @@ def test_query_names_its_request_and_a_re_plan_names_the_earlier_one(tmp_path, s
     common = ("--connect", endpoint, "--prefix", prefix)
     first = run_cli("query", str(tmp_path / "slide.toml"), "--request-id", "slide-1", *common)
     assert first.returncode == 0 and "request id slide-1" in first.stdout, first.stdout + first.stderr
-    again = run_cli("query", str(tmp_path / "slide.toml"), "--warm-start", "slide-1", *common)
+    token = re.search(r"warm token (\S+)", first.stdout).group(1)  # the answer's secret: warm starts are per caller
+    again = run_cli("query", str(tmp_path / "slide.toml"), "--warm-start", "slide-1", "--warm-token", token, *common)
     assert again.returncode == 0 and "warm start: used" in again.stdout, again.stdout + again.stderr
     stray = run_cli("query", str(tmp_path / "slide.toml"), "--warm-start", "nobody", *common)
     assert stray.returncode == 0 and "warm start: unknown" in stray.stdout, stray.stdout + stray.stderr
