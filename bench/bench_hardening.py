@@ -33,10 +33,11 @@ POINT_MASS = {"model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.
               "horizon": {"T": 1.0}, "cost": {"effort": 1.0}, "transcription": {"method": "trapezoidal", "N": 20}}
 
 
-def _serve(port: int) -> subprocess.Popen:
+def _serve(port: int, log: bool = False) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--listen", f"tcp/127.0.0.1:{port}",
-                             "--workers", "2", "--instance", "bench-hardening", "--log-level", "WARNING"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                             "--workers", "2", "--instance", "bench-hardening", "--log-level",
+                             "INFO" if log else "WARNING"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE if log else subprocess.DEVNULL, text=True)
     line = proc.stdout.readline()
     if "ready" not in line:
         proc.kill()
@@ -113,24 +114,37 @@ def refusals(session: zenoh.Session) -> dict:
 
 
 def sigterm(port: int) -> dict:
-    proc = _serve(port)
+    """Senders keep queries going; SIGTERM; each query is classed by its replies and by whether it
+    was sent before the server began closing its session (its log line right before
+    ``session.close()``): a query sent after that races the close and may find no queryable."""
+    proc = _serve(port, log=True)
+    closed = threading.Event()
+
+    def watch() -> None:
+        for line in proc.stderr:
+            if "closing its Zenoh session" in line:
+                closed.set()
+
+    threading.Thread(target=watch, daemon=True).start()
     sessions = [_session(port) for _ in range(4)]
     stop = threading.Event()
-    counts = {"sent": 0, "one_answer": 0, "one_busy": 0, "none": 0, "more": 0}
+    counts = {"sent_before_close": 0, "one_answer": 0, "one_busy": 0, "none_before_close": 0, "more": 0,
+              "sent_after_close": 0}
     lock = threading.Lock()
 
     def sender(session: zenoh.Session) -> None:
-        while not stop.is_set():
-            if proc.poll() is not None:
-                return
+        while not stop.is_set() and proc.poll() is None:
+            before = not closed.is_set()
             replies = _ask(session, make_request(POINT_MASS), timeout=10.0)
-            alive = proc.poll() is None
             with lock:
-                counts["sent"] += 1
+                if not before:
+                    counts["sent_after_close"] += 1
+                    continue
+                counts["sent_before_close"] += 1
                 if len(replies) > 1:
                     counts["more"] += 1
                 elif not replies:
-                    counts["none" if alive else "none_after_exit"] = counts.get("none" if alive else "none_after_exit", 0) + 1
+                    counts["none_before_close"] += 1
                 elif replies[0][0] == "ok":
                     counts["one_answer"] += 1
                 else:
@@ -140,7 +154,10 @@ def sigterm(port: int) -> dict:
     for t in threads:
         t.start()
     time.sleep(3.0)
+    signalled = time.monotonic()
     proc.send_signal(signal.SIGTERM)
+    closed.wait(60)
+    counts["sigterm_to_session_closed_s"] = round(time.monotonic() - signalled, 3)
     proc.wait(60)
     stop.set()
     for t in threads:

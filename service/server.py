@@ -179,6 +179,7 @@ class PlannerServer:
         # (undeclaring them first left up to 0.7 s in which queries got no reply at all)
         self._declared = []
         if self._session is not None:
+            log.info("instance %s: closing its Zenoh session", self.keys.instance)
             self._session.close()
             self._session = None
         counts = self._scheduler.snapshot()["counts"] if self._scheduler is not None else {}
