@@ -42,8 +42,6 @@ import uuid
 from collections import Counter, deque
 from multiprocessing.connection import wait as wait_for
 
-from planner.dynamics import list_models
-from planner.errors import listing
 from planner.results.solution import Status
 from service.answer import AdmittedQuery, Answer
 from service.config import ServiceConfig

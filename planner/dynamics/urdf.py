@@ -359,8 +359,8 @@ def outline_urdf(text: str, field: str = "model.urdf_text") -> UrdfOutline:
         ProblemError: naming ``field`` (``model.urdf_text``, ``model.urdf`` or ``model.robot``),
             the link or joint, and the reason.
     """
-    import defusedxml.ElementTree as SafeET  # noqa: PLC0415 - the URDF path's parser only
-    from defusedxml import DefusedXmlException  # noqa: PLC0415
+    import defusedxml.ElementTree as SafeET
+    from defusedxml import DefusedXmlException
 
     try:
         root = SafeET.fromstring(text, forbid_dtd=True, forbid_entities=True, forbid_external=True)

@@ -117,3 +117,22 @@ class FakePool:
 
     def next_respawn(self):
         return self.respawn_at
+
+
+# --- URDF texts (tests/service/test_urdf_validation.py, test_hardening_round2.py) -----------------
+
+def link(name: str, mass="1", inertia=("0.01", "0", "0", "0.01", "0", "0.01"), com="0.25 0 0") -> str:
+    ixx, ixy, ixz, iyy, iyz, izz = inertia
+    return (f'<link name="{name}"><inertial><origin xyz="{com}"/><mass value="{mass}"/>'
+            f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/></inertial></link>')
+
+
+def joint(name: str, parent: str, child: str, axis="0 0 1", kind="revolute", xyz="0.5 0 0") -> str:
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}"/><axis xyz="{axis}"/><limit lower="-3" upper="3" effort="10" velocity="5"/></joint>')
+
+
+def arm(*, l1: str | None = None, j1: str | None = None, prolog: str = "") -> str:
+    """A two-link arm; ``l1``/``j1`` replace the first link/joint."""
+    return (f'{prolog}<robot name="arm"><link name="base"/>{l1 or link("l1")}{link("l2")}'
+            f'{j1 or joint("j1", "base", "l1", xyz="0 0 0")}{joint("j2", "l1", "l2")}</robot>')

@@ -1,11 +1,11 @@
 """Service hardening, round 2 (issue 27): one regression test per finding, named after the behaviour.
 
 In-process: the scheduler is driven step by step with the stand-in pool of
-tests/test_service_scheduler.py, the limits and the parser are called directly.  Nothing here
+tests/service/support.py, the limits and the parser are called directly.  Nothing here
 depends on the machine's speed: where an order matters (a small request answered before heavy
-ones), the test checks the order of events, not a wall time.  The live round trips (SIGTERM under
-load, the parse pool's processes) are in tests/service/test_live_round2.py; the "within 2 s"
-figures come from bench/bench_hardening.py.
+ones), the test checks the order of events, not a wall time.  The live figures (a small plan
+beside 8 heavy requests, SIGTERM under load, the refusals' wall time, the server's RSS) are
+bench/bench_hardening.py's.
 """
 
 from __future__ import annotations
@@ -17,13 +17,11 @@ import pytest
 from service.config import ServiceConfig
 from service.intake import INLINE_PARSE_BYTES, ParseJob, parse_job
 from service.jobs import WorkerResult
-from service.limits import GiB, RequestLimits, estimate_server_memory, model_size
+from service.limits import RequestLimits, estimate_server_memory, model_size
 from service.pool import WorkerEvent
 from service.protocol import ServiceError, make_request, parse_request
 from service.scheduler import Scheduler
-from tests.test_service_protocol import POINT_MASS
-from tests.test_service_scheduler import FakePool, Reply
-from tests.service.test_urdf_validation import arm, joint, link
+from tests.service.support import POINT_MASS, FakePool, Reply, arm, joint, link
 
 
 def _refusal(data, limits: RequestLimits = RequestLimits(), workers: int = 1) -> ServiceError:
