@@ -220,7 +220,8 @@ def finish(bound: Bound, fn: RetimedTrajectory, *, method: str, status: Status, 
     started = time.perf_counter()
     check_samples(bound, fn.final_time, exact=True)
     t_dense = dense_grid(fn)
-    deadline_at = budget.deadline if budget is not None and math.isfinite(budget.deadline) else None
+    # the instant the budget leaves (Budget.left: the same stages' one clock)
+    deadline_at = time.monotonic() + budget.left() if budget is not None and math.isfinite(budget.deadline) else None
     try:
         residual, force_scale = fn.unactuated_residual(t_dense)
         # measured, not guessed: sampling and verification check the deadline as they go
@@ -229,8 +230,8 @@ def finish(bound: Bound, fn: RetimedTrajectory, *, method: str, status: Status, 
         stats.verify_time = time.perf_counter() - started
         during = exc.during if isinstance(exc, VerificationDeadline) else str(exc)
         return failure(bound, Status.TIMEOUT, budget.timeout_message(
-            f"the sampling and verification ({during}; the {fn.final_time:.6g} s motion was found, not verified)"),
-            stats=stats, extra=extra)
+            f"the verification: it stopped at the deadline during {during} (the {fn.final_time:.6g} s motion was "
+            "found, not verified)"), stats=stats, extra=extra)
     notes = list(ver.notes)
     passed = ver.passed
     if residual > UNACTUATED_RTOL * max(1.0, force_scale):
