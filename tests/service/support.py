@@ -88,8 +88,8 @@ class Reply:
 class FakeWorker:
     def __init__(self, index: int, since: float) -> None:
         self.index, self.pid, self.state, self.since = index, 1000 + index, "idle", since
-        self.task_id = self.request_id = self.hard_deadline = None
-        self.tasks_done = 0
+        self.job_id = self.request_id = self.hard_deadline = None
+        self.jobs_done = 0
 
 
 class FakePool:
@@ -107,13 +107,32 @@ class FakePool:
     def idle(self):
         return sorted((w for w in self._workers if w.state == "idle"), key=lambda w: w.since)
 
-    def assign(self, worker, task_id, task, *, request_id, hard_deadline):
-        worker.state, worker.task_id, worker.request_id, worker.hard_deadline = "busy", task_id, request_id, hard_deadline
-        self.assigned.append((worker.pid, task_id, task, hard_deadline))
+    def assign(self, worker, job_id, job, *, request_id, hard_deadline):
+        worker.state, worker.job_id, worker.request_id, worker.hard_deadline = "busy", job_id, request_id, hard_deadline
+        self.assigned.append((worker.pid, job_id, job, hard_deadline))
 
     def kill(self, worker):
-        worker.state, worker.task_id = "killed", None
+        worker.state, worker.job_id = "killed", None
         self.killed.append(worker.pid)
 
     def next_respawn(self):
         return self.respawn_at
+
+
+# --- URDF texts (tests/service/test_urdf_validation.py, test_hardening_round2.py) -----------------
+
+def link(name: str, mass="1", inertia=("0.01", "0", "0", "0.01", "0", "0.01"), com="0.25 0 0") -> str:
+    ixx, ixy, ixz, iyy, iyz, izz = inertia
+    return (f'<link name="{name}"><inertial><origin xyz="{com}"/><mass value="{mass}"/>'
+            f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/></inertial></link>')
+
+
+def joint(name: str, parent: str, child: str, axis="0 0 1", kind="revolute", xyz="0.5 0 0") -> str:
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}"/><axis xyz="{axis}"/><limit lower="-3" upper="3" effort="10" velocity="5"/></joint>')
+
+
+def arm(*, l1: str | None = None, j1: str | None = None, prolog: str = "") -> str:
+    """A two-link arm; ``l1``/``j1`` replace the first link/joint."""
+    return (f'{prolog}<robot name="arm"><link name="base"/>{l1 or link("l1")}{link("l2")}'
+            f'{j1 or joint("j1", "base", "l1", xyz="0 0 0")}{joint("j2", "l1", "l2")}</robot>')
