@@ -81,17 +81,22 @@ def solution_summary(result: Result, console: "Console", outputs: Sequence[str] 
     how = sol.method
     if sol.method in method_names() and get_method(sol.method).transcribes and tr:
         rounds = sol.stats.rounds
-        refined = f" -> {rounds[-1].intervals} (refined to tol {tr.get('tol'):.0e})" if rounds and tr.get("tol") else ""
+        tol = tr.get("tol")
+        refined = (f" -> {rounds[-1].intervals} (refined to tol {tol:.0e})"
+                   if rounds and isinstance(tol, (int, float)) else "")
         how += f" ({tr.get('method', '?')}, N = {tr.get('N', '?')}{refined})"
     grid.add_row("message", text(sol.message or "-"))
     grid.add_row("method", text(f"{how}, model {sol.model or (spec.get('model') or {}).get('name', '?')}"))
-    grid.add_row("objective", num(sol.objective, ".8g"))
+    objective_error = (f"  (estimated error {sol.stats.objective_error:.1e} of max(1, |J|))"
+                       if sol.stats.objective_error is not None else "")
+    grid.add_row("objective", num(sol.objective, ".8g") + objective_error)
     grid.add_row("T", num(sol.final_time, ".6g", " s"))
     grid.add_row("iterations", num(sol.stats.iterations, "d"))
     grid.add_row("build / solve", f"{sol.stats.build_time:.3f} s / {sol.stats.solve_time:.3f} s"
                  + (" (cached NLP)" if sol.stats.cache_hit else ""))
     for i, r in enumerate(sol.stats.rounds):
         switches = f", switches at {', '.join(f'{t:.4g}' for t in r.switches)} s" if r.switches else ""
+        switches += f", junctions at {', '.join(f'{t:.4g}' for t in r.junctions)} s" if r.junctions else ""
         grid.add_row("mesh rounds" if i == 0 else "",
                      f"{i + 1}: {r.intervals} intervals, defect {num(r.max_defect, '.2e')}, objective "
                      f"{num(r.objective, '.8g')}, {r.iterations} iterations, {r.time:.2f} s{switches}")

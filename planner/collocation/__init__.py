@@ -13,8 +13,8 @@ problem's structure and its bounds), :mod:`~planner.collocation.guess` (where th
 from planner.collocation.readout import trajectory_from_knots
 from planner.collocation.setup import COARSE_MIN_N
 from planner.nlp.key import structure_key
-from planner.collocation.method import solve_collocation
-from planner.collocation.one_mesh import prebuild, rebuild_collocation
+from planner.collocation.method import prebuild, solve_collocation
+from planner.collocation.one_mesh import rebuild_collocation
 from planner.problem.methods import FEATURES, Method, register_method
 
 register_method(Method("collocation", "direct collocation of the optimal-control problem (CasADi + IPOPT)",

@@ -7,7 +7,12 @@ import time
 
 from planner.collocation.starts import best_of_starts, solve_start
 from planner.collocation.refine import warm_degree, warm_mesh
+from planner.collocation.setup import coarse_bound, uses_coarse_start
+from planner.nlp.builder import obtain
+from planner.nlp.compiled import CACHE
+from planner.nlp.store import forced_mode
 from planner.problem import Bound
+from planner.verify import prepare
 from planner.results.solution import Solution
 
 
@@ -23,17 +28,19 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     (and, as the structure is then the same, its multipliers) to the first round.
     ``transcription.tol`` then refines the mesh (:func:`planner.collocation.refine.refine`).
     ``solver.starts = K > 1`` solves from K diverse starts, each refined, and keeps the best
-    verified answer (:func:`planner.collocation.starts.best_of_starts`).
+    verified answer (:func:`planner.collocation.starts.best_of_starts`).  The answer's ``spec`` is
+    the problem as posed; its knots hold the mesh and degree it was refined to.
 
     Returns:
         A :class:`Solution`; a failed solve carries its status and message.
     """
     pr = bound.problem
+    posed = pr.to_data()
     if pr.solver.max_wall_time is not None:  # one budget for every start and round
         budget_end = time.monotonic() + pr.solver.max_wall_time
         deadline_at = budget_end if deadline_at is None else min(deadline_at, budget_end)
     mesh = None
-    if pr.transcription.tol is not None:
+    if pr.transcription.refine_tol is not None:
         degree = warm_degree(bound, warm_start)
         if degree is not None:  # a p-refined warm start: its degree (and then its mesh) if they fit
             raised = pr.model_copy(deep=True)
@@ -48,8 +55,36 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         pr.transcription.N, pr.transcription.coarse_start = len(mesh), "off"
         bound = dataclasses.replace(bound, problem=pr)
     if pr.solver.starts > 1:
-        return best_of_starts(bound, warm_start, deadline_at, mesh)
-    return solve_start(bound, 0, warm_start, deadline_at, mesh).solution
+        sol = best_of_starts(bound, warm_start, deadline_at, mesh)
+    else:
+        sol = solve_start(bound, 0, warm_start, deadline_at, mesh).solution
+    if sol.spec is not None:
+        sol.spec = posed  # the problem as posed: the knots hold the refined mesh and degree
+    return sol
 
 
-__all__ = ["solve_collocation"]
+
+def prebuild(bound: Bound) -> int:
+    """Compile the NLPs a solve of ``bound`` will use and the verification library of its mesh
+    (:func:`planner.verify.prepare`), before a query needs them.
+
+    The first round's structures (its own and its coarse start's) are compiled directly; with mesh
+    refinement on, the problem is then solved once, compiling every later round's structure as it
+    is met (their meshes are the solve's own, so no other way knows them).  A service worker calls
+    it at start-up so that the first query of a known problem only solves.
+
+    Returns:
+        How many NLPs were built (0 when all were cached already).
+    """
+    misses = CACHE.misses
+    with forced_mode("sync"):
+        bounds = [bound] + ([coarse_bound(bound)] if uses_coarse_start(bound.problem) else [])
+        first = [obtain(b, wait=True) for b in bounds]
+        effort_degree = first[0][0].grid.f_idx.shape[1] - 1  # its collocation points per interval - 1
+        prepare(bound.model, effort_degree, bound.problem.transcription.N)
+        if bound.problem.transcription.refine_tol is not None:
+            solve_collocation(bound)
+    return CACHE.misses - misses
+
+
+__all__ = ["solve_collocation", "prebuild"]

@@ -8,16 +8,16 @@ from typing import Callable
 import numpy as np
 
 from planner.verify.sampled import sampled_and_verified
+from planner.verify.verdict import VerificationDeadline
 from planner.collocation.attempts import Outcome, run_attempts
+from planner.collocation.estimate import objective_error
 from planner.collocation.readout import knots_of, time_function, trajectory_from_knots, unpack
 from planner.collocation.setup import Setup, coarse_bound, make_setup, uses_coarse_start
-from planner.nlp.builder import obtain as compiled_nlp
 from planner.collocation.guess import guess_from_problem, guess_from_warm_start, linear_guess
 from planner.errors import ProblemError
 from planner.problem import Bound
 from planner.results.solution import Multipliers, Solution, Stats, Status
 from planner.results.trajectory import CollocationTrajectory
-from planner.verify import prepare
 
 
 def _coarse_start(setup: Setup, outcome: Outcome) -> tuple[np.ndarray | None, float]:
@@ -127,13 +127,22 @@ def _package(setup: Setup, outcome: Outcome, extra_build: float) -> tuple[Soluti
     if not np.all(np.isfinite(w)) or not math.isfinite(objective):
         return Solution.failure(Status.ERROR, "the solver returned non-finite values", stats=stats, **common), None
     fn, knots = _read(setup, outcome)
-    traj, verification, stats.verify_time = sampled_and_verified(bound, fn, outcome.status.ok)
+    deadline = setup.deadline if math.isfinite(setup.deadline) else None
+    try:
+        traj, verification, stats.verify_time = sampled_and_verified(bound, fn, outcome.status.ok, deadline)
+    except VerificationDeadline as exc:
+        return Solution.failure(Status.TIMEOUT, f"solver.max_wall_time ran out: {exc} (the solve had ended "
+                                f"{outcome.status.value})", stats=stats, **common), None
     res = outcome.result
     multipliers = Multipliers(structure=nlp.key.digest(), x=w, lam_x=np.array(res["lam_x"]).ravel(),
                               lam_g=np.array(res["lam_g"]).ravel())
-    return Solution(status=outcome.status, message=message, objective=objective, final_time=fn.final_time,
-                    trajectory=traj, knots=knots, multipliers=multipliers, verification=verification, stats=stats,
-                    **common), fn
+    sol = Solution(status=outcome.status, message=message, objective=objective, final_time=fn.final_time,
+                   trajectory=traj, knots=knots, multipliers=multipliers, verification=verification, stats=stats,
+                   **common)
+    if outcome.status.ok:
+        sol._estimate = objective_error(bound, nlp, sol, fn)
+        stats.objective_error = sol._estimate.relative
+    return sol, fn
 
 
 def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: float | None = None,
@@ -146,35 +155,21 @@ def solve_once(bound: Bound, warm_start: Solution | None = None, deadline_at: fl
         warm_start: a previous solution (see :func:`planner.collocation.solve_collocation`).
         deadline_at: a ``time.monotonic()`` instant the solve must end by.
         mesh: interval fractions, shape (N,) (default: uniform).
-        start: ``start(setup) -> w0``, the start point (a refinement round, one of K starts)
-            instead of the problem's guess, the warm start or the coarse start.
+        start: ``start(setup) -> w0`` or ``(w0, (lam_x, lam_g) or None)``, the start point (a
+            refinement round, one of K starts) instead of the problem's guess, the warm start or the
+            coarse start; with multipliers, a primal-dual warm start.
         retry: when the first start fails, try the other starts of the multi-start.
         max_iter: an iteration cap below ``solver.max_iter`` (a screening solve of ``solver.screen``).
     """
     setup = make_setup(bound, deadline_at, mesh)
     outcome = Outcome()
     if start is not None:
-        w0, coarse_build, duals = start(setup), 0.0, None
+        got = start(setup)
+        (w0, duals), coarse_build = (got if isinstance(got, tuple) else (got, None)), 0.0
     else:
         w0, coarse_build, duals = _start_point(setup, warm_start, outcome)
     run_attempts(setup, w0, outcome=outcome, duals=duals, retry=retry, max_iter=max_iter)
     return _package(setup, outcome, coarse_build)
-
-
-def prebuild(bound: Bound) -> int:
-    """Compile the NLPs a solve of ``bound`` will use (its own and its coarse start's), and the
-    verification library of its mesh (:func:`planner.verify.prepare`), no solve.
-
-    A service worker calls it at start-up so that the first query of a known structure only solves.
-
-    Returns:
-        How many NLPs were built (0 when all were cached already).
-    """
-    bounds = [bound] + ([coarse_bound(bound)] if uses_coarse_start(bound.problem) else [])
-    compiled = [compiled_nlp(b, wait=True) for b in bounds]
-    effort_degree = compiled[0][0].grid.f_idx.shape[1] - 1  # its collocation points per interval - 1
-    prepare(bound.model, effort_degree, bound.problem.transcription.N)
-    return sum(not hit for _, hit in compiled)
 
 
 def rebuild_collocation(bound: Bound, solution: Solution) -> CollocationTrajectory | None:
@@ -182,4 +177,4 @@ def rebuild_collocation(bound: Bound, solution: Solution) -> CollocationTrajecto
     return trajectory_from_knots(bound, solution.knots) if solution.knots is not None else None
 
 
-__all__ = ["solve_once", "prebuild", "rebuild_collocation"]
+__all__ = ["solve_once", "rebuild_collocation"]

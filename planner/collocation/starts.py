@@ -101,8 +101,8 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
         if sol is None:  # no screening, or no candidate converged within the cap: the first, with retries
             label, w0 = candidates[0]
             sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0)
-    if bound.problem.transcription.tol is not None:
-        sol = refine(bound, sol, fn, deadline_at, started)
+    if bound.problem.transcription.refine_tol is not None:
+        sol = refine(bound, sol, fn, deadline_at, started, on_mesh=mesh is not None)
     return StartRun(index, label, sol)
 
 

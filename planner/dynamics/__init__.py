@@ -1,6 +1,6 @@
 """Rigid-body dynamics: chains, Newton–Euler, the seed's closed form, and the model registry."""
 
-from planner.dynamics import builtin  # noqa: F401 - registers the built-in families
+from planner.dynamics import builtin, benchmarks  # noqa: F401 - registers the built-in families and benchmarks
 from planner.dynamics.chain import Chain, Joint, Link
 from planner.dynamics.models import (Family, ListParam, Model, Param, build_model, list_models, model_catalog,
                                      register, register_ode_model)

@@ -29,6 +29,7 @@ ROWS_CHUNK = 1024  # samples per call of the mapped inverse dynamics (Model.inve
 
 
 _REGISTRY: dict[str, Family] = {}
+MODELS_LISTED = 64  # an unknown model's message lists every registered one up to this many
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,7 +313,7 @@ def build_model(name: str, params: Mapping | None = None) -> Model:
             (field ``model.params.<name>``).
     """
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY)})")
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY, MODELS_LISTED)})")
     family = _REGISTRY[name]
     names, values, structure = _flatten(family, params or {})
     if family.check is not None:
@@ -347,7 +348,7 @@ def model_dims(name: str, params: Mapping | None = None) -> tuple[int, int, bool
         UnknownModelError, ModelError: as :func:`build_model`.
     """
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY)})")
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY, MODELS_LISTED)})")
     family = _REGISTRY[name]
     names, values, _structure = _flatten(family, params or {})
     if family.check is not None:

@@ -164,7 +164,7 @@ def refreshed(nlp: CompiledNLP, model: Model) -> CompiledNLP:
     return loaded
 
 
-def obtain(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
+def obtain(bound: Bound, wait: bool = False, mesh: bool = False) -> tuple[CompiledNLP, bool]:
     """The compiled NLP of a problem's structure, from the caches or built now: ``(nlp, cache hit)``.
 
     The per-process cache first, then the disk cache (:func:`planner.nlp.builder.load_or_build`); an NLP
@@ -172,11 +172,13 @@ def obtain(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
 
     Args:
         wait: compile a missing disk entry now instead of in the background (prewarm).
+        mesh: the interval fractions are NLP parameters (a refinement round's non-uniform mesh);
+            else the uniform mesh's structure, shared with a fixed-mesh solve of the same problem.
     """
     scheme = scheme_of(bound)
-    key, opts = structure_key(bound, scheme)
+    key, opts = structure_key(bound, scheme, mesh)
     nlp, hit = CACHE.get(key, lambda: load_or_build(key, bound.model, scheme, opts, wait=wait,
-                                                    background=lambda: _compile_elsewhere(bound.problem)))
+                                                    background=lambda: _compile_elsewhere(bound.problem, mesh)))
     if hit and nlp.pending is not None:
         newer = refreshed(nlp, bound.model)
         if newer is not nlp:
@@ -185,7 +187,7 @@ def obtain(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
     return nlp, hit
 
 
-def _compile_elsewhere(problem) -> bool:
+def _compile_elsewhere(problem, mesh: bool = False) -> bool:
     """Start a detached process that compiles this problem's structure into the disk cache.
 
     It outlives this process; a model registered only in this process's Python is unknown there,
@@ -196,7 +198,7 @@ def _compile_elsewhere(problem) -> bool:
     try:
         proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, env=env, start_new_session=True)
-        proc.stdin.write(json.dumps(problem.to_data()).encode())
+        proc.stdin.write(json.dumps({"problem": problem.to_data(), "mesh": bool(mesh)}).encode())
         proc.stdin.close()
     except OSError:
         return False
@@ -204,9 +206,10 @@ def _compile_elsewhere(problem) -> bool:
 
 
 def compile_from_stdin() -> None:
-    """The detached compile: read a problem's JSON from stdin and compile its structure (no solve)."""
-    bound = bind(Problem.model_validate_json(sys.stdin.read()))
-    obtain(bound, wait=True)
+    """The detached compile: read ``{"problem": ..., "mesh": ...}`` from stdin and compile that
+    structure (no solve)."""
+    data = json.loads(sys.stdin.read())
+    obtain(bind(Problem.model_validate(data["problem"])), wait=True, mesh=bool(data.get("mesh")))
 
 
 __all__ = ["obtain", "load_or_build", "refreshed", "entry_of", "shape_path", "compile_from_stdin"]

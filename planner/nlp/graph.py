@@ -59,6 +59,22 @@ def _interleave(a, b):
     return ca.horzcat(ca.reshape(ca.vertcat(a[:, :-1], b), r, 2 * n), a[:, -1])
 
 
+def point_times(f_times: np.ndarray, T, fractions, N: int):
+    """The times of the collocation points, shape (1, Mf): ``T (c_k + f_k s)`` for a point at local
+    time ``s`` of interval ``k``, with ``f`` the interval fractions (``fractions``, an (N, 1) NLP
+    parameter, or ``None`` for the uniform mesh) and ``c_k`` their cumulative sum.
+
+    Args:
+        f_times: the points' times in units of the mean interval ``T / N`` (``k + s``), shape (Mf,).
+    """
+    if fractions is None:
+        return ca.DM(f_times).T * (T / N)
+    k = np.minimum(np.floor(np.asarray(f_times) + 1e-12).astype(int), N - 1)
+    s = np.asarray(f_times) - k
+    cum = ca.vertcat(0, ca.cumsum(fractions))
+    return T * (cum[k.tolist()] + fractions[k.tolist()] * ca.DM(s)).T
+
+
 @dataclass
 class Graph:
     """The symbolic NLP of a structure (SX or MX), before any solver is made of it."""
@@ -152,6 +168,9 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
         """The scheme's quadrature over [0, T] of a (rows, N) block of per-interval weighted sums."""
         return h * ca.sum2(row) if h_row is None else ca.sum2(times_h(row))
 
+    f_times = grid.grid_s[grid.f_grid]  # the collocation points' times in units of the mean interval
+    t_f = point_times(f_times, T, p_mesh if key.mesh else None, N)
+
     point = point_function(key, model)
     Zarg = layout.view(w, "Z") if nz else Sym(0, Mf)
     if compressed:
@@ -216,7 +235,8 @@ def graph_of(key: StructureKey, model: Model, scheme: Scheme, Sym) -> Graph:
         add_g("qdd_between", [combo(acc, bern_u[r], comps_a) for r in rows_a])
 
     # objective: the scheme's quadrature of the running terms, plus the whole-trajectory terms
-    totals = Totals(T=T, U=U, f_times=grid.grid_s[grid.f_grid], h=h, X=X, F=F, acc=acc, p_model=p_model,
+    totals = Totals(T=T, U=U, f_times=f_times, h=h, h_row=h * ca.DM.ones(1, N) if h_row is None else h_row, t_f=t_f,
+                    X=X, F=F, acc=acc, p_model=p_model,
                     fcol=tuple(fcol), state_idx=grid.state_idx, f_idx=grid.f_idx, model=model, scheme=scheme,
                     quadrature=lambda row: integral(combo(row, scheme.quadrature_weights)),
                     blocks={name: layout.view(w, name) for name in added})

@@ -17,7 +17,7 @@ import numpy as np
 
 from planner.problem import Bound
 from planner.terms.constraints import mesh_dependent, structure_extras
-from planner.terms.costs import compiled_terms, cost_terms, parameter_slices, weights
+from planner.terms.costs import compiled_terms
 from planner.transcription import Scheme, get_scheme
 
 
@@ -75,8 +75,14 @@ def solver_options(problem) -> tuple[str, dict, tuple]:
     return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
 
 
-def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
-    """The cache key of a bound problem, and the solver options."""
+def structure_key(bound: Bound, scheme: Scheme, mesh: bool = False) -> tuple[StructureKey, dict]:
+    """The cache key of a bound problem, and the solver options.
+
+    Args:
+        mesh: the interval fractions are NLP parameters (a refinement round on a non-uniform mesh;
+            ignored where :func:`uniform_only`); else the uniform mesh's structure, the one a
+            fixed-mesh solve and a refinement's first round share.
+    """
     pr = bound.problem
     model = bound.model
     solver, opts, opts_key = solver_options(pr)
@@ -91,28 +97,20 @@ def structure_key(bound: Bound, scheme: Scheme) -> tuple[StructureKey, dict]:
         solver=solver, options=opts_key,
         compressed=scheme.name == "hermite_simpson" and pr.transcription.variant == "compressed",
         extras=structure_extras(bound, scheme), cost_terms=compiled_terms(pr.cost, model),
-        mesh=pr.transcription.tol is not None and uniform_only(bound) is None)
+        mesh=mesh and uniform_only(bound) is None)
     return key, opts
 
 
 def uniform_only(bound: Bound) -> str | None:
     """Why a problem's mesh must stay uniform (``None``: it may be refined non-uniformly).
 
-    The constraint blocks that are not pointwise (:attr:`planner.terms.constraints.ConstraintBlock.pointwise`:
-    jerk, waypoints, boundary accelerations, custom path rows) and the cost terms flagged
-    :attr:`planner.terms.costs.CostTerm.uniform_mesh` (torque rate, jerk, custom) are written in the uniform
-    interval ``T / N``; their problems refine by raising N uniformly.
+    Every cost term and constraint block takes each interval's length and time from the graph
+    (:class:`planner.terms.costs.Totals`), but for the blocks that say their rows assume the uniform
+    mesh (:attr:`planner.terms.constraints.ConstraintBlock.uniform_mesh`: via-points at fixed times,
+    placed inside the uniform mesh's intervals); their problems refine by raising N uniformly.
     """
-    model = bound.model
     blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
-    if blocks:
-        return f"the {blocks[0]} constraint block assumes a uniform mesh"
-    w = weights(bound.problem.cost, model)
-    uniform = {term.name for term in cost_terms() if term.uniform_mesh}
-    for name, sl in parameter_slices(model).items():
-        if name in uniform and np.any(w[sl] != 0):
-            return f"the {name} cost term assumes a uniform mesh"
-    return None
+    return f"the {blocks[0]} constraint block (a via-point at a fixed time) assumes a uniform mesh" if blocks else None
 
 
 def scheme_of(bound: Bound) -> Scheme:

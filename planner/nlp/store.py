@@ -37,6 +37,7 @@ import shutil
 import subprocess
 import tempfile
 import uuid
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
 
@@ -56,10 +57,26 @@ _PREFIXES = ("nlp", "fns")  # NLP entries, function libraries
 _compiling: set[Path] = set()  # function libraries this process started a detached compile of
 
 
+_FORCED: list[str] = []  # forced_mode's stack
+
+
 def mode() -> str:
-    """The compile mode from ``$COLLOCATE_COMPILE`` (``auto``, ``sync`` or ``off``; unknown -> ``auto``)."""
+    """The compile mode from ``$COLLOCATE_COMPILE`` (``auto``, ``sync`` or ``off``; unknown -> ``auto``),
+    or the one :func:`forced_mode` sets (never where the environment says ``off``)."""
     m = os.environ.get("COLLOCATE_COMPILE", "auto").strip().lower()
-    return m if m in MODES else "auto"
+    m = m if m in MODES else "auto"
+    return _FORCED[-1] if _FORCED and m != "off" else m
+
+
+@contextmanager
+def forced_mode(m: str):
+    """Compile in mode ``m`` inside the block (the service's prewarm: ``sync``, every structure a
+    solve visits compiled before the first query); single-threaded callers only."""
+    _FORCED.append(m)
+    try:
+        yield
+    finally:
+        _FORCED.pop()
 
 
 def default_dir() -> Path:
@@ -225,5 +242,5 @@ def function_library(parts: tuple[str, ...], names: tuple[str, ...], make: Calla
         return None
 
 
-__all__ = ["function_library", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
+__all__ = ["forced_mode", "function_library", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
            "compile_entry", "discard", "entries", "info", "clear", "NLP_FUNCTIONS", "CFLAGS", "COMPILER"]

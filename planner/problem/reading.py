@@ -25,7 +25,8 @@ _TYPE_TAGS = {"float", "int", "str", "bool", "none", "dict", "list"}
 
 def _is_type_tag(part) -> bool:
     """pydantic inserts union-member names (``float``, ``list[float]``...) into error locations."""
-    return isinstance(part, str) and (part in _TYPE_TAGS or ("[" in part and part.endswith("]")))
+    return isinstance(part, str) and (part in _TYPE_TAGS or ("[" in part and part.endswith("]"))
+                                      or part.startswith("constrained-"))
 
 
 def _loc(loc: tuple) -> str:

@@ -284,9 +284,9 @@ def _cost_terms() -> list[str]:
     lines = ["### Cost terms (the `[cost]` registry)", "",
              "What each term of `[cost]` applies to (planner/terms/costs.py). A weight of 0 leaves a term out; "
              "only linear terms take a negative weight. Retiming methods honour only the terms marked so; "
-             "a term written in the uniform interval T / N makes mesh refinement raise N uniformly.", "",
-             "| term | entry | models | honoured by toppra / ruckig | mesh refinement | what |",
-             "|---|---|---|---|---|---|"]
+             "every term takes each interval's own length, so mesh refinement may place the mesh freely.", "",
+             "| term | entry | models | honoured by toppra / ruckig | what |",
+             "|---|---|---|---|---|"]
     for term in cost_terms():
         if term.spec is dict:
             entry = "table of name = weight"
@@ -295,20 +295,20 @@ def _cost_terms() -> list[str]:
         else:
             entry = "weight, any sign" if term.linear else "weight >= 0"
         models = "any" if term.models == ANY_MODEL else ", ".join(sorted(term.models))
-        mesh = "uniform (raises N)" if term.uniform_mesh else "any mesh"
-        lines.append(f"| `{term.name}` | {entry} | {models} | {_yes(term.retiming)} | {mesh} "
-                     f"| {_cell(_text(term.doc))} |")
+        lines.append(f"| `{term.name}` | {entry} | {models} | {_yes(term.retiming)} | {_cell(_text(term.doc))} |")
     return lines
 
 
 def _blocks() -> list[str]:
     lines = ["## Constraint blocks", "",
              "What the collocation NLP adds for the fields that ask for more than bounds "
-             "(planner/terms/constraints.py, planner/terms/task_space/). A block that is not pointwise "
-             "is written in the uniform interval, so mesh refinement raises N uniformly.", "",
-             "| block | pointwise | what it imposes |", "|---|---|---|"]
+             "(planner/terms/constraints.py, planner/terms/task_space/). Every block takes each interval's "
+             "own length, but via-points at fixed times, placed inside the uniform mesh's intervals: with "
+             "them, mesh refinement raises N uniformly.", "",
+             "| block | refines on any mesh | what it imposes |", "|---|---|---|"]
     for block in constraint_blocks():
-        lines.append(f"| `{block.name}` | {_yes(block.pointwise)} | {_cell(_text(block.doc))} |")
+        lines.append(f"| `{block.name}` | {'not with fixed-time entries' if block.uniform_mesh else 'yes'} "
+                     f"| {_cell(_text(block.doc))} |")
     return lines
 
 

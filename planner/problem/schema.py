@@ -22,6 +22,12 @@ from planner.problem.methods import get_method
 from planner.terms.task_space import Obstacles, PoseGoal  # registers the task-space blocks and cost terms
 
 SCHEMA_VERSION = 1
+# transcription.tol: the largest dynamics defect between collocation points, relative to the effort scale,
+# 0.1 % of an actuator's range (verification's tolerance too).  Measured on the shipped problems at their
+# fixed meshes (docs/engineering/testing.md): 1e-15 to 8e-4 for the accurate meshes, 1.2e-3 to 1.6e-2 for
+# four coarse ones, 0.39 for the Drake-benchmark acrobot at N = 100.
+DEFAULT_TOL = 1e-3
+DEFAULT_OBJECTIVE_TOL = 1e-6  # transcription.objective_tol, relative to max(1, |J|)
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # what pydantic generates
 FREE = "free"
 
@@ -194,18 +200,43 @@ class Transcription(_Strict):
         default="implicit",
         description="implicit: accelerations are variables and ID(q, qd, qdd) = B tau is imposed; "
                     "explicit: qdd = FD(q, qd, tau)")
-    tol: Number | None = Field(
-        default=None, gt=0, lt=1,
-        description="mesh refinement: refine until the largest dynamics defect between collocation points, "
-                    "relative to the effort scale, is at most tol (e.g. 1e-4); null: the fixed mesh of N "
-                    "intervals (verified against 1e-3)")
-    max_intervals: int = Field(default=1000, ge=2, le=5000,
-                               description="mesh refinement: the most intervals a refined mesh may have")
+    tol: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] | Literal["off"] = Field(
+        default=DEFAULT_TOL,
+        description="mesh refinement, on by default: refine until the largest dynamics defect between "
+                    "collocation points, relative to the effort scale, is at most tol, and the objective's "
+                    "estimated error is within objective_tol; verification judges the defect against the same "
+                    f"tol. \"off\" (or 0, or null): the fixed mesh of N intervals, verified against {DEFAULT_TOL:g}")
+    objective_tol: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] | Literal["off"] = Field(
+        default=DEFAULT_OBJECTIVE_TOL,
+        description="mesh refinement: the largest estimated error of the objective, relative to max(1, |J|): "
+                    "the scheme's quadrature of the running cost against an exact one, the objective the "
+                    "conservative between-point limits cost, the dynamics' dual-weighted local errors, and the "
+                    "change between rounds where a switch or a limit's junction was bracketed; refining for it "
+                    "alone stops at 4x the intervals the defect needed; \"off\": the defect alone decides")
+    max_intervals: int | None = Field(
+        default=None, ge=2, le=5000,
+        description="mesh refinement: the most intervals a refined mesh may have (null: scaled to the problem, "
+                    "as many as keep the NLP near 200 000 variables, between 1000 and 5000)")
     max_rounds: int = Field(default=8, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
     max_degree: int | None = Field(
         default=None, ge=1, le=9,
         description="mesh refinement, radau: the highest degree p-refinement may raise the collocation degree to "
                     "where the solution is smooth (null: 9; equal to degree: h-refinement only)")
+
+    @field_validator("tol", "objective_tol", mode="before")
+    @classmethod
+    def _off(cls, v):
+        return "off" if v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and v == 0) else v
+
+    @property
+    def refine_tol(self) -> float | None:
+        """``tol`` as a number, ``None`` when refinement is off (a fixed mesh)."""
+        return None if self.tol in ("off", None, 0) else float(self.tol)
+
+    @property
+    def objective_tolerance(self) -> float | None:
+        """``objective_tol`` as a number, ``None`` when off."""
+        return None if self.objective_tol in ("off", None, 0) else float(self.objective_tol)
 
     @field_validator("max_degree")
     @classmethod

@@ -39,6 +39,18 @@ class PiecewisePolynomial:
         powers = s[:, None] ** np.arange(c.shape[1])[None, :]
         return np.einsum("mp,mpd->md", powers, c) / (h[:, None] ** derivative)
 
+    def local(self, s: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """Every interval's polynomial (or its time derivative) at the same local times ``s`` in
+        [0, 1], each on its own interval (both one-sided values at a mesh point), shape (N, len(s), dim)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        c = self.coeffs
+        for _ in range(derivative):
+            c = c[:, 1:, :] * np.arange(1, c.shape[1])[None, :, None]
+        if c.shape[1] == 0:
+            return np.zeros((c.shape[0], len(s), self.coeffs.shape[2]))
+        h = np.diff(self.breaks)[:, None, None]
+        return np.einsum("sp,npd->nsd", s[:, None] ** np.arange(c.shape[1])[None, :], c) / h ** derivative
+
     def derivative(self) -> "PiecewisePolynomial":
         """The time derivative as its own piecewise polynomial (one degree lower, scaled by 1/h)."""
         h = np.diff(self.breaks)[:, None, None]

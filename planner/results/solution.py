@@ -10,7 +10,7 @@ from enum import Enum
 from typing import Annotated, Any, NamedTuple
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, WithJsonSchema
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, PrivateAttr, WithJsonSchema
 
 from planner.problem.schema import JSON_SCHEMA_DIALECT
 from planner.results.piecewise import PiecewisePolynomial, hermite_coeffs, linear_coeffs
@@ -256,7 +256,12 @@ class Round(BaseModel):
         iterations: IPOPT iterations; time: build + solve + verify of the round, s.
         status: the round's solve status; objective, final_time: its answer (s);
         switches: effort switching times bracketed by mesh points for this round, s;
-        degree: the Radau degree of this round (p-refinement raises it), else ``None``.
+        junctions: where limits' arcs begin or end (entries and exits of a saturated effort or a
+            state on its limit), bracketed by mesh points for this round, s;
+        degree: the Radau degree of this round (p-refinement raises it), else ``None``;
+        objective_error: the round's estimated objective error relative to ``max(1, |J|)``
+            (:mod:`planner.collocation.estimate`; from the second round on, at least the change of
+            the objective where switches or junctions were bracketed).
     """
 
     intervals: int
@@ -267,7 +272,9 @@ class Round(BaseModel):
     time: float = 0.0
     status: str = ""
     switches: list[float] = Field(default_factory=list)
+    junctions: list[float] = Field(default_factory=list)
     degree: int | None = None
+    objective_error: float | None = None
 
 
 class StartResult(BaseModel):
@@ -284,7 +291,11 @@ class Stats(BaseModel):
     """Solver statistics and timings (wall seconds).
 
     ``rounds``: the mesh refinement's solves, first to last (empty on a fixed mesh); ``starts``:
-    every start of ``solver.starts`` > 1 and what it gave (the chosen one is marked).
+    every start of ``solver.starts`` > 1 and what it gave (the chosen one is marked);
+    ``objective_error``: the objective's estimated error relative to ``max(1, |J|)`` (collocation,
+    :mod:`planner.collocation.estimate`), ``None`` where none was estimated; ``stopped_by``: the
+    limit that ended a mesh refinement before its tolerances were met (``transcription.max_rounds``,
+    ``transcription.max_intervals``, ``solver.max_wall_time``, a failed round), else ``None``.
     """
 
     solver: str = ""
@@ -299,6 +310,8 @@ class Stats(BaseModel):
     n_constraints: int | None = None
     rounds: list[Round] = Field(default_factory=list)
     starts: list[StartResult] = Field(default_factory=list)
+    objective_error: float | None = None
+    stopped_by: str | None = None
 
 
 class Solution(_Arrays):
@@ -324,6 +337,7 @@ class Solution(_Arrays):
     schema_version: int = 1
     problem: str = ""
     method: str = "collocation"
+    _estimate: Any = PrivateAttr(default=None)  # a collocation answer's per-interval objective error estimate
     model: str = ""
     status: Status
     message: str = ""

@@ -39,6 +39,8 @@ The blocks:
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import dataclass
 from typing import Annotated, Any, Callable, Literal
@@ -85,9 +87,10 @@ class ConstraintBlock:
         check: ``check(problem, model)``, raising ProblemError/ModelError naming the field, or ``None``.
         dense_check: ``dense_check(bound, t, q) -> [DenseCheck]`` on verification's dense grid
             (``t`` (m,), ``q`` (m, nq)), or ``None``.
-        pointwise: its rows are written at single points (collocation points, t = T) and never use
-            an interval length or a time, so a non-uniform (refined) mesh leaves them right.  A block
-            that is not (jerk, waypoints, ...) keeps a refined problem's mesh uniform.
+        uniform_mesh: ``uniform_mesh(value) -> bool``: its rows (with this structure value) assume
+            the uniform mesh, so a refined problem keeps its mesh uniform (raises N); ``None``: the
+            rows take each interval's length and time from :class:`~planner.terms.costs.Totals`
+            (``h_row``, ``t_f``) and refine like everything else.
     """
 
     name: str
@@ -99,7 +102,7 @@ class ConstraintBlock:
     variable_bounds: Callable | None = None
     check: Callable | None = None
     dense_check: Callable | None = None
-    pointwise: bool = False
+    uniform_mesh: Callable[[Any], bool] | None = None
 
 
 @dataclass(frozen=True)
@@ -164,7 +167,7 @@ def _jerk_rows(tot: Totals, comps) -> ca.SX:
         for j, cols in enumerate(tot.fcol):
             if abs(D[r, j]) > 1e-15:
                 out = out + float(D[r, j]) * tot.acc[list(comps), cols]
-        rows.append(ca.vec(out / tot.h))
+        rows.append(ca.vec(out / ca.repmat(tot.h_row, len(comps), 1)))
     return ca.vertcat(*rows)
 
 
@@ -282,7 +285,7 @@ def _waypoint_rows(tot: Totals, placement) -> ca.SX:
         x = tot.X[comps, int(tot.state_idx[k, 0])]
         for j, aj in enumerate(a):
             if aj:
-                x = x + tot.h * aj * tot.F[comps, int(tot.f_idx[k, j])]
+                x = x + tot.h_row[k] * aj * tot.F[comps, int(tot.f_idx[k, j])]
         rows.append(x)
     return ca.vertcat(*rows)
 
@@ -296,13 +299,25 @@ def _waypoint_bounds(bound, placement, n: int):
     return np.array(lo), np.array(hi)
 
 
-def waypoint_times(bound, final_time: float) -> list[float]:
-    """The time each waypoint is imposed at in a solution of duration ``final_time``, s."""
+def waypoint_times(bound, final_time: float, breakpoints=None) -> list[float]:
+    """The time each waypoint is imposed at in a solution of duration ``final_time``, s.
+
+    Args:
+        breakpoints: the solution's mesh points, s (a refined solution's N and mesh); default the
+            problem's uniform mesh of ``transcription.N`` intervals.
+    """
     tr = bound.problem.transcription
+    if breakpoints is not None and len(breakpoints) - 1 != tr.N:
+        problem = bound.problem.model_copy(deep=True)
+        problem.transcription.N = len(breakpoints) - 1
+        bound = dataclasses.replace(bound, problem=problem)
+        tr = problem.transcription
+    knots = (np.arange(tr.N + 1) * final_time / tr.N if breakpoints is None
+             else np.asarray(breakpoints, dtype=float) * final_time / float(breakpoints[-1]))
     placement = waypoint_placement(bound, get_scheme(tr.method, tr.degree))
     out = []
     for wp, (k, _a, _c) in zip(bound.problem.waypoints or [], placement):
-        out.append(float(wp.t) if wp.t != "free" else k * final_time / tr.N)
+        out.append(float(wp.t) if wp.t != "free" else float(knots[k]))
     return out
 
 
@@ -395,8 +410,7 @@ def _path_rows(tot: Totals, value) -> ca.SX:
         return type(tot.T)(0, 1)
     Mf = tot.U.shape[1]
     M = tot.X.shape[1]
-    t_row = ca.DM(tot.f_times).T * tot.h
-    return ca.vec(f.map(Mf)(t_row, tot.X[:, M - Mf:], tot.U, tot.p_model))
+    return ca.vec(f.map(Mf)(tot.t_f, tot.X[:, M - Mf:], tot.U, tot.p_model))
 
 
 def _path_bounds(bound, value, n: int):
@@ -407,11 +421,12 @@ for _block in (
     ConstraintBlock("jerk", "|d qdd/dt| <= limits.jerk_max on the acceleration polynomial (Bernstein bounds)",
                     _jerk_structure, _jerk_rows, _jerk_bounds),
     ConstraintBlock("waypoints", "via-points at fixed times (interpolant) or free times (mesh points)",
-                    lambda bound, scheme: waypoint_placement(bound, scheme) or None, _waypoint_rows, _waypoint_bounds),
+                    lambda bound, scheme: waypoint_placement(bound, scheme) or None, _waypoint_rows, _waypoint_bounds,
+                    uniform_mesh=lambda placement: any(any(a) for _k, a, _c in placement)),
     ConstraintBlock("boundary_acceleration", "initial.qdd and final.qdd on the acceleration polynomial",
                     _boundary_acc_structure, _boundary_acc_rows, _boundary_acc_bounds),
     ConstraintBlock("l1_slack", "S >= |tau| for the effort_l1 cost term", _l1_structure, _l1_rows, _l1_bounds,
-                    variables=_l1_variables, variable_bounds=_l1_variable_bounds, pointwise=True),
+                    variables=_l1_variables, variable_bounds=_l1_variable_bounds),
     ConstraintBlock("path", "custom g(t, x, u, p) <= 0 of the model at the collocation points",
                     _path_structure, _path_rows, _path_bounds),
 ):
@@ -431,8 +446,9 @@ def structure_extras(bound, scheme) -> tuple:
 
 
 def mesh_dependent(extras: tuple) -> list[str]:
-    """The names among used blocks ``((name, structure), ...)`` whose rows assume a uniform mesh."""
-    return [name for name, _ in extras if not _BLOCKS[name].pointwise]
+    """The blocks of ``structure_extras`` whose rows assume the uniform mesh (fixed-time waypoints)."""
+    return [name for name, value in extras
+            if _BLOCKS[name].uniform_mesh is not None and _BLOCKS[name].uniform_mesh(value)]
 
 
 def add_variables(layout, extras: tuple, model, Mf: int) -> list[str]:

@@ -50,9 +50,12 @@ class FinalState(_Spec):
 
 
 class FinalValue(_Spec):
-    """``-/+ weight * x_c(T)``: maximize (sense = \"max\") or minimize one final-state component."""
+    """``-/+ weight * x_c(T)``: maximize (sense = \"max\") or minimize a final-state component (or the
+    sum of several)."""
 
-    component: str = Field(description='the state component: "q[i]", "qd[i]", "x[i]" or a state name')
+    component: str | Annotated[list[str], Field(min_length=1)] = Field(
+        description='the state component: "q[i]", "qd[i]", "x[i]" or a state name; a list sums its components '
+                    '(e.g. catalyst mixing\'s x1 + x2)')
     sense: Literal["max", "min"] = Field(default="min", description="maximize or minimize it")
     weight: Number = Field(default=1.0, description="scale of the term (linear, so any sign)")
 
@@ -101,7 +104,10 @@ def state_component(field_: str, text: str, model: Model) -> int:
 def final_value_coefficients(entry, model: Model) -> np.ndarray:
     c = np.zeros(model.nx)
     sign = -1.0 if entry.sense == "max" else 1.0
-    c[state_component("cost.final_value.component", entry.component, model)] = sign * entry.weight
+    names = [entry.component] if isinstance(entry.component, str) else entry.component
+    for i, name in enumerate(names):
+        where = "cost.final_value.component" + ("" if isinstance(entry.component, str) else f"[{i}]")
+        c[state_component(where, name, model)] += sign * entry.weight
     return c
 
 

@@ -71,8 +71,10 @@ class Totals:
     Attributes:
         T: final time (SX scalar), s.
         U: efforts at the collocation points, shape (nu, Mf).
-        f_times: the collocation points' times in units of the interval length h, shape (Mf,).
-        h: the interval length, T / N (SX scalar).
+        f_times: the collocation points' times in units of the mean interval length ``T / N``, shape (Mf,).
+        h: the mean interval length, T / N (SX scalar); on a refined mesh the intervals differ: use ``h_row``.
+        h_row: each interval's length, shape (1, N) (all ``h`` on a uniform mesh).
+        t_f: the collocation points' times, shape (1, Mf).
         X: states at every grid point, shape (nx, M) (the last column is x(T)).
         F: state derivatives at the collocation points, shape (nx, Mf).
         acc: joint accelerations at the collocation points, shape (nq, Mf) (0 rows for ODE models).
@@ -90,6 +92,8 @@ class Totals:
     U: ca.SX
     f_times: np.ndarray
     h: ca.SX
+    h_row: ca.SX | None = None
+    t_f: ca.SX | None = None
     X: ca.SX | None = None
     F: ca.SX | None = None
     acc: ca.SX | None = None
@@ -124,9 +128,6 @@ class CostTerm:
         structure: ``structure(entry, model) -> hashable``: the part of a weighted entry that shapes
             the graph (a task-space term's frame); it joins the NLP's key, and the term's callables
             receive it: ``integrand(point, model, structure)``, ``total(totals, structure)``.
-        uniform_mesh: the term is written in the uniform interval ``T / N`` (:attr:`Totals.h`), so
-            a weighted problem refines by raising N uniformly, never non-uniformly
-            (:func:`planner.nlp.key.uniform_only`).
     """
 
     name: str
@@ -141,7 +142,6 @@ class CostTerm:
     coefficients: Callable[[Any, Model], np.ndarray] | None = None
     always: bool = False
     structure: Callable[[Any, Model], Any] | None = None
-    uniform_mesh: bool = False
 
     def __post_init__(self) -> None:
         if (self.integrand is None) == (self.total is None):
@@ -239,8 +239,7 @@ def _custom_features(tot: Totals) -> ca.SX:
     values = {}
     if run:
         f = ca.Function("custom_running", [t, x, u, p], [ca.vertcat(*[c.running(t, x, u, table) for c in run])])
-        t_row = ca.DM(tot.f_times).T * tot.h
-        rows = f.map(Mf)(t_row, tot.X[:, _f_columns(tot)], tot.U, tot.p_model)
+        rows = f.map(Mf)(tot.t_f, tot.X[:, _f_columns(tot)], tot.U, tot.p_model)
         values.update({c.name: tot.quadrature(rows[i, :]) for i, c in enumerate(run)})
     for c in terms:
         if c.terminal is not None:
@@ -272,8 +271,8 @@ def _custom_coefficients(entry: dict, model: Model) -> np.ndarray:
 def _torque_rate(tot: Totals) -> ca.SX:
     """Integral of |dtau/dt|^2 from the efforts' divided differences between collocation points."""
     dU = tot.U[:, 1:] - tot.U[:, :-1]
-    inv_dt = ca.DM(1.0 / np.diff(tot.f_times)).T  # 1 / (time step in units of h)
-    return ca.sum2(ca.sum1(dU ** 2) * inv_dt) / tot.h
+    dt = tot.t_f[:, 1:] - tot.t_f[:, :-1]  # the time steps between consecutive points
+    return ca.sum2(ca.sum1(dU ** 2) / dt)
 
 
 def derivative_gram(basis: np.ndarray) -> np.ndarray:
@@ -291,7 +290,7 @@ def derivative_gram(basis: np.ndarray) -> np.ndarray:
 def _jerk(tot: Totals) -> ca.SX:
     """Integral of |d qdd / dt|^2 of the scheme's acceleration polynomial, interval by interval.
 
-    ``qdd(s) = sum_j l_j(s) a_j`` on each interval, so ``int jerk^2 dt = (1/h) sum a_i.a_j G_ij``
+    ``qdd(s) = sum_j l_j(s) a_j`` on interval k, so ``int jerk^2 dt = (1/h_k) sum a_i.a_j G_ij``
     (exact; Radau's jumps of qdd at mesh points are not counted).
     """
     G = derivative_gram(tot.scheme.basis)
@@ -299,8 +298,8 @@ def _jerk(tot: Totals) -> ca.SX:
     for i, ci in enumerate(tot.fcol):
         for j, cj in enumerate(tot.fcol):
             if abs(G[i, j]) > 1e-15:
-                out = out + float(G[i, j]) * ca.sum2(ca.sum1(tot.acc[:, ci] * tot.acc[:, cj]))
-    return out / tot.h
+                out = out + float(G[i, j]) * ca.sum1(tot.acc[:, ci] * tot.acc[:, cj])  # (1, N)
+    return ca.sum2(out / tot.h_row) if not isinstance(out, int) else 0 * tot.T
 
 
 def _l1_effort(tot: Totals) -> ca.SX:
@@ -333,17 +332,16 @@ for _term in (
              always=True),
     CostTerm("acceleration", "weight of the integral of |qdd|^2", models=MECHANICAL,
              integrand=lambda pt: ca.sumsqr(pt.qdd), always=True),
-    CostTerm("torque_rate", "weight of the integral of |dtau/dt|^2", total=_torque_rate, always=True,
-             uniform_mesh=True),
+    CostTerm("torque_rate", "weight of the integral of |dtau/dt|^2", total=_torque_rate, always=True),
     CostTerm("jerk", "weight of the integral of |d qdd/dt|^2 of the scheme's acceleration polynomial",
-             models=MECHANICAL, total=_jerk, uniform_mesh=True),
+             models=MECHANICAL, total=_jerk),
     CostTerm("effort_l1", "weight of the integral of sum |tau_i| (N m s), through slack variables",
              total=_l1_effort),
     CostTerm("state", "running state tracking: integral of sum_i w_i (x_i - r_i)^2", spec=StateTracking,
              integrand=lambda pt: _squares(pt.x), size=_QUAD, coefficients=quadratic_coefficients("state")),
     CostTerm("final_state", "terminal cost sum_i w_i (x_i(T) - r_i)^2", spec=FinalState,
              total=lambda tot: _squares(tot.X[:, -1]), size=_QUAD, coefficients=quadratic_coefficients("final_state")),
-    CostTerm("final_value", "terminal objective: maximize or minimize one component of x(T)", spec=FinalValue,
+    CostTerm("final_value", "terminal objective: maximize or minimize a component of x(T) (or a sum)", spec=FinalValue,
              linear=True, total=lambda tot: tot.X[:, -1], size=lambda model: model.nx,
              coefficients=final_value_coefficients),
 ):
@@ -352,7 +350,7 @@ for _term in (
 register_term(CostTerm(
     "custom", "weights of the model's custom cost terms by name (registered from Python; default: their own)",
     spec=dict, total=_custom_features, size=lambda model: len(model_costs(model.name)),
-    coefficients=_custom_coefficients, uniform_mesh=True))
+    coefficients=_custom_coefficients))
 
 
 def cost_terms() -> tuple[CostTerm, ...]:
@@ -432,6 +430,42 @@ def running_features(pt: Point, kind: str, model: Model, names: tuple[str, ...])
     return ca.vertcat(*parts)
 
 
+def running_row(p_cost, model: Model, names: tuple[str, ...], running):
+    """The coefficient-weighted sum of the running features, one value per column of ``running``
+    (shape (n_running, m) -> (1, m)); 0 when no running term is compiled."""
+    slices = parameter_slices(model)
+    compiled = _compiled(names)
+    row, r = 0, 0
+    for term in _TERMS:
+        sl = slices[term.name]
+        n = sl.stop - sl.start
+        if n == 0 or term.name not in compiled or term.integrand is None:
+            continue
+        row = row + p_cost[sl].T @ running[r:r + n, :]
+        r += n
+    return row
+
+
+def running_integrand(model: Model, names: tuple[str, ...]) -> ca.Function | None:
+    """``(x, u, qdd, p_cost) -> L``: the weighted running integrand of the compiled terms ``names``
+    at one point, the function the NLP's quadrature integrates (``None`` without running terms).
+
+    Shapes: x (nx,), u (nu,), qdd (nq,) for a mechanical model (empty for an ODE model), p_cost
+    as :func:`weights`.  The collocation's objective error estimate integrates it exactly.
+    """
+    mech = model.mechanical
+    nq = model.nq
+    x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu)
+    a = ca.SX.sym("qdd", nq if mech else 0)
+    empty = ca.SX.zeros(0, 1)
+    pt = Point(x=x, u=u, q=x[:nq], qd=x[nq:] if mech else empty, qdd=a if mech else empty)
+    p_cost = ca.SX.sym("p_cost", max(sl.stop for sl in parameter_slices(model).values()))
+    row = running_row(p_cost, model, names, running_features(pt, model.kind, model, names))
+    if isinstance(row, int):
+        return None
+    return ca.Function("running_integrand", [x, u, a, p_cost], [row])
+
+
 def objective(p_cost: ca.SX, model: Model, names: tuple[str, ...], running: ca.SX,
               totals: Totals) -> tuple[ca.SX, ca.SX]:
     """``(running row (1, Mf), total value)``: the coefficient-weighted running features (to be
@@ -446,21 +480,15 @@ def objective(p_cost: ca.SX, model: Model, names: tuple[str, ...], running: ca.S
     """
     slices = parameter_slices(model)
     compiled = _compiled(names)
-    row, total, r = 0, 0, 0
-    kind = model.kind
+    total = 0
     for term in _TERMS:
         sl = slices[term.name]
-        n = sl.stop - sl.start
-        if n == 0 or term.name not in compiled:
+        if sl.stop == sl.start or term.name not in compiled or term.integrand is not None:
             continue
-        c = p_cost[sl]
-        if term.integrand is not None:
-            row = row + c.T @ running[r:r + n, :]
-            r += n
-        elif kind in term.models:
+        if model.kind in term.models:
             features = term.total(totals) if term.structure is None else term.total(totals, compiled[term.name])
-            total = total + c.T @ features
-    return row, total
+            total = total + p_cost[sl].T @ features
+    return running_row(p_cost, model, names, running), total
 
 
 def check_cost_table(model: Model, cost) -> None:
@@ -503,7 +531,7 @@ def check_terms(model: Model, cost, retiming_method: str | None = None) -> None:
                                           "honour; set their weights to 0 or use method = \"collocation\"")
 
 
-__all__ = ["CostTerm", "Point", "Totals", "StateTracking", "FinalState", "FinalValue", "CustomCost",
+__all__ = ["CostTerm", "Point", "Totals", "running_row", "running_integrand", "StateTracking", "FinalState", "FinalValue", "CustomCost",
            "register_term", "register_model_cost", "model_costs", "cost_terms", "term_names", "cost_fields",
            "parameter_slices", "weights", "compiled_terms", "running_features", "objective", "check_terms",
            "check_cost_table", "state_component", "param_table", "derivative_gram"]

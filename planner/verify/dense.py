@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.problem import Bound
+from planner.problem.schema import DEFAULT_TOL
 from planner.results.trajectory import TimeFunction
 from planner.verify.grid import DENSE_PER_INTERVAL, _per_interval, dense_grid
 from planner.verify.integrators import _library_for
@@ -15,11 +16,9 @@ from planner.verify.integrators import _library_for
 LIMIT_RTOL = 1e-6  # a limit counts as held within LIMIT_RTOL * max(1, |limit|)
 
 
-# Largest dynamics defect between collocation points, relative to the effort scale, that passes:
-# 0.1 % of an actuator's range.  Measured on the shipped problems (docs/engineering/testing.md): 1e-15 to 8e-4
-# for the accurate meshes, 1.2e-3 to 1.6e-2 for four coarse ones, 0.39 for the Drake-benchmark
-# acrobot at N = 100.
-DEFAULT_DEFECT_TOL = 1e-3
+# The largest dynamics defect between collocation points, relative to the effort scale, that passes
+# when refinement is off: the default transcription.tol, 0.1 % of an actuator's range (one value).
+DEFAULT_DEFECT_TOL = DEFAULT_TOL
 
 
 def limit_violations(bound: Bound, q, qd, qdd, tau) -> dict[str, float]:
@@ -82,9 +81,9 @@ def effort_scale(bound: Bound, tau: np.ndarray, forces: np.ndarray | None = None
 
 
 def defect_tolerance(bound: Bound) -> float:
-    """``transcription.tol`` when the problem has such a field and sets it, else DEFAULT_DEFECT_TOL."""
-    tol = getattr(bound.problem.transcription, "tol", None)
-    return float(tol) if tol is not None else DEFAULT_DEFECT_TOL
+    """``transcription.tol`` when refinement is on, else DEFAULT_DEFECT_TOL."""
+    tol = bound.problem.transcription.refine_tol
+    return tol if tol is not None else DEFAULT_DEFECT_TOL
 
 
 @dataclass

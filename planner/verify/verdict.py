@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from planner.problem import Bound
+from planner.problem.methods import get_method
 from planner.results.solution import Verification
 from planner.results.trajectory import TimeFunction
 from planner.terms.constraints import dense_checks
@@ -107,8 +108,15 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
         notes.append("limits exceeded on the dense grid: " + ", ".join(f"{k} by {viol[k]:.3g}" for k in failed))
     if rel_defect > tol:
         worst = int(np.argmax(per_interval))
+        pr = bound.problem
+        if not get_method(pr.method).transcribes:
+            fix = "a finer path or sampling"
+        elif pr.transcription.refine_tol is not None:
+            fix = "mesh refinement stopped short of it (see why below)"
+        else:
+            fix = "mesh refinement is off: set transcription.tol (e.g. 1e-3) to refine to it, or raise transcription.N"
         notes.append(f"dynamics defect {rel_defect:.3g} of the effort scale exceeds defect_tol = {tol:.3g} "
-                     f"(worst on interval {worst} of {len(per_interval)}): refine the mesh (a larger N)")
+                     f"(worst on interval {worst} of {len(per_interval)}): {fix}")
     return Verification(
         passed=bool(simulate and max_viol <= 0 and rel_defect <= tol),
         final_state_error=final_err, max_state_deviation=dev,

@@ -34,7 +34,7 @@ def test_batch_remote_solves_on_the_service_and_reports_bad_requests(tmp_path, s
     assert "Traceback" not in proc.stdout + proc.stderr
     rows = {r["name"]: r for r in json.loads(report.read_text())["results"]}
     assert rows["slide"]["ok"] and rows["slide[transcription.N=10]"]["ok"] and rows["slide[transcription.N=30]"]["ok"]
-    assert rows["slide"]["objective"] == pytest.approx(12.12, abs=0.05)
+    assert rows["slide"]["objective"] == pytest.approx(12.0, abs=0.01)  # refined (the fixed N = 20: 12.12)
     assert [name for name, r in rows.items() if not r["ok"]] == ["wrong"]
     assert rows["wrong"]["status"] == "invalid" and "final.q" in rows["wrong"]["error"]
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["slide.json", "sweep_0.json", "sweep_1.json"]

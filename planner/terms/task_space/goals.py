@@ -129,4 +129,4 @@ def _goal_dense_check(bound, t: np.ndarray, q: np.ndarray) -> list[DenseCheck]:
 register_block(ConstraintBlock(
     "goals", "task-space pose of named frames at t = T (exact or within tolerances)",
     _goal_structure, _goal_rows, _goal_bounds, variables=_goal_variables,
-    variable_bounds=_goal_variable_bounds, check=_check_goals, dense_check=_goal_dense_check, pointwise=True))
+    variable_bounds=_goal_variable_bounds, check=_check_goals, dense_check=_goal_dense_check))

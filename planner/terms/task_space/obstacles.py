@@ -233,4 +233,4 @@ register_block(ConstraintBlock(
     "obstacles", "signed distance of the link capsules to spheres and boxes >= margin at the collocation points",
     _obstacle_structure, _obstacle_rows, _obstacle_bounds,
     variables=_obstacle_variables, variable_bounds=_obstacle_variable_bounds,
-    check=_check_obstacles, dense_check=_obstacle_dense_check, pointwise=True))
+    check=_check_obstacles, dense_check=_obstacle_dense_check))

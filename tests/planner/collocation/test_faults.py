@@ -93,7 +93,7 @@ def test_a_first_start_that_ends_infeasible_is_retried_from_the_other_starts():
         "name": "acrobot_drake", "model": {"name": "acrobot", "params": {"b1": 0.1, "b2": 0.1}},
         "initial": {"q": [-pi / 2, 0.0], "qd": [0.0, 0.0]}, "final": {"q": [pi / 2, 0.0], "qd": [0.0, 0.0]},
         "horizon": {"T_min": 2.0, "T_max": 6.0, "T_guess": 4.0}, "limits": {"tau_max": [8.0]},
-        "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"method": "hermite_simpson", "N": 25},
+        "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"method": "hermite_simpson", "N": 25, "tol": "off"},
         "output": {"dt": 0.01}})
     assert sol.ok, sol.message
     assert "initial guess: infeasible" in sol.message and "passive efforts: optimal" in sol.message, sol.message

@@ -84,7 +84,7 @@ def test_double_integrator_minimum_time_is_2():
 def _velocity_limited(N):
     return {"model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.0]}, "final": {"q": [1.0], "qd": [0.0]},
             "horizon": {"T_min": 0.5, "T_max": 10.0, "T_guess": 3.0}, "limits": {"tau_max": [1.0], "qd_max": [0.5]},
-            "cost": {"time": 1.0}, "transcription": {"method": "radau", "degree": 3, "N": N}, "solver": {"tol": 1e-10}}
+            "cost": {"time": 1.0}, "transcription": {"method": "radau", "degree": 3, "N": N, "tol": "off"}, "solver": {"tol": 1e-10}}
 
 
 def test_velocity_limited_minimum_time_is_trapezoidal_profile():
@@ -141,20 +141,20 @@ def test_convergence_orders_on_a_smooth_problem():
     base = {"model": {"name": "pendulum", "params": {"b": 0.1}}, "initial": {"q": [-1.5707963267948966], "qd": [0.0]},
             "final": {"q": [0.0], "qd": [0.0]}, "horizon": {"T": 2.0}, "cost": {"effort": 1.0},
             "solver": {"tol": 1e-13, "max_iter": 500}}
-    ref = planner.solve(dict(base, transcription={"method": "radau", "degree": 5, "N": 80})).objective
+    ref = planner.solve(dict(base, transcription={"method": "radau", "degree": 5, "N": 80, "tol": "off"})).objective
     Ns = [10, 20, 40, 80]
     orders = {}
     for method, expected in (("trapezoidal", 2), ("hermite_simpson", 4)):
         errs = []
         for N in Ns:
-            sol = planner.solve(dict(base, transcription={"method": method, "N": N}))
+            sol = planner.solve(dict(base, transcription={"method": method, "N": N, "tol": "off"}))
             assert sol.status == Status.OPTIMAL
             errs.append(abs(sol.objective - ref))
         orders[method] = _order(errs, Ns)
         print(method, "errors", errs, "orders", orders[method])
         assert all(expected - 0.3 < o < expected + 0.6 for o in orders[method][:2]), orders
     # the state error of the simulated answer falls with N as well
-    fse = [planner.solve(dict(base, transcription={"method": "hermite_simpson", "N": N})).verification.final_state_error
+    fse = [planner.solve(dict(base, transcription={"method": "hermite_simpson", "N": N, "tol": "off"})).verification.final_state_error
            for N in (10, 20, 40)]
     assert fse[0] > fse[1] > fse[2]
 
@@ -394,7 +394,7 @@ def test_saved_solution_rebuilds_the_returned_trajectory_exactly():
 def _bang_bang(N):
     return {"model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.0]}, "final": {"q": [1.0], "qd": [0.0]},
             "horizon": {"T_min": 0.5, "T_max": 10.0}, "limits": {"tau_max": [1.0]}, "cost": {"time": 1.0},
-            "transcription": {"method": "hermite_simpson", "N": N}, "solver": {"tol": 1e-10}}
+            "transcription": {"method": "hermite_simpson", "N": N, "tol": "off"}, "solver": {"tol": 1e-10}}
 
 
 def test_limits_hold_between_knots_for_bang_bang_controls(without_between_knot_rows):

@@ -40,7 +40,10 @@ def test_double_integrator_minimum_time_is_2_to_1e6_with_refinement(method):
     assert abs(sol.final_time - 2.0) < 1e-6
     rounds = sol.stats.rounds
     assert len(rounds) > 1 and rounds[0].intervals == 21
-    assert all(r.intervals == 21 for r in rounds)  # moving points only: one compiled NLP for every round
+    if method == "trapezoidal":  # the dynamics' dual-weighted error at the ramp asks for a few more intervals
+        assert len({r.intervals for r in rounds}) <= 3 and rounds[-1].intervals <= 60
+    else:
+        assert all(r.intervals == 21 for r in rounds)  # moving points only: one compiled NLP for every round
     assert any(abs(s - 1.0) < 1e-3 for s in rounds[-1].switches)  # the switch at T / 2 was found
     if method == "radau":  # hp is on by default; a bang-bang answer (defect 1e-16) needs no higher degree
         assert all(r.degree == 3 for r in rounds)
@@ -59,7 +62,7 @@ def test_the_error_models_defect_rate_is_the_measured_order_of_the_defect(method
     from planner.problem import bind, parse_problem
 
     def data(N):
-        tr = {"method": method, "N": N, **({"degree": degree} if degree else {})}
+        tr = {"method": method, "N": N, "tol": "off", **({"degree": degree} if degree else {})}
         return dict(name="smooth", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
                     initial={"q": [0.0], "qd": [0.0]}, final={"q": [1.0], "qd": [0.0]}, horizon={"T": 3.0},
                     cost={"effort": 1.0}, transcription=tr, output={"dt": 0.01})
@@ -77,7 +80,7 @@ def test_pendulum_swingup_converges_to_the_benchmark_reference():
     coarse = solve(pr)
     assert coarse.ok and not coarse.verification.passed  # N = 50 is too coarse: defect > 1e-3
     assert coarse.verification.max_relative_defect > 1e-3
-    assert any("refine the mesh" in n for n in coarse.verification.notes)
+    assert any("transcription.tol" in n for n in coarse.verification.notes)
     pr.transcription.tol = 1e-5
     sol = solve(pr)
     assert sol.ok and sol.verification.passed
@@ -164,9 +167,10 @@ def test_combined_starts_rank_verified_first_then_the_lower_objective():
 
 
 def test_bad_refinement_fields_name_the_field():
-    data = double_integrator("radau", 20, 0.0)
-    with pytest.raises(CollocateError, match="transcription.tol"):
-        solve(data)
+    for bad in (-1e-3, 1.0, "on"):  # 0, null and "off" are a fixed mesh
+        data = double_integrator("radau", 20, bad)
+        with pytest.raises(CollocateError, match="transcription.tol"):
+            solve(data)
     data = double_integrator("radau", 20, None)
     data["solver"]["starts"] = 0
     with pytest.raises(CollocateError, match="solver.starts"):
@@ -335,7 +339,7 @@ def test_with_a_tolerance_every_start_is_refined_and_the_answer_is_the_best_refi
     done = [s for s in sol.stats.starts if s.status == "optimal"]
     assert len(done) >= 2 and all(s.passed for s in done)
     assert sol.objective == pytest.approx(min(s.objective for s in done))
-    coarse = solve(dict(data, transcription={"method": "hermite_simpson", "N": 20}, solver={"starts": 1}))
+    coarse = solve(dict(data, transcription={"method": "hermite_simpson", "N": 20, "tol": "off"}, solver={"starts": 1}))
     assert not coarse.verification.passed or coarse.verification.max_relative_defect > 1e-4
 
 
@@ -388,6 +392,7 @@ def test_the_usual_start_of_k_starts_takes_the_warm_start():
     """solver.starts = 2 warm-started with the answer of the same problem: the usual start
     converges at once from its multipliers (at most 3 iterations), the diverse one does not."""
     data = _pendulum_swing(starts=1, N=20)
+    data["transcription"]["tol"] = "off"  # the fixed mesh's warm start (a refined one: tests/planner/nlp/test_cache.py)
     first = solve(data)
     again = solve(dict(data, solver={"starts": 2}), warm_start=first)
     usual = again.stats.starts[0]
@@ -403,6 +408,7 @@ def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
 
     data = _pendulum_swing(starts=2, N=20)
     data["transcription"]["tol"] = 0.5  # a mesh-parameter structure, met on the first mesh (no round moves it)
+    data["transcription"]["objective_tol"] = "off"
     data["solver"]["screen"] = 1  # the first candidate (another one's first mesh does not meet tol = 0.5)
     bound = bind(data)
     mesh = np.r_[np.full(10, 0.03), np.full(10, 0.07)]
@@ -429,6 +435,7 @@ def test_a_screened_start_continues_from_its_lowest_converged_candidate_and_coun
 
     data = _pendulum_swing(starts=3, N=20)
     data["solver"]["screen"] = 4
+    data["transcription"]["tol"] = "off"  # a start's answer is its screened candidate's, unrefined
     bound = bind(data)
     pool = diverse_starts(make_setup(bound), 3, 4)
     assert len(pool) == 8
@@ -466,22 +473,25 @@ def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations
     assert again.ok and again.stats.iterations == free.stats.iterations
 
 
-@pytest.mark.parametrize("term", ["torque_rate", "jerk"])
-def test_a_cost_term_written_in_the_uniform_interval_keeps_a_refined_mesh_uniform(term):
-    """The torque-rate and jerk terms use the uniform interval T / N: weighted, they keep the mesh
-    uniform (refinement raises N); unweighted they do not.  The flagged terms are exactly these
-    and the custom terms (rules out a flag lost or set on a pointwise term such as effort)."""
+@pytest.mark.parametrize("term", ["torque_rate", "jerk", "custom"])
+def test_cost_terms_take_each_intervals_length_so_no_weighted_term_keeps_the_mesh_uniform(term):
+    """The torque-rate, jerk and custom terms are written with each interval's length and time
+    (Totals.h_row, Totals.t_f): weighted, they leave the mesh free to refine non-uniformly
+    (tests/planner/collocation/test_verified.py solves two on such a mesh); only a via-point at a
+    fixed time, placed inside the uniform mesh's intervals, keeps it uniform."""
     from planner.nlp.key import uniform_only
-    from planner.terms.costs import cost_terms
     from planner.problem import bind
 
     data = _pendulum_swing(N=20)
-    data["transcription"]["tol"] = 1e-3
-    data["cost"][term] = 0.1
-    assert uniform_only(bind(data)) == f"the {term} cost term assumes a uniform mesh"
-    data["cost"][term] = 0.0
+    if term == "custom":
+        data["cost"]["custom"] = {}
+    else:
+        data["cost"][term] = 0.1
     assert uniform_only(bind(data)) is None
-    assert {t.name for t in cost_terms() if t.uniform_mesh} == {"torque_rate", "jerk", "custom"}
+    fixed_via = dict(_pendulum_swing(N=20), horizon={"T": 5.0}, waypoints=[{"t": 2.6, "q": [0.0]}])  # inside interval 10
+    assert "fixed time" in uniform_only(bind(fixed_via))
+    free_via = dict(fixed_via, waypoints=[{"t": "free", "q": [0.0]}])
+    assert uniform_only(bind(free_via)) is None
 
 
 def test_one_starts_candidates_are_its_slice_of_the_whole_sequence():
@@ -518,6 +528,7 @@ def test_the_screen_passes_its_deadline_and_cap_sums_its_solve_time_and_lists_fa
 
     data = _pendulum_swing(starts=3, N=20)
     data["solver"]["screen"] = 4
+    data["transcription"]["tol"] = "off"  # a start's answer is its screened candidate's, unrefined
     bound = bind(data)
     calls = []
     real = starts_mod.solve_once
@@ -557,6 +568,7 @@ def test_a_diverse_start_whose_deadline_passed_is_missing_under_its_first_candid
 
     data = _pendulum_swing(starts=3, N=20)
     data["solver"]["screen"] = 4
+    data["transcription"]["tol"] = "off"  # a start's answer is its screened candidate's, unrefined
     bound = bind(data)
     pool = starts_mod.diverse_starts(starts_mod.make_setup(bound), 3, 4)
     run = starts_mod.solve_start(bound, 2, deadline_at=time_mod.monotonic() - 1.0)

@@ -24,7 +24,7 @@ from planner.results.solution import Solution
 PENDULUM = {"name": "pendulum_small", "model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
             "initial": {"q": [-np.pi / 2], "qd": [0.0]}, "final": {"q": [np.pi / 2], "qd": [0.0]},
             "horizon": {"T_min": 1.0, "T_max": 10.0, "T_guess": 4.0}, "limits": {"tau_max": [3.0]},
-            "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"N": 10, "coarse_start": "off"}}
+            "cost": {"effort": 1.0, "time": 1.0}, "transcription": {"N": 10, "coarse_start": "off", "tol": "off"}}
 
 
 @pytest.fixture

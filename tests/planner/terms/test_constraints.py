@@ -42,7 +42,7 @@ def test_jerk_limited_arm_through_two_via_points_holds_every_limit_and_is_slower
     q, qd, qdd, _ = fn.evaluate(t)
     assert np.all(q <= b.q_max + 1e-9) and np.all(q >= b.q_min - 1e-9)
     assert np.all(np.abs(qd) <= b.qd_max * (1 + 1e-6)) and np.all(np.abs(qdd) <= b.qdd_max * (1 + 1e-6))
-    times = waypoint_times(b, sol.final_time)
+    times = waypoint_times(b, sol.final_time, fn.breakpoints)  # a refined answer's own mesh
     assert 0.0 < times[0] < times[1] < sol.final_time
     q_wp = fn.evaluate(np.array(times))[0]
     for wp, reached in zip(pr.waypoints, q_wp):

@@ -122,7 +122,8 @@ def test_prebuild_compiles_the_verification_library_of_the_problems_mesh(tmp_pat
     from planner.collocation import prebuild
 
     _use_cache(monkeypatch, tmp_path, mode="auto")  # a worker's default: prebuild must still wait for gcc
-    bound = bind(CARTPOLE)
+    fixed = dict(CARTPOLE, transcription=dict(CARTPOLE["transcription"], tol="off"))  # one mesh, one library
+    bound = bind(fixed)
     prebuild(bound)
     assert len(nlp_store.entries(tmp_path, ("fns",))) == 1
     assert verify_integrators.prepare(bound.model, 2, 20) is True  # found: reported as there

@@ -7,6 +7,8 @@ state error that error causes over that interval (delta h^2 / 2, delta h), and s
 
 from __future__ import annotations
 
+import dataclasses
+
 from types import SimpleNamespace
 
 import numpy as np
@@ -250,11 +252,11 @@ def test_effort_scale_is_the_limit_else_the_largest_effort():
 
 def test_the_defect_tolerance_comes_from_transcription_tol_when_set():
     b = point_mass()
-    assert defect_tolerance(b) == DEFAULT_DEFECT_TOL
-    fake = SimpleNamespace(problem=SimpleNamespace(transcription=SimpleNamespace(tol=1e-6)))
-    assert defect_tolerance(fake) == 1e-6
-    fake.problem.transcription.tol = None
-    assert defect_tolerance(fake) == DEFAULT_DEFECT_TOL
+    assert defect_tolerance(b) == DEFAULT_DEFECT_TOL == 1e-3  # the default tol
+    for tol, want in ((1e-6, 1e-6), ("off", DEFAULT_DEFECT_TOL)):
+        problem = b.problem.model_copy(deep=True)
+        problem.transcription = problem.transcription.model_copy(update={"tol": tol})
+        assert defect_tolerance(dataclasses.replace(b, problem=problem)) == want
 
 
 def test_an_exact_trajectory_passes_with_zero_defect_and_zero_local_error():
@@ -343,7 +345,11 @@ def test_summary_line_says_verdict_defect_and_drift():
 
 @pytest.fixture(scope="module")
 def arm_solution():
-    sol = planner.solve(planner.load_problem(PROBLEMS / "arm2_p2p_effort.toml"))
+    """The shipped arm's answer on its fixed mesh (N = 30, local errors of 1e-5 for the
+    integrators to measure; a refined mesh leaves them at 1e-9)."""
+    pr = planner.load_problem(PROBLEMS / "arm2_p2p_effort.toml")
+    pr.transcription.tol = "off"
+    sol = planner.solve(pr)
     assert sol.status == Status.OPTIMAL
     return sol
 
@@ -399,6 +405,7 @@ def test_the_defect_check_fails_a_coarse_mesh_and_passes_a_fine_one():
     for N in (6, 60):
         p = pr.model_copy(deep=True)
         p.transcription.N = N
+        p.transcription.tol = "off"  # fixed meshes: refinement would pass both
         sol = planner.solve(p)
         assert sol.status == Status.OPTIMAL and sol.verification.max_limit_violation == 0.0
         out[N] = sol.verification
