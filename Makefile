@@ -1,18 +1,21 @@
-# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves (so does `make lint`).
+# The two newcomer commands: `make demo` and `make test`. Both set up .venv themselves (so do `make lint`
+# and `make robots`, which adds the shipped robots of model.robot).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 LINT_STAMP := $(VENV)/.installed-lint
+ROBOTS_STAMP := $(VENV)/.installed-robots
 
-.PHONY: setup demo test lint bench docs mutate mutate-planted clean
+.PHONY: setup demo robots test lint bench docs mutate mutate-planted clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# the demo needs the package only; the test extras (pytest, hypothesis, pin, example-robot-data) come with `make test`
+# the demo needs the package only (a URDF of one's own included); the test extras (pytest, hypothesis,
+# pin, example-robot-data) come with `make test`, the shipped robots alone with `make robots`
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e .
 	touch $(STAMP)
@@ -22,6 +25,13 @@ $(TEST_STAMP): $(STAMP)
 	touch $(TEST_STAMP)
 
 setup: $(TEST_STAMP)
+
+# model.robot = "panda" and the other shipped robots: example-robot-data (the robots extra) in .venv
+$(ROBOTS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[robots]"
+	touch $(ROBOTS_STAMP)
+
+robots: $(ROBOTS_STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py

@@ -20,6 +20,7 @@ from collocate.batch import (Result, ProblemFile, default_jobs, expand_paths, lo
                              reject_solution_file, run_local, run_remote, run_sweep, sweep_members)
 from planner.verify.saved import check_saved
 from planner.dynamics import model_catalog
+from planner.dynamics.urdf import ROBOTS_COMMAND
 from planner.errors import CollocateError
 from planner.nlp import store
 from planner.results.output import TEXT_FORMATS, format_of, read_solution, strip_format, to_text, write_formats
@@ -356,13 +357,17 @@ def _robot_line(robot: dict) -> str:
     """Where a shipped robot comes from and its URDF limits (``[model] robot = NAME``)."""
     where = f"  URDF {robot['urdf']} ({robot['source']})"
     if not robot.get("installed"):
-        return where + ": not installed (pip install 'collocate[robots]')"
+        return where + f": not installed ({ROBOTS_COMMAND} in the checkout adds it)"
 
     def values(key: str) -> str:
         return ", ".join("-" if v is None else f"{v:g}" for v in robot[key])
 
+    def ranges() -> str:
+        return ", ".join("-" if lo is None or hi is None else f"[{lo:g}, {hi:g}]"
+                         for lo, hi in zip(robot["q_min"], robot["q_max"]))
+
     return (where + f", chain {robot['base']} -> {robot['tip']}; URDF tau_max {values('tau_max')} (N m or N), "
-            f"qd_max {values('qd_max')}")
+            f"qd_max {values('qd_max')} (rad/s or m/s), q_min..q_max {ranges()} (rad or m; - none)")
 
 
 __all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED", "flat_formats",

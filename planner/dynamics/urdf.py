@@ -1,13 +1,16 @@
-"""URDF robots: parsed by pin, turned into the project's own symbolic :class:`Chain`.
+"""URDF robots: read into the project's own symbolic :class:`Chain`, with no robotics library.
 
-pin (Pinocchio) reads the URDF (fixed joints merged into their parent bodies, mesh and
-``package://`` references ignored: only the kinematic tree is built, nothing is read from the file
-system).  From its model we take, for the serial chain from ``base`` to ``tip``, each joint's
-placement, axis and type, each body's inertia, the joint damping and the ``<limit>`` values; the
-joints off that chain are locked at zero (their bodies' inertia joins the link they hang from,
-e.g. the Panda's fingers join its hand).  The dynamics are then our own Newton–Euler recursion,
-compiled once per (URDF text, base, tip): the compiled functions are cached by the SHA-256 of the
-text, so repeated service queries for the same robot compile once.
+:mod:`planner.dynamics.urdf_tree` reads the URDF's kinematic tree with the standard library
+(fixed joints merged into their parent bodies, mesh and ``package://`` references ignored: nothing
+is read from the file system), so a user's own URDF works in the core install.  From it we take,
+for the serial chain from ``base`` to ``tip``, each joint's placement, axis and type, each body's
+inertia, the joint damping and the ``<limit>`` values; the joints off that chain are locked at zero
+(their bodies' inertia joins the link they hang from, e.g. the Panda's fingers join its hand).  The
+tests compare the result with pin (Pinocchio) reading the same files.  The dynamics are then our
+own Newton–Euler recursion, compiled once per (URDF text, base, tip): the compiled functions are
+cached by the SHA-256 of the text, so repeated service queries for the same robot compile once.
+The shipped robots (``model.robot``) are example-robot-data's URDFs, the ``robots`` extra
+(``make robots`` in a checkout).
 
 Conventions (REP 103): SI units, gravity along ``-Z`` of the base link, joints in chain order
 with their URDF names.  A ``continuous`` joint is a revolute joint without position limits.
@@ -18,8 +21,6 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import math
-import os
-import tempfile
 import threading
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
@@ -34,6 +35,7 @@ from planner.dynamics.compiled import compile_chain
 from planner.dynamics.geometry import robot_capsules
 from planner.dynamics.kinematics import FramePlacement
 from planner.dynamics.models import Family, Model, Param, add_catalog_source, chain_model
+from planner.dynamics.urdf_tree import read_tree, serial_chain
 from planner.errors import ModelError, ProblemError, UnknownModelError, listing
 
 URDF_TEXT_LIMIT = 1_000_000  # bytes of URDF text accepted (inline or from a file)
@@ -124,6 +126,17 @@ class Robot:
 
 # --- reading -----------------------------------------------------------------------------------
 
+ROBOTS_COMMAND = "make robots"  # in a checkout: the robots extra into its .venv
+
+
+def robots_missing() -> str:
+    """What to do when example-robot-data is missing: the command that adds it, from a checkout or any environment."""
+    return (f"shipped robots come from the {ROBOTS_PACKAGE} package, which is not installed here: run "
+            f"'{ROBOTS_COMMAND}' in the collocate checkout (the {ROBOTS_EXTRA} extra, into its .venv), or "
+            f"'python -m pip install {ROBOTS_PACKAGE}' into the environment that runs collocate; a URDF file of "
+            "your own (model.urdf) needs neither")
+
+
 def robots_dir() -> Path:
     """The folder of example-robot-data's robots.
 
@@ -133,9 +146,7 @@ def robots_dir() -> Path:
     try:
         dist = importlib.metadata.distribution(ROBOTS_PACKAGE)
     except importlib.metadata.PackageNotFoundError:
-        raise ModelError("model.robot", f"shipped robots come from the {ROBOTS_PACKAGE} package, which is not "
-                                        f"installed: install the optional extra with pip install "
-                                        f"'collocate[{ROBOTS_EXTRA}]'") from None
+        raise ModelError("model.robot", robots_missing()) from None
     return Path(str(dist.locate_file(_ROBOTS_DIR)))
 
 
@@ -170,49 +181,22 @@ def read_urdf_file(path: str | Path, field: str = "model.urdf") -> str:
         raise ModelError(field, f"{path.name} is not UTF-8 text: {exc}") from None
 
 
-_STDERR_LOCK = threading.Lock()
-
-
-def _pin_model(text: str, field: str):
-    """pin's model of a URDF text; urdfdom's complaint (written to fd 2) becomes the error's reason."""
-    import pinocchio as pin  # heavy optional dependency of the URDF path only
-
-    with _STDERR_LOCK, tempfile.TemporaryFile(mode="w+b") as sink:
-        saved = os.dup(2)
-        os.dup2(sink.fileno(), 2)
-        try:
-            model = pin.buildModelFromXML(text)
-            failure = None
-        except (ValueError, RuntimeError) as exc:
-            model, failure = None, str(exc)
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-        if failure is not None:
-            sink.seek(0)
-            said = " ".join(line.strip() for line in sink.read().decode("utf-8", "replace").splitlines()
-                            if line.strip().startswith("Error:"))
-            said = said.replace("Error:", "").strip()
-            raise ModelError(field, f"not a valid URDF: {said or failure}")
-    return pin, model
-
-
 def _check_xml(text: str, field: str) -> None:
-    """The XML checks and the physics checks of a URDF text (:func:`outline_urdf`), before pin reads it."""
+    """The XML checks and the physics checks of a URDF text (:func:`outline_urdf`), before the kinematic tree is read."""
     outline_urdf(text, field)
 
 
 # --- validation: one cheap pass over the text, before any model is built --------------------------
 
 INERTIA_RTOL = 1e-6  # of the inertia's trace: printed digits may break the triangle inequality by that much
-AXIS_MIN_NORM = 1e-9  # an axis shorter than this has no direction (pin normalizes the others)
+AXIS_MIN_NORM = 1e-9  # an axis shorter than this has no direction (the others are normalized)
 _GEOMETRY = {"box": ("size", 3), "cylinder": (("radius", 1), ("length", 1)), "sphere": ("radius", 1),
              "capsule": (("radius", 1), ("length", 1))}
 
 
 @dataclass(frozen=True)
 class UrdfOutline:
-    """What one pass over a URDF's XML tells before pin reads it: its links and joints.
+    """What one pass over a URDF's XML tells before its tree is read: its links and joints.
 
     Attributes:
         links: link names, in document order.
@@ -289,7 +273,7 @@ def _check_inertial(link, where: str, moving: bool, field: str) -> None:
     satisfying the triangle inequality (a thin rod's zero moment about its own axis is allowed)."""
     inertial = link.find("inertial")
     if inertial is None:
-        if moving:  # pin would give it no mass at all: a massless moving body
+        if moving:  # the tree would give it no mass at all: a massless moving body
             raise ProblemError(field, f"{where} is moved by a joint but has no <inertial>: a moving link needs a mass "
                                       "> 0 (a massless frame hangs from its parent by a fixed joint)")
         return
@@ -353,7 +337,7 @@ def outline_urdf(text: str, field: str = "model.urdf_text") -> UrdfOutline:
       by a fixed joint (URDF's convention: no ``<inertial>``, or mass and inertia 0);
     * inertias positive semi-definite and satisfying the triangle inequality of their principal
       moments (to :data:`INERTIA_RTOL` of the trace);
-    * joint axes with a direction (pin normalizes a non-unit one); damping and friction >= 0.
+    * joint axes with a direction (a non-unit one is normalized); damping and friction >= 0.
 
     Raises:
         ProblemError: naming ``field`` (``model.urdf_text``, ``model.urdf`` or ``model.robot``),
@@ -374,7 +358,7 @@ def outline_urdf(text: str, field: str = "model.urdf_text") -> UrdfOutline:
     joints: dict[str, tuple[str, str, str]] = {}
     for joint in root.iter("joint"):
         if joint.find("parent") is None or joint.find("child") is None:
-            continue  # a transmission's <joint name=...> reference, or malformed: pin's reader reports it
+            continue  # a transmission's <joint name=...> reference, or malformed: the tree reader reports it
         name, kind = joint.get("name", "?"), joint.get("type", "?")
         where = f"joint {name!r}"
         _check_joint(joint, where, kind, field)
@@ -393,50 +377,6 @@ def outline_urdf(text: str, field: str = "model.urdf_text") -> UrdfOutline:
 # --- picking the chain -------------------------------------------------------------------------
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
-_URDF_TYPE = {"JointModelFreeFlyer": "floating", "JointModelPlanar": "planar", "JointModelSpherical": "spherical",
-              "JointModelSphericalZYX": "spherical", "JointModelTranslation": "translation"}
-
-
-def _joint_kind(jm) -> tuple[str, tuple[float, float, float], bool] | None:
-    """(type, axis, continuous) of a supported pin joint, else None."""
-    short = jm.shortname().removeprefix("JointModel")
-    for prefix, kind, continuous in (("RUB", "revolute", True), ("R", "revolute", False), ("P", "prismatic", False)):
-        if short in (prefix + "X", prefix + "Y", prefix + "Z"):
-            return kind, _AXES[short[-1]], continuous
-    unaligned = {"RevoluteUnaligned": ("revolute", False), "RevoluteUnboundedUnaligned": ("revolute", True),
-                 "PrismaticUnaligned": ("prismatic", False)}
-    if short in unaligned:
-        kind, continuous = unaligned[short]
-        return kind, tuple(float(a) for a in jm.extract().axis), continuous
-    return None
-
-
-def _body_frames(model, pin) -> dict[str, int]:
-    return {f.name: k for k, f in enumerate(model.frames) if f.type == pin.FrameType.BODY}
-
-
-def _default_tip(model, bodies: dict[str, int], field: str) -> str:
-    children: dict[int, list[int]] = {}
-    for j in range(1, model.njoints):
-        children.setdefault(model.parents[j], []).append(j)
-    branching = [model.names[p] if p else "the root" for p, c in children.items() if len(c) > 1]
-    if branching:
-        raise ModelError("model.tip", f"the URDF is a tree (it branches at {', '.join(branching)}): name the tip "
-                                      "link of the serial chain to plan for")
-    if model.njoints < 2:
-        raise ModelError(field, "the URDF has no moving joint")
-    last = model.njoints - 1
-    return [name for name, k in bodies.items() if model.frames[k].parentJoint == last][-1]
-
-
-def _ancestors(model, joint: int) -> list[int]:
-    out = []
-    while joint:
-        out.append(joint)
-        joint = model.parents[joint]
-    return out[::-1]
-
-
 SNAP = 1e-12  # placement entries below it are exact zeros (rpy of pi/2 leaves 2e-16): a smaller SX graph
 
 
@@ -444,67 +384,29 @@ def _snap(a: np.ndarray) -> np.ndarray:
     return np.where(np.abs(a) < SNAP, 0.0, a)
 
 
-def _se3(placement) -> tuple[np.ndarray, np.ndarray]:
-    return _snap(np.array(placement.rotation, dtype=float)), _snap(np.array(placement.translation, dtype=float))
-
-
 def _parse(text: str, digest: str, base: str | None, tip: str | None, field: str) -> Robot:
     _check_xml(text, field)
-    pin, full = _pin_model(text, field)
-    bodies = _body_frames(full, pin)
-    links = listing(bodies)
-    for key, name in (("model.base", base), ("model.tip", tip)):
-        if name is not None and name not in bodies:
-            raise ModelError(key, f"no link named {name!r} in the URDF (links: {links})")
-    root = next(name for name, k in bodies.items() if full.frames[k].parentJoint == 0)
-    base = root if base is None else base
-    tip = _default_tip(full, bodies, field) if tip is None else tip
-    path = _ancestors(full, full.frames[bodies[tip]].parentJoint)
-    base_joint = full.frames[bodies[base]].parentJoint
-    if base_joint and base_joint not in path:
-        raise ModelError("model.base", f"link {base!r} is not between the root and the tip {tip!r}")
-    chain_ids = path[path.index(base_joint) + 1:] if base_joint else path
-    if not chain_ids:
-        raise ModelError("model.tip", f"no moving joint between the base {base!r} and the tip {tip!r}")
-    for j in chain_ids:
-        if _joint_kind(full.joints[j]) is None:
-            short = full.joints[j].shortname()
-            raise ModelError(field, f"joint {full.names[j]!r} is of type {_URDF_TYPE.get(short, short)}; collocate "
-                                    "supports revolute, continuous and prismatic joints on the chain from base to tip")
-    locked = [j for j in range(1, full.njoints) if j not in chain_ids]
-    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
-    bodies = _body_frames(model, pin)
-    base_rot, base_pos = _se3(model.frames[bodies[base]].placement)  # base in the root frame (parent joint 0)
+    serial = serial_chain(read_tree(text, field), base, tip, field)
+    n = len(serial.joints)
     joints, link_data, names, continuous = [], [], [], []
-    q_min, q_max, qd_max, tau_max = (np.full(model.njoints - 1, v) for v in (-np.inf, np.inf, np.inf, np.inf))
-    for k, jm in enumerate(model.joints[1:]):
-        j = k + 1
-        kind, axis, cont = _joint_kind(jm)
-        rot, pos = _se3(model.jointPlacements[j])
-        if k == 0:  # re-express the first placement in the base link's frame
-            rot, pos = _snap(base_rot.T @ rot), _snap(base_rot.T @ (pos - base_pos))
-        inertia = model.inertias[j]
-        joints.append(Joint(kind, origin=tuple(pos), axis=axis, rotation=tuple(map(tuple, rot)),
-                            damping=float(model.damping[jm.idx_v])))
-        link_data.append(Link(float(inertia.mass), tuple(np.array(inertia.lever, dtype=float)),
-                              tuple(map(tuple, np.array(inertia.inertia, dtype=float)))))
-        names.append(model.names[j])
+    q_min, q_max, qd_max, tau_max = (np.full(n, v) for v in (-np.inf, np.inf, np.inf, np.inf))
+    for k, (joint, (rot, pos), body) in enumerate(zip(serial.joints, serial.placements, serial.bodies)):
+        cont = joint.type == "continuous"
+        axis = next((v for v in _AXES.values() if np.array_equal(joint.axis, v)), tuple(map(float, joint.axis)))
+        joints.append(Joint("prismatic" if joint.type == "prismatic" else "revolute", origin=tuple(_snap(pos)),
+                            axis=axis, rotation=tuple(map(tuple, _snap(rot))), damping=joint.damping))
+        link_data.append(Link(body.mass, tuple(body.com), tuple(map(tuple, body.inertia))))
+        names.append(joint.name)
         continuous.append(cont)
-        effort, velocity = float(model.effortLimit[jm.idx_v]), float(model.velocityLimit[jm.idx_v])
-        tau_max[k] = effort if math.isfinite(effort) and effort > 0 else np.inf
-        qd_max[k] = velocity if math.isfinite(velocity) and velocity > 0 else np.inf
-        lo, hi = float(model.lowerPositionLimit[jm.idx_q]), float(model.upperPositionLimit[jm.idx_q])
-        if not cont and math.isfinite(lo) and math.isfinite(hi) and lo < hi:
-            q_min[k], q_max[k] = lo, hi
-    frames = {}
-    for name, f in bodies.items():
-        rot, pos = _se3(model.frames[f].placement)
-        parent = model.frames[f].parentJoint
-        if parent == 0:
-            rot, pos = _snap(base_rot.T @ rot), _snap(base_rot.T @ (pos - base_pos))
-        frames[name] = FramePlacement(parent - 1, rot, pos)
+        if joint.limit is not None:
+            lo, hi, effort, velocity = joint.limit
+            tau_max[k] = effort if effort > 0 else np.inf
+            qd_max[k] = velocity if velocity > 0 else np.inf
+            if not cont and lo < hi:
+                q_min[k], q_max[k] = lo, hi
+    frames = {name: FramePlacement(k, _snap(rot), _snap(pos)) for name, (k, rot, pos) in serial.frames.items()}
     chain = Chain(tuple(joints), tuple(link_data), (0.0, 0.0, -9.81))
-    robot = Robot(digest=digest, base=base, tip=tip, joint_names=tuple(names), chain=chain,
+    robot = Robot(digest=digest, base=serial.base, tip=serial.tip, joint_names=tuple(names), chain=chain,
                   continuous=tuple(continuous), q_min=q_min, q_max=q_max, qd_max=qd_max, tau_max=tau_max,
                   frames=frames)
     return replace(robot, capsules=robot_capsules(robot, text, field=field))
@@ -597,7 +499,8 @@ def _not_buildable(*_args):
 
 
 def robot_catalog() -> dict[str, dict]:
-    """The shipped robots as catalog entries (joint names and limits when example-robot-data is installed)."""
+    """The shipped robots as catalog entries (joint names and the URDF limits ``tau_max``, ``qd_max``,
+    ``q_min``, ``q_max``, None where the URDF has none, when example-robot-data is installed)."""
     params = [{"name": p.name, "default": p.default, "doc": p.doc, "bound": p.bound} for p in PARAMS]
     try:
         root = robots_dir()
@@ -612,7 +515,8 @@ def robot_catalog() -> dict[str, dict]:
             robot = load_robot(read_urdf_file(root / ship.path, "model.robot"), None, ship.tip, "model.robot")
             entry["joint_names"] = list(robot.joint_names)
             entry["robot"].update(base=robot.base, tau_max=[_json(v) for v in robot.tau_max],
-                                  qd_max=[_json(v) for v in robot.qd_max])
+                                  qd_max=[_json(v) for v in robot.qd_max], q_min=[_json(v) for v in robot.q_min],
+                                  q_max=[_json(v) for v in robot.q_max])
         out[name] = entry
     return out
 
