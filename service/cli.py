@@ -20,7 +20,7 @@ from typing import Sequence
 import zenoh
 
 from planner.errors import CollocateError
-from planner.problem import load_problem
+from planner.problem import inline_files, load_problem
 from service.client import PlannerClient
 from service.config import (DEFAULT_ENDPOINT, MODES, ConfigError, ServiceConfig, default_instance_id, default_workers,
                             parse_size, zenoh_config)
@@ -240,7 +240,7 @@ def run_query(args: argparse.Namespace) -> int:
     problem = None
     if args.problem is not None:
         try:
-            problem = load_problem(args.problem)
+            problem = inline_files(load_problem(args.problem))  # the service reads no files: send the URDF's text
         except CollocateError as exc:
             print(f"collocate query: error: {args.problem}: {exc}", file=sys.stderr)
             return 2

@@ -38,7 +38,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import zenoh
 
-from planner.problem import Problem, load_problem
+from planner.problem import Problem, inline_files, load_problem
 from planner.results.solution import Solution, Status
 from service.config import zenoh_config, validate_prefix
 from service.protocol import (DEFAULT_PREFIX, ErrorCode, Keys, ReplyMeta, ServiceError, decode_reply,
@@ -58,16 +58,22 @@ ProblemLike = Problem | Mapping | str | os.PathLike
 def as_problem(problem: ProblemLike) -> Problem | Mapping:
     """What :meth:`PlannerClient.plan` accepts, as a request's problem: a path (``str`` or
     ``os.PathLike``) to a problem file is read with :func:`planner.problem.load_problem`; a
-    :class:`~planner.problem.Problem` or a mapping (JSON data, validated by the server) is kept.
+    :class:`~planner.problem.Problem` is kept, and so is a mapping (JSON data, validated by the
+    server).  A problem whose ``model.urdf`` names a file (relative to its problem file) travels
+    with that file's text as ``model.urdf_text`` (:func:`planner.problem.inline_files`): the
+    service reads no files.
 
     Raises:
         TypeError: anything else.
         planner.errors.ProblemError: the file cannot be read or is not a valid problem.
+        planner.errors.ModelError: (field ``model.urdf``) its URDF file cannot be read.
     """
-    if isinstance(problem, (Problem, Mapping)):
+    if isinstance(problem, Problem):
+        return inline_files(problem)
+    if isinstance(problem, Mapping):
         return problem
     if isinstance(problem, (str, os.PathLike)):
-        return load_problem(problem)
+        return inline_files(load_problem(problem))
     raise TypeError(f"a problem must be a Problem, a mapping of its fields or the path of a .toml/.json problem "
                     f"file, got {type(problem).__name__}")
 

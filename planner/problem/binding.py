@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from planner.dynamics import Model, build_model
 from planner.dynamics.urdf import read_urdf_file, robot_model, shipped_model
-from planner.errors import ProblemError
+from planner.errors import ModelError, ProblemError
 from planner.problem.methods import require_feature
 from planner.problem.reading import _from_validation, parse_problem
 from planner.problem.schema import FREE, ModelSpec, Problem
@@ -119,22 +119,32 @@ def model_from_spec(spec: ModelSpec | Mapping, allow_files: bool = True) -> Mode
     return _model_of(spec, allow_files)[0]
 
 
-def _model_of(spec: ModelSpec, allow_files: bool) -> tuple[Model, dict]:
-    """The model of a spec, and the default limits its URDF gives (empty for registered models)."""
+def _model_of(spec: ModelSpec, allow_files: bool) -> tuple[Model, dict, ModelSpec]:
+    """The model of a spec, the default limits its URDF gives (empty for registered models), and
+    the spec as a saved solution records it: a URDF file's text inline (no machine path), a
+    shipped robot with the SHA-256 of its URDF."""
     if not spec.is_urdf:
-        return build_model(spec.name, spec.params), {}
+        return build_model(spec.name, spec.params), {}, spec
     if spec.robot is not None:
         model, robot = shipped_model(spec.robot, spec.params, spec.base, spec.tip)
         model = model if spec.name == spec.robot else replace(model, name=spec.name)
+        portable = spec.model_copy(update={"urdf_sha256": robot.digest})
     elif spec.urdf is not None:
         if not allow_files:
             raise ProblemError("model.urdf", "file paths are not accepted here; send the URDF inline as "
                                              "model.urdf_text")
-        model, robot = robot_model(read_urdf_file(spec.urdf), spec.name, spec.params, spec.base, spec.tip,
-                                   "model.urdf")
+        text = read_urdf_file(spec.urdf)
+        model, robot = robot_model(text, spec.name, spec.params, spec.base, spec.tip, "model.urdf")
+        portable = spec.model_copy(update={"urdf": None, "urdf_text": text})
     else:
         model, robot = robot_model(spec.urdf_text, spec.name, spec.params, spec.base, spec.tip)
-    return model, robot.limits()
+        portable = spec
+    if spec.urdf_sha256 is not None and spec.urdf_sha256 != robot.digest:
+        source = f"robot {spec.robot!r}" if spec.robot is not None else "the URDF text"
+        raise ModelError("model.urdf_sha256", f"{source} has SHA-256 {robot.digest[:16]}..., not "
+                                              f"{spec.urdf_sha256[:16]}... as recorded: another file (for a shipped "
+                                              "robot, another version of example-robot-data) than the one solved")
+    return model, robot.limits(), portable
 
 
 def _json_bound(v: float) -> float | None:
@@ -154,7 +164,9 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
             ``limits.tau_max: expected 1 value for model acrobot (1 actuator), got 2``.
     """
     problem = parse_problem(problem)
-    model, defaults = _model_of(problem.model, allow_files)
+    model, defaults, portable = _model_of(problem.model, allow_files)
+    if portable is not problem.model:  # what the Solution's spec records: no machine path
+        problem = problem.model_copy(update={"model": portable})
     nq, nu = model.nq, model.nu
     joints = "joints" if model.mechanical else "states"
     acts = "actuator" + ("s" if nu != 1 else "")

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 
 from pydantic import ValidationError
 
+from planner.dynamics.urdf import read_urdf_file
 from planner.errors import ProblemError
 from planner.problem.methods import method_names
 from planner.problem.schema import JSON_SCHEMA_DIALECT, SCHEMA_VERSION, Problem
@@ -134,6 +135,19 @@ def _resolve_files(problem: Problem, folder: Path) -> Problem:
     return problem.model_copy(update={"model": model})
 
 
+def inline_files(problem: Problem) -> Problem:
+    """The problem with its ``model.urdf`` file read into ``model.urdf_text`` (its label kept), so
+    that it can travel: what a client sends a service, which reads no files.
+
+    Raises:
+        ModelError: (field ``model.urdf``) the file is unreadable, too large or not UTF-8.
+    """
+    if problem.model.urdf is None:
+        return problem
+    model = problem.model.model_copy(update={"urdf": None, "urdf_text": read_urdf_file(problem.model.urdf)})
+    return problem.model_copy(update={"model": model})
+
+
 def problem_json_schema() -> dict:
     """JSON Schema of a problem (the request schema of the service)."""
     schema = Problem.model_json_schema()
@@ -168,4 +182,4 @@ def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
         raise ProblemError(f"sweep.{path}" if inner.field is None else inner.field, inner.reason) from None
 
 
-__all__ = ["parse_problem", "load_problem", "problem_json_schema", "with_overrides"]
+__all__ = ["parse_problem", "load_problem", "inline_files", "problem_json_schema", "with_overrides"]

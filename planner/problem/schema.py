@@ -49,6 +49,9 @@ class ModelSpec(_Strict):
     urdf_text: str | None = Field(default=None, max_length=URDF_TEXT_LIMIT,
                                   description=f"inline URDF text, at most {URDF_TEXT_LIMIT} characters")
     robot: str | None = Field(default=None, description="robot shipped by example-robot-data, e.g. panda")
+    urdf_sha256: str | None = Field(default=None, pattern=r"^[0-9a-f]{64}$",
+                                    description="SHA-256 (hex) the URDF text must have; a solve records it for a "
+                                                "shipped robot, so a saved solution is checked against the same file")
     base: str | None = Field(default=None, description="URDF link the chain starts from (default: the root)")
     tip: str | None = Field(default=None, description="URDF link the chain ends at (default: the last link)")
 
@@ -63,6 +66,8 @@ class ModelSpec(_Strict):
                                  "or model.robot)")
             if self.base is not None or self.tip is not None:
                 raise ValueError("model.base and model.tip pick a chain out of a URDF; this model has none")
+            if self.urdf_sha256 is not None:
+                raise ValueError("model.urdf_sha256 names the URDF text of a URDF model; this model has none")
         elif self.name is None:
             self.name = self.robot or (Path(self.urdf).stem if self.urdf else "urdf")
         return self

@@ -1,0 +1,101 @@
+"""Solutions that travel: a URDF read from a file is recorded as its text (no machine path), a
+shipped robot with the SHA-256 of its URDF, and a client sends the text of the file it read."""
+
+import json
+import shutil
+
+import pytest
+
+from planner.errors import CollocateError
+from planner.problem import Problem, bind, load_problem
+from planner.results.output import read_solution
+from service.client import as_problem
+from tests.support import run_cli
+
+# the built-in pendulum as a URDF (a point mass 1 m out, about -Y, gravity -Z), a swing of 0.5 rad
+PENDULUM_URDF = """<robot name='pendulum'>
+<link name='base'/>
+<link name='rod'><inertial><origin xyz='1 0 0'/><mass value='1'/>
+ <inertia ixx='0' iyy='0' izz='0' ixy='0' ixz='0' iyz='0'/></inertial></link>
+<joint name='swing' type='revolute'><parent link='base'/><child link='rod'/><axis xyz='0 -1 0'/>
+ <limit effort='30' velocity='100' lower='-10' upper='10'/><dynamics damping='0.1'/></joint>
+</robot>
+"""
+
+PROBLEM = """name = "swing"
+[model]
+urdf = "robots/pendulum.urdf"
+[initial]
+q = [0.0]
+qd = [0.0]
+[final]
+q = [0.5]
+qd = [0.0]
+[horizon]
+T = 1.0
+[transcription]
+N = 20
+[output]
+dt = 0.05
+"""
+
+
+@pytest.fixture
+def urdf_problem(tmp_path):
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "pendulum.urdf").write_text(PENDULUM_URDF)
+    (tmp_path / "swing.toml").write_text(PROBLEM)
+    return tmp_path / "swing.toml"
+
+
+def test_a_solution_moved_elsewhere_passes_check_and_names_no_path(tmp_path, urdf_problem):
+    """Rules out a spec that keeps the URDF's path: the file is gone and the JSON holds no folder
+    of the machine, yet ``collocate check`` rebuilds the model from the recorded text."""
+    out = tmp_path / "swing.json"
+    proc = run_cli("solve", str(urdf_problem), "-o", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    moved = tmp_path / "elsewhere" / "copy.json"
+    moved.parent.mkdir()
+    shutil.move(out, moved)
+    shutil.rmtree(tmp_path / "robots")
+    text = moved.read_text()
+    assert str(tmp_path) not in text and "pendulum.urdf" not in text
+    spec = json.loads(text)["spec"]["model"]
+    assert spec["urdf"] is None and spec["urdf_text"] == PENDULUM_URDF and spec["name"] == "pendulum"
+    check = run_cli("check", str(moved), cwd=moved.parent)
+    assert check.returncode == 0 and "passed" in check.stdout, check.stdout + check.stderr
+    assert read_solution(moved).model == "pendulum"
+
+
+def test_a_shipped_robot_is_recorded_by_name_and_the_sha256_of_its_urdf():
+    import hashlib
+
+    from planner.dynamics.urdf import shipped_robot_text
+
+    bound = bind({"model": {"robot": "double_pendulum"}, "horizon": {"T": 1.0}})
+    spec = bound.problem.model
+    digest = hashlib.sha256(shipped_robot_text("double_pendulum").encode()).hexdigest()
+    assert spec.robot == "double_pendulum" and spec.urdf_text is None and spec.urdf_sha256 == digest
+    again = bind({"model": spec.model_dump(), "horizon": {"T": 1.0}})  # the same file here: accepted
+    assert again.model.joint_names == bound.model.joint_names
+    with pytest.raises(CollocateError) as err:  # another file (another example-robot-data) is refused
+        bind({"model": {"robot": "double_pendulum", "urdf_sha256": "0" * 64}, "horizon": {"T": 1.0}})
+    assert err.value.field == "model.urdf_sha256" and "as recorded" in err.value.reason
+
+
+def test_a_sha256_on_a_registered_model_or_not_hex_is_refused():
+    with pytest.raises(CollocateError) as err:
+        bind({"model": {"name": "pendulum", "urdf_sha256": "0" * 64}, "horizon": {"T": 1.0}})
+    assert "urdf_sha256" in str(err.value)
+    with pytest.raises(CollocateError) as err:
+        bind({"model": {"robot": "double_pendulum", "urdf_sha256": "xyz"}, "horizon": {"T": 1.0}})
+    assert err.value.field == "model.urdf_sha256"
+
+
+def test_the_client_sends_the_text_of_the_urdf_file_it_read(urdf_problem):
+    """``PlannerClient.plan(path)`` and ``plan(load_problem(path))``: the service reads no files."""
+    for given in (urdf_problem, str(urdf_problem), load_problem(urdf_problem)):
+        sent = as_problem(given)
+        assert isinstance(sent, Problem)
+        assert sent.model.urdf is None and sent.model.urdf_text == PENDULUM_URDF and sent.model.name == "pendulum"
+        bind(sent, allow_files=False)  # what the service accepts
