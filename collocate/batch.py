@@ -182,6 +182,11 @@ class Result:
         return not self.error and self.solution is not None and self.solution.ok
 
     @property
+    def unverified(self) -> bool:
+        """Converged, but the answer failed its verification."""
+        return self.ok and not self.solution.verification.passed
+
+    @property
     def status(self) -> str:
         """The solution status, or ``invalid`` / ``error`` when there is no solution."""
         if self.solution is not None:

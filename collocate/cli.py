@@ -2,8 +2,10 @@
 
 Exit status: 0 on success, 1 when a solve (or a check) fails, 2 for a usage error or an invalid
 input file (the message names the file and the field), 3 when no service instance answers
-(``--remote``, ``collocate query``), 130 when interrupted, 141 (128 + SIGPIPE, as a shell reports
-a process its pipe closed) when the reader of stdout went away (``| head``).  The commands live in
+(``--remote``, ``collocate query``), 4 when a converged answer fails its verification (``solve``,
+``batch``, ``query``; ``--allow-unverified`` exits 0 instead), 130 when interrupted, 141 (128 +
+SIGPIPE, as a shell reports a process its pipe closed) when the reader of stdout went away
+(``| head``).  The commands live in
 :mod:`collocate.commands`, what they print in :mod:`collocate.render`; the service's ``serve``
 and ``query`` commands are added by :func:`service.cli.register`.
 """
@@ -76,6 +78,13 @@ def _add_format(p: argparse.ArgumentParser, what: str) -> None:
                         "list (json,csv,npz) for several")
 
 
+def _add_allow_unverified(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-unverified", action="store_true",
+                   help=f"exit 0 for a converged answer that fails its verification (default: exit "
+                        f"{commands.EXIT_UNVERIFIED}, with a hint naming transcription.tol)")
+    p.add_argument("--strict", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command, the service's ``serve`` and ``query`` included."""
     parser = argparse.ArgumentParser(
@@ -83,7 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Trajectory optimization by direct collocation: solve problem files, batches and "
                     "sweeps, plot and check solutions.",
         epilog="Exit status: 0 success, 1 a solve or check failed, 2 usage error or invalid input, "
-               "3 no service instance answered (--remote, query), 130 interrupted, 141 stdout closed "
+               "3 no service instance answered (--remote, query), 4 an answer failed its verification "
+               "(solve, batch, query; --allow-unverified gives 0), 130 interrupted, 141 stdout closed "
                "by its reader (| head). "
                "Run 'collocate COMMAND --help' for each command.")
     parser.add_argument("--version", action="version", version=f"{PROG} {planner.__version__}")
@@ -100,14 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "T, iterations, times, verification) and write the solution. A file with "
                                    "a 'sweep' is solved once per sweep value, each solve warm-started from the "
                                    "previous one. Exit status 0 when every solve converged (optimal or "
-                                   "acceptable), 1 otherwise, 2 for an invalid file.")
+                                   "acceptable) and passed its verification, 1 when a solve failed, 2 for an "
+                                   f"invalid file, {commands.EXIT_UNVERIFIED} when an answer failed its "
+                                   "verification (unless --allow-unverified).")
     p.add_argument("problem", metavar="PROBLEM", help="problem file (.toml or .json)")
     p.add_argument("--out", "-o", metavar="PATH",
                    help="output file; its suffix (.json, .csv, .npz, .ros.json) picks the format unless --format "
                         "is given; '-' writes one text format (json by default, csv or ros) to stdout (default: PROBLEM_STEM.solution.json "
                         "in the current directory; sweep members get _0, _1, ... before the suffix)")
     _add_format(p, "output format")
-    p.add_argument("--strict", action="store_true", help="also exit 1 when the verification fails")
+    _add_allow_unverified(p)
     p.set_defaults(func=commands.cmd_solve)
 
     p = sub.add_parser("batch", help="solve many problem files in parallel",
@@ -115,7 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "glob patterns) in a pool of worker processes, with a progress bar, then "
                                    "print a summary table. A broken file is reported with its error and the "
                                    "rest still solve. A file with a 'sweep' runs in one worker, each member "
-                                   "warm-started from the previous. Exit status 1 when any problem failed.")
+                                   "warm-started from the previous. Exit status 1 when any problem failed, "
+                                   f"{commands.EXIT_UNVERIFIED} when every solve converged but an answer failed its "
+                                   "verification (unless --allow-unverified).")
     p.add_argument("paths", nargs="+", metavar="PATH", help="problem files, directories or glob patterns")
     p.add_argument("--jobs", "-j", type=_positive_int, metavar="K",
                    help="worker processes (default: one per CPU core, at most one per file; "
@@ -125,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "problem file (sweep members: STEM_0, STEM_1, ...) (default: out)")
     _add_format(p, "output formats")
     p.add_argument("--report", metavar="FILE", help="also write the summary as JSON to FILE")
+    _add_allow_unverified(p)
     remote = p.add_argument_group("remote solving (through running 'collocate serve' instances)")
     remote.add_argument("--remote", action="store_true",
                         help="send the problems to service instances found through Zenoh instead of "

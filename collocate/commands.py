@@ -30,6 +30,7 @@ from planner.results.solution import Solution, solution_json_schema
 from service.client import PlannerClient
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 3, 130, 141
+EXIT_UNVERIFIED = 4  # a converged answer that failed its verification (service.cli.EXIT_UNVERIFIED, the same)
 DISCOVERY_SECONDS = 5.0  # --remote: how long to wait for a first service instance
 
 
@@ -117,10 +118,20 @@ def cmd_solve(args: argparse.Namespace) -> int:
     else:
         render.results_table(results, console)
         render.failures(results, console, args.debug)
+    render.unverified(results, console, args.allow_unverified, EXIT_UNVERIFIED)
     if any(r.invalid for r in results):
         return EXIT_USAGE
-    ok = all(r.ok and (r.solution.verification.passed or not args.strict) for r in results)
-    return EXIT_OK if ok else EXIT_FAILED
+    return _exit_status(results, args.allow_unverified)
+
+
+def _exit_status(results: Sequence[Result], allow_unverified: bool) -> int:
+    """1 when a solve failed, else :data:`EXIT_UNVERIFIED` when an answer failed its verification
+    (0 with ``--allow-unverified``), else 0."""
+    if not all(r.ok for r in results):
+        return EXIT_FAILED
+    if not allow_unverified and any(r.unverified for r in results):
+        return EXIT_UNVERIFIED
+    return EXIT_OK
 
 
 # --- batch ------------------------------------------------------------------------------------
@@ -199,15 +210,16 @@ def cmd_batch(args: argparse.Namespace) -> int:
     if results and any(r.outputs for r in results):
         console.print(render.text(f"outputs: {out_dir}/ ({', '.join(formats)})", "dim"))
     render.failures(results, console, args.debug)
+    render.unverified(results, console, args.allow_unverified, EXIT_UNVERIFIED)
     if args.report:
         report = {"results": [r.summary() for r in results], "formats": formats, "out": str(out_dir),
-                  "failed": sum(not r.ok for r in results)}
+                  "failed": sum(not r.ok for r in results), "unverified": sum(r.unverified for r in results)}
         try:
             Path(args.report).parent.mkdir(parents=True, exist_ok=True)
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         except OSError as exc:
             raise CliError(f"{args.report}: cannot write: {exc.strerror or exc}", EXIT_FAILED) from None
-    return EXIT_OK if all(r.ok for r in results) else EXIT_FAILED
+    return _exit_status(results, args.allow_unverified)
 
 
 # --- plot and check ---------------------------------------------------------------------------
@@ -370,6 +382,7 @@ def _robot_line(robot: dict) -> str:
             f"qd_max {values('qd_max')} (rad/s or m/s), q_min..q_max {ranges()} (rad or m; - none)")
 
 
-__all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED", "flat_formats",
+__all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED",
+           "EXIT_UNVERIFIED", "flat_formats",
            "cmd_solve", "cmd_batch", "cmd_plot", "cmd_check", "cmd_problems", "cmd_schema", "cmd_models",
            "problems_dir"]

@@ -189,5 +189,20 @@ def failures(results: Sequence[Result], console: "Console", debug: bool = False)
             console.print(text(f"  {r.name}{where}: ", "bold") + text(reason))
 
 
+def unverified(results: Sequence[Result], console: "Console", allowed: bool, code: int) -> None:
+    """Name each converged answer that failed its verification, with the hint that fixes it
+    (:func:`planner.results.hints.unverified_hint`) and what the exit status will be."""
+    from planner.results.hints import unverified_hint
+
+    bad = [r for r in results if r.unverified]
+    if not bad:
+        return
+    console.print(text(f"{len(bad)} answer{'s' if len(bad) != 1 else ''} failed verification"
+                       + (" (--allow-unverified: exit status 0)" if allowed
+                          else f" (exit status {code}; --allow-unverified exits 0)") + ":", "bold yellow"))
+    for r in bad:
+        console.print(text(f"  {r.name}: ", "bold") + text(f"hint: {unverified_hint(r.solution)}"))
+
+
 __all__ = ["make_console", "text", "num", "status_style", "file_error", "solution_summary",
-           "verification_block", "results_table", "failures"]
+           "verification_block", "results_table", "failures", "unverified"]

@@ -1,8 +1,10 @@
 """The ``serve`` and ``query`` subcommands (hooked into ``collocate`` by :func:`register`).
 
-Exit codes of ``query``: 0 an answer with a converged status, 1 an answer with a failed status
-(infeasible, max_iterations, timeout, error), 2 an invalid request or problem file, 3 no
-instance answered (unavailable, timeout) or the service failed.  ``serve`` returns 0 after a
+Exit codes of ``query``: 0 an answer with a converged status that passed its verification, 1 an
+answer with a failed status (infeasible, max_iterations, timeout, error), 2 an invalid request or
+problem file, 3 no instance answered (unavailable, timeout) or the service failed, 4 a converged
+answer that failed its verification (0 with ``--allow-unverified``; the ros encoding carries no
+verification, so there only the status counts).  ``serve`` returns 0 after a
 clean shutdown and 2 when it cannot start.
 """
 
@@ -21,13 +23,16 @@ import zenoh
 
 from planner.errors import CollocateError
 from planner.problem import inline_files, load_problem
+from planner.results.hints import unverified, unverified_hint
+from planner.results.output import format_of, parse_formats, strip_format, suffix_of, write_formats
 from service.client import PlannerClient
 from service.config import (DEFAULT_ENDPOINT, MODES, ConfigError, ServiceConfig, default_instance_id, default_workers,
                             parse_size, zenoh_config)
-from service.protocol import DEFAULT_PREFIX, ErrorCode, RequestLimits, ServiceError
+from service.protocol import DEFAULT_PREFIX, ENCODINGS, ErrorCode, RequestLimits, ServiceError
 from service.server import PlannerServer
 
 _LIMIT_DEFAULTS = RequestLimits()
+EXIT_UNVERIFIED = 4  # an answer that failed its verification (collocate.commands.EXIT_UNVERIFIED, the same)
 
 
 def _size(text: str) -> int:
@@ -103,13 +108,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="processes that read large payloads off the scheduler thread (default: 1; 0: none)")
     serve.set_defaults(func=run_serve)
 
-    query = subparsers.add_parser("query", help="send a problem (or an information query) to the service",
-                                  description="Solve a problem file on a running `collocate serve`.")
+    query = subparsers.add_parser(
+        "query", help="send a problem (or an information query) to the service",
+        description="Solve a problem file on a running `collocate serve` (a URDF file it names is sent as its "
+                    "text). Exit status 0 for a converged answer that passed its verification, 1 for a failed "
+                    f"solve, 2 for an invalid request or file, 3 when no instance answered, {EXIT_UNVERIFIED} "
+                    "for an answer that failed its verification (unless --allow-unverified).")
     query.add_argument("problem", nargs="?", type=Path, help="problem file (.toml or .json)")
-    query.add_argument("--out", "-o", type=Path, default=None, help="write the solution (JSON) or the information here")
+    query.add_argument("--out", "-o", type=Path, default=None,
+                       help="write the solution here, in the format its suffix names (.json, .csv, .npz, "
+                            ".ros.json) unless --format is given (with --info: the information, as JSON)")
+    query.add_argument("--format", "-f", action="append", default=None, metavar="FMT",
+                       help="format(s) of --out, as for collocate solve: json, csv, npz, ros (a JSON shaped like "
+                            "ROS 2 trajectory_msgs/JointTrajectory); repeat or give a comma list")
     query.add_argument("--timeout", type=float, default=120.0, help="seconds, retries included (default: 120)")
-    query.add_argument("--encoding", choices=("json", "binary"), default="json",
-                       help="reply encoding of the solution (default: json)")
+    query.add_argument("--encoding", choices=ENCODINGS, default="json",
+                       help="reply encoding on the wire (default: json): json or binary (the Solution), ros (only "
+                            "the JointTrajectory-shaped trajectory, as a ROS node gets it: no verification, so the "
+                            "exit status says only whether the solve converged)")
+    query.add_argument("--allow-unverified", action="store_true",
+                       help=f"exit 0 for a converged answer that fails its verification (default: {EXIT_UNVERIFIED})")
     query.add_argument("--instance", default=None, help="send to this instance only")
     query.add_argument("--request-id", default=None, help="the request's id (default: a random one)")
     query.add_argument("--warm-start", default=None, metavar="REQUEST_ID",
@@ -232,11 +250,60 @@ def summarize(result) -> str:
     return "\n".join(lines)
 
 
+def _query_targets(args: argparse.Namespace) -> tuple[Path | None, list[str]]:
+    """The output stem and formats of ``collocate query`` (``collocate solve``'s rule: ``--format``,
+    else the suffix of ``--out``, else json).
+
+    Raises:
+        ValueError: an unknown format, or one the ros encoding cannot give.
+    """
+    formats = parse_formats(args.format, default="") if args.format else []
+    formats = [f for f in formats if f]
+    if args.out is None:
+        if formats:
+            raise ValueError("--format names the formats of --out: give --out too")
+        return None, []
+    stem = strip_format(args.out)
+    formats = formats or [format_of(args.out)]
+    if args.encoding == "ros" and formats != ["ros"] and formats != ["json"]:
+        raise ValueError(f"--encoding ros replies with the trajectory alone: it can be written as ros (JSON), not "
+                         f"{', '.join(formats)}; leave --encoding at json to write {', '.join(formats)}")
+    return stem, formats
+
+
+def _write_reply(result, stem: Path, formats: list[str], encoding: str) -> list[Path]:
+    """Write a reply: a Solution in each format, a ros reply as its JSON (``STEM.ros.json``)."""
+    if encoding == "ros":
+        path = stem.with_name(stem.name + suffix_of("ros"))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result.solution, indent=1) + "\n")
+        return [path]
+    return write_formats(result.solution, stem, formats)
+
+
+def _summarize_ros(result) -> str:
+    points = result.solution.get("points") or []
+    end = points[-1]["time_from_start"] if points else {"sec": 0, "nanosec": 0}
+    status = result.meta.extra.get("status") or "?"
+    return (f"(ros reply): {status} on instance {result.instance} ({result.attempts} attempt"
+            f"{'s' if result.attempts != 1 else ''}, round trip {result.round_trip_s:.3f} s, solve "
+            f"{result.meta.solve_s:.3f} s)\n  request id {result.request_id}\n  {len(points)} points of "
+            f"{', '.join(result.solution.get('joint_names') or [])}, final time {end['sec'] + end['nanosec'] * 1e-9:.4g} s"
+            "\n  (the ros encoding carries no verification)")
+
+
 def run_query(args: argparse.Namespace) -> int:
     """``collocate query``: solve a problem file remotely (or print an information key)."""
     if (args.problem is None) == (args.info is None):
         print("collocate query: error: give a problem file or --info (not both)", file=sys.stderr)
         return 2
+    stem, formats = None, []
+    if args.info is None:
+        try:
+            stem, formats = _query_targets(args)
+        except ValueError as exc:
+            print(f"collocate query: error: {exc}", file=sys.stderr)
+            return 2
     problem = None
     if args.problem is not None:
         try:
@@ -274,12 +341,28 @@ def run_query(args: argparse.Namespace) -> int:
         return 3 if transient else 2
     finally:
         client.close()
-    print(summarize(result))
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(result.solution.to_json())
-        print(f"wrote {args.out}")
-    return 0 if result.solution.ok else 1
+    if args.encoding == "ros":
+        print(_summarize_ros(result))
+    else:
+        print(summarize(result))
+    if stem is not None:
+        try:
+            for path in _write_reply(result, stem, formats, args.encoding):
+                print(f"wrote {path}")
+        except (OSError, CollocateError) as exc:
+            print(f"collocate query: error: {exc}", file=sys.stderr)
+            return 1
+    if args.encoding == "ros":
+        return 0 if result.meta.extra.get("status") in ("optimal", "acceptable") else 1
+    sol = result.solution
+    if not sol.ok:
+        return 1
+    if unverified(sol):
+        print(f"  hint: {unverified_hint(sol)}" + (" (--allow-unverified: exit status 0)" if args.allow_unverified
+                                                    else f" (exit status {EXIT_UNVERIFIED}; --allow-unverified "
+                                                         "exits 0)"), file=sys.stderr)
+        return 0 if args.allow_unverified else EXIT_UNVERIFIED
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

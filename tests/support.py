@@ -35,6 +35,60 @@ method = "trapezoidal"
 N = 20
 """
 
+# A converged answer that fails its verification by construction: a pendulum swing on 6 trapezoidal
+# intervals (relative defect 4.7e-2) whose mesh refinement to tol = 1e-3 may take one round only.
+UNVERIFIED_PROBLEM_TOML = """\
+name = "coarse_swing"
+[model]
+name = "pendulum"
+[initial]
+q = [-1.5707963267948966]
+qd = [0.0]
+[final]
+q = [0.0]
+qd = [0.0]
+[horizon]
+T = 1.5
+[limits]
+tau_max = [10.0]
+[cost]
+effort = 1.0
+[transcription]
+method = "trapezoidal"
+N = 6
+tol = 1e-3
+max_rounds = 1
+"""
+
+# The built-in pendulum as a URDF (a point mass 1 m out, about -Y, gravity -Z), and a swing of 0.5 rad
+# whose problem file names it as robots/pendulum.urdf.
+PENDULUM_URDF = """<robot name='pendulum'>
+<link name='base'/>
+<link name='rod'><inertial><origin xyz='1 0 0'/><mass value='1'/>
+ <inertia ixx='0' iyy='0' izz='0' ixy='0' ixz='0' iyz='0'/></inertial></link>
+<joint name='swing' type='revolute'><parent link='base'/><child link='rod'/><axis xyz='0 -1 0'/>
+ <limit effort='30' velocity='100' lower='-10' upper='10'/><dynamics damping='0.1'/></joint>
+</robot>
+"""
+
+URDF_PROBLEM_TOML = """name = "swing"
+[model]
+urdf = "robots/pendulum.urdf"
+[initial]
+q = [0.0]
+qd = [0.0]
+[final]
+q = [0.5]
+qd = [0.0]
+[horizon]
+T = 1.0
+[transcription]
+N = 20
+[output]
+dt = 0.05
+"""
+
+
 MODEL_SPECS = {
     "pendulum": ({"name": "pendulum", "params": {}}, 1, 1),
     "acrobot": ({"name": "acrobot", "params": {}}, 2, 1),

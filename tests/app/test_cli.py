@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from planner.results.output import read_solution
-from tests.support import FAST_PROBLEM_TOML, REPO, make_solution, run_cli
+from tests.support import FAST_PROBLEM_TOML, REPO, UNVERIFIED_PROBLEM_TOML, make_solution, run_cli
 
 COMMANDS = ["solve", "batch", "plot", "check", "problems", "schema", "models"]
 SHIPPED = sorted(p.stem for p in (REPO / "problems").glob("*.toml"))
@@ -39,9 +39,9 @@ def test_top_level_help_lists_every_command():
 
 
 @pytest.mark.parametrize("cmd,expected", [
-    ("solve", ["PROBLEM", "--out", "--format", "--strict", "csv, npz, or ros", "JointTrajectory", "sweep"]),
+    ("solve", ["PROBLEM", "--out", "--format", "--allow-unverified", "csv, npz, or ros", "JointTrajectory", "sweep"]),
     ("batch", ["PATH", "--jobs", "--out", "--format", "--report", "--remote", "--connect", "--prefix",
-               "--timeout", "tcp/127.0.0.1:7447"]),
+               "--timeout", "tcp/127.0.0.1:7447", "--allow-unverified"]),
     ("plot", ["SOLUTION", "--out", "--animate", "--size", "--fps", "--max-frames"]),
     ("check", ["SOLUTION", "verification"]),
     ("problems", ["--dir"]),
@@ -139,6 +139,40 @@ def test_solve_exits_non_zero_when_the_solve_fails(tmp_path):
     assert proc.returncode == 1, proc.stdout
     assert "infeasible" in proc.stdout
     assert read_solution(tmp_path / "impossible.solution.json").status.value == "infeasible"
+
+
+def test_an_answer_that_fails_its_verification_exits_4_with_a_hint_naming_transcription_tol(tmp_path):
+    """Rules out exit 0 for an unverified answer (the old default), a code shared with a failed
+    solve (1), and a hint that blames N instead of naming the field and the limit that stopped."""
+    path = tmp_path / "coarse.toml"
+    path.write_text(UNVERIFIED_PROBLEM_TOML)
+    proc = run_cli("solve", str(path), "-o", str(tmp_path / "coarse.json"))
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "verification           FAILED" in proc.stdout or "FAILED" in proc.stdout
+    hint = next(line for line in proc.stdout.splitlines() if "hint:" in line)
+    assert "transcription.tol" in hint and "transcription.max_rounds" in hint
+    assert read_solution(tmp_path / "coarse.json").status.value == "optimal"  # still written
+    allowed = run_cli("solve", str(path), "-o", str(tmp_path / "coarse.json"), "--allow-unverified")
+    assert allowed.returncode == 0 and "--allow-unverified: exit status 0" in allowed.stdout
+    assert run_cli("solve", str(path), "-o", "-").returncode == 4  # the summary on stderr, the same code
+    _no_traceback(proc)
+
+
+def test_batch_exits_4_when_every_solve_converged_but_one_failed_verification(tmp_path, fast):
+    (tmp_path / "coarse.toml").write_text(UNVERIFIED_PROBLEM_TOML)
+    report = tmp_path / "report.json"
+    proc = run_cli("batch", str(fast), str(tmp_path / "coarse.toml"), "--jobs", "1", "--out", str(tmp_path / "out"),
+                   "--report", str(report))
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "coarse_swing: hint:" in proc.stdout and "transcription.tol" in proc.stdout
+    assert json.loads(report.read_text())["unverified"] == 1
+    assert run_cli("batch", str(fast), str(tmp_path / "coarse.toml"), "--jobs", "1", "--out", str(tmp_path / "out"),
+                   "--allow-unverified").returncode == 0
+    broken = tmp_path / "impossible.toml"  # a failed solve outranks an unverified answer: 1
+    broken.write_text(FAST_PROBLEM_TOML.replace("T = 1.0", "T = 0.5").replace('name = "slide"', 'name = "nope"')
+                      + "[limits]\ntau_max = [1.0]\n")
+    assert run_cli("batch", str(broken), str(tmp_path / "coarse.toml"), "--jobs", "1",
+                   "--out", str(tmp_path / "out")).returncode == 1
 
 
 def test_a_sweep_of_five_torque_limits_solves_with_warm_starts(tmp_path):

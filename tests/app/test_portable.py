@@ -10,41 +10,13 @@ from planner.errors import CollocateError
 from planner.problem import Problem, bind, load_problem
 from planner.results.output import read_solution
 from service.client import as_problem
-from tests.support import run_cli
-
-# the built-in pendulum as a URDF (a point mass 1 m out, about -Y, gravity -Z), a swing of 0.5 rad
-PENDULUM_URDF = """<robot name='pendulum'>
-<link name='base'/>
-<link name='rod'><inertial><origin xyz='1 0 0'/><mass value='1'/>
- <inertia ixx='0' iyy='0' izz='0' ixy='0' ixz='0' iyz='0'/></inertial></link>
-<joint name='swing' type='revolute'><parent link='base'/><child link='rod'/><axis xyz='0 -1 0'/>
- <limit effort='30' velocity='100' lower='-10' upper='10'/><dynamics damping='0.1'/></joint>
-</robot>
-"""
-
-PROBLEM = """name = "swing"
-[model]
-urdf = "robots/pendulum.urdf"
-[initial]
-q = [0.0]
-qd = [0.0]
-[final]
-q = [0.5]
-qd = [0.0]
-[horizon]
-T = 1.0
-[transcription]
-N = 20
-[output]
-dt = 0.05
-"""
-
+from tests.support import PENDULUM_URDF, URDF_PROBLEM_TOML, run_cli
 
 @pytest.fixture
 def urdf_problem(tmp_path):
     (tmp_path / "robots").mkdir()
     (tmp_path / "robots" / "pendulum.urdf").write_text(PENDULUM_URDF)
-    (tmp_path / "swing.toml").write_text(PROBLEM)
+    (tmp_path / "swing.toml").write_text(URDF_PROBLEM_TOML)
     return tmp_path / "swing.toml"
 
 

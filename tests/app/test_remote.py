@@ -100,3 +100,63 @@ def test_query_names_its_request_and_a_re_plan_names_the_earlier_one(tmp_path, s
     assert again.returncode == 0 and "warm start: used" in again.stdout, again.stdout + again.stderr
     stray = run_cli("query", str(tmp_path / "slide.toml"), "--warm-start", "nobody", *common)
     assert stray.returncode == 0 and "warm start: unknown" in stray.stdout, stray.stdout + stray.stderr
+
+
+# --- query: URDF files, formats, the ros encoding and exit codes (one instance for the module) -------
+
+@pytest.fixture(scope="module")
+def shared_service():
+    prefix = f"collocate/clitest{uuid.uuid4().hex[:8]}"
+    svc = ServiceProcess("clitestq", workers=1, extra=("--prefix", prefix)).wait_ready()
+    try:
+        yield svc.endpoint, prefix
+    finally:
+        svc.stop()
+
+
+def test_query_of_a_problem_naming_a_urdf_file_is_answered_and_written_in_formats(tmp_path, shared_service):
+    """The client sends the file's text (the service reads no files); -f writes csv and ros as solve does."""
+    from tests.support import PENDULUM_URDF, URDF_PROBLEM_TOML
+
+    endpoint, prefix = shared_service
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "pendulum.urdf").write_text(PENDULUM_URDF)
+    (tmp_path / "swing.toml").write_text(URDF_PROBLEM_TOML)
+    proc = run_cli("query", str(tmp_path / "swing.toml"), "--connect", endpoint, "--prefix", prefix,
+                   "-o", str(tmp_path / "out" / "swing"), "-f", "csv,ros", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["swing.csv", "swing.ros.json"]
+    assert (tmp_path / "out" / "swing.csv").read_text().startswith("t,q_swing,qd_swing,qdd_swing,tau_swing")
+    ros = json.loads((tmp_path / "out" / "swing.ros.json").read_text())
+    assert ros["joint_names"] == ["swing"] and ros["points"][-1]["time_from_start"] == {"sec": 1, "nanosec": 0}
+    proc = run_cli("query", str(tmp_path / "swing.toml"), "--connect", endpoint, "--prefix", prefix,
+                   "-o", str(tmp_path / "swing.npz"))  # the suffix picks the format
+    assert proc.returncode == 0 and (tmp_path / "swing.npz").is_file(), proc.stdout + proc.stderr
+
+
+def test_query_with_the_ros_encoding_writes_the_joint_trajectory_it_got(tmp_path, shared_service):
+    endpoint, prefix = shared_service
+    (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
+    proc = run_cli("query", str(tmp_path / "slide.toml"), "--connect", endpoint, "--prefix", prefix,
+                   "--encoding", "ros", "-o", str(tmp_path / "slide.ros.json"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "(ros reply): optimal" in proc.stdout and "carries no verification" in proc.stdout
+    ros = json.loads((tmp_path / "slide.ros.json").read_text())
+    assert ros["joint_names"] == ["x"] and set(ros["points"][0]) == {"positions", "velocities", "accelerations",
+                                                                      "effort", "time_from_start"}
+    bad = run_cli("query", str(tmp_path / "slide.toml"), "--connect", endpoint, "--prefix", prefix,
+                  "--encoding", "ros", "-o", str(tmp_path / "slide.csv"))
+    assert bad.returncode == 2 and "--encoding ros" in bad.stderr
+
+
+def test_query_of_an_answer_that_fails_its_verification_exits_4_unless_allowed(tmp_path, shared_service):
+    from tests.support import UNVERIFIED_PROBLEM_TOML
+
+    endpoint, prefix = shared_service
+    (tmp_path / "coarse.toml").write_text(UNVERIFIED_PROBLEM_TOML)
+    common = ("--connect", endpoint, "--prefix", prefix)
+    proc = run_cli("query", str(tmp_path / "coarse.toml"), *common)
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "hint:" in proc.stderr and "transcription.tol" in proc.stderr and "transcription.max_rounds" in proc.stderr
+    allowed = run_cli("query", str(tmp_path / "coarse.toml"), "--allow-unverified", *common)
+    assert allowed.returncode == 0, allowed.stdout + allowed.stderr
