@@ -85,9 +85,18 @@ def _add_allow_unverified(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, except that help and usage written to a reader that went away raise
+    :class:`BrokenPipeError` (exit 141) where argparse would swallow the error and exit 0."""
+
+    def _print_message(self, message: str, file=None) -> None:
+        if message:
+            (file or sys.stderr).write(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command, the service's ``serve`` and ``query`` included."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=PROG,
         description="Trajectory optimization by direct collocation: solve problem files, batches and "
                     "sweeps, plot and check solutions.",
@@ -238,7 +247,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments without the program name (default: ``sys.argv[1:]``).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit:  # --help, --version, a usage error: what argparse printed must reach its reader
+            sys.stdout.flush()
+            raise
+    except BrokenPipeError:  # ... which went away
+        _silence_stdout()
+        return commands.EXIT_BROKEN_PIPE
     setup_logging(args.verbose)
     if hasattr(args, "plugin"):  # serve has its own --plugin: its workers import both
         args.plugin = list(args.plugins) + [p for p in args.plugin if p not in args.plugins]

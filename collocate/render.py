@@ -22,14 +22,23 @@ if TYPE_CHECKING:
 # --- consoles and formatting ------------------------------------------------------------------
 
 def make_console(stderr: bool = False) -> "Console":
-    """A rich console; pipes and files get plain text, wide enough for the tables."""
+    """A rich console; pipes and files get plain text, wide enough for the tables.
+
+    A reader that went away (``collocate models | head -1``) raises :class:`BrokenPipeError` to
+    the entry point, which exits 141, where rich's own handling would exit 1.
+    """
     from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            self.quiet = True
+            raise BrokenPipeError
 
     stream = sys.stderr if stderr else sys.stdout
     width = None
     if not stream.isatty() and not os.environ.get("COLUMNS"):
         width = 160
-    return Console(file=stream, width=width, highlight=False, soft_wrap=False)
+    return _Console(file=stream, width=width, highlight=False, soft_wrap=False)
 
 
 def text(value: Any, style: str = ""):

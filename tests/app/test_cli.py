@@ -342,6 +342,28 @@ def test_models_lists_the_shipped_robots_with_their_chain_and_urdf_limits():
     assert "chain panda_link0 -> panda_hand_tcp" in text and "shoulder_pan_joint" in text
 
 
+@pytest.mark.parametrize("args", [["--help"], ["solve", "--help"], ["models"], ["models", "acrobot"], ["problems"],
+                                  ["schema"], ["cache", "info"], ["solve", "FAST", "-o", "-"], ["check", "SOLVED"],
+                                  ["query", "--help"], ["--version"]])
+def test_every_command_exits_141_when_its_reader_went_away(args, fast, tmp_path):
+    """stdout is a pipe whose reader closed before the command wrote (``| head`` that already
+    quit): 141 for every command, never rich's exit 1 nor a traceback."""
+    solved = tmp_path / "solved.json"
+    if "SOLVED" in args:
+        assert run_cli("solve", str(fast), "-o", str(solved)).returncode == 0
+    args = [str(fast) if a == "FAST" else str(solved) if a == "SOLVED" else a for a in args]
+    read, write = os.pipe()
+    os.close(read)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "NO_COLOR": "1"}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "collocate", *args], stdout=write, stderr=subprocess.PIPE,
+                              text=True, cwd=tmp_path, env=env, timeout=240)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141, (args, proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr
+
+
 def test_the_console_script_runs_the_same_program():
     import shutil
     import subprocess
