@@ -14,6 +14,7 @@ from typing import Mapping
 import planner.collocation  # registers the collocation method
 import planner.retiming  # noqa: F401 - registers toppra, ruckig and collocation+toppra
 from planner.errors import CollocateError
+from planner.nlp.compiled import one_solve
 from planner.problem.methods import get_method
 from planner.problem import Problem, bind, parse_problem
 from planner.results.solution import Solution, Status
@@ -37,7 +38,8 @@ def solve(problem: Problem | Mapping | str, *, warm_start: Solution | None = Non
     """
     started = time.perf_counter()
     bound = bind(parse_problem(problem))
-    sol = get_method(bound.problem.method).solve(bound, warm_start, deadline_at)
+    with one_solve():  # stats.cache_hit: the structure came from a cache before this solve
+        sol = get_method(bound.problem.method).solve(bound, warm_start, deadline_at)
     sol.stats.total_time = time.perf_counter() - started
     return sol
 

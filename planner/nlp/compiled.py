@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import threading
 import time
 from collections import OrderedDict
@@ -147,29 +149,50 @@ def in_memory(key: StructureKey, gr: Graph, solver_options: dict):
     return solver, ca.Function("x_full", [w, p], [gr.X]), deadline
 
 
+_SOLVE: contextvars.ContextVar[object | None] = contextvars.ContextVar("collocate_solve", default=None)
+
+
+@contextlib.contextmanager
+def one_solve():
+    """The extent of one solve (:func:`planner.solve.solve`): an NLP built within it and reused
+    by the same solve (the full mesh after a coarse start of the same size, a refinement round on
+    an earlier round's structure) is not a cache hit, so ``stats.cache_hit`` says only whether the
+    structure came from a cache before this solve began."""
+    token = _SOLVE.set(object())
+    try:
+        yield
+    finally:
+        _SOLVE.reset(token)
+
+
 class NLPCache:
     """A per-process LRU cache of compiled NLPs (thread-safe)."""
 
     def __init__(self, maxsize: int = 32) -> None:
         self.maxsize = maxsize
         self._items: OrderedDict[StructureKey, CompiledNLP] = OrderedDict()
+        self._built_in: dict[StructureKey, object | None] = {}  # the solve (one_solve) that built each entry
         self._lock = threading.Lock()
         self.hits = 0
         self.misses = 0
 
     def get(self, key: StructureKey, build) -> tuple[CompiledNLP, bool]:
-        """The NLP of ``key``, built with ``build()`` on a miss; returns ``(nlp, hit)``."""
+        """The NLP of ``key``, built with ``build()`` on a miss; returns ``(nlp, hit)``, ``hit``
+        False for an entry the current solve built itself (see :func:`one_solve`)."""
+        current = _SOLVE.get()
         with self._lock:
             if key in self._items:
                 self._items.move_to_end(key)
                 self.hits += 1
-                return self._items[key], True
+                return self._items[key], current is None or self._built_in.get(key) is not current
         nlp = build()
         with self._lock:
             self.misses += 1
             self._items[key] = nlp
+            self._built_in[key] = current
             while len(self._items) > self.maxsize:
-                self._items.popitem(last=False)
+                old, _ = self._items.popitem(last=False)
+                self._built_in.pop(old, None)
         return nlp, False
 
     def put(self, key: StructureKey, nlp: CompiledNLP) -> None:
@@ -181,9 +204,11 @@ class NLPCache:
         """Forget every compiled NLP."""
         with self._lock:
             self._items.clear()
+            self._built_in.clear()
 
 
 CACHE = NLPCache()
 
 
-__all__ = ["DeadlineCallback", "CompiledNLP", "make_compiled", "build_nlp", "in_memory", "NLPCache", "CACHE"]
+__all__ = ["DeadlineCallback", "CompiledNLP", "make_compiled", "build_nlp", "in_memory", "NLPCache", "CACHE",
+           "one_solve"]

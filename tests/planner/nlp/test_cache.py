@@ -239,3 +239,21 @@ def test_every_shipped_collocation_problem_builds_its_mx_graph():
         assert nlp.source == "mx" and nlp.layout.size > 0, path.name
         built.append(path.stem)
     assert "point_mass_lqr" in built and len(built) >= 12
+
+
+def test_cache_hit_is_true_only_for_a_structure_cached_before_this_solve():
+    """The first solve of a structure whose refinement rounds reuse its NLP (five rounds on one
+    mesh size) reports no cache hit; the next solve of it does.  Rules out the old report, in
+    which a later round's reuse of the NLP built by the same solve made the first ever solve
+    "(cached NLP)"."""
+    from planner.problem import load_problem, with_overrides
+    from planner.solve import solve
+    from tests.support import REPO
+
+    problem = with_overrides(load_problem(REPO / "problems" / "double_integrator_mintime.toml"),
+                             {"transcription.tol": 1e-6, "transcription.N": 21})
+    CACHE.clear()
+    first = solve(problem)
+    assert len(first.stats.rounds) > 1 and len({r.intervals for r in first.stats.rounds}) == 1
+    assert first.stats.cache_hit is False
+    assert solve(problem).stats.cache_hit is True
