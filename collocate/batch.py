@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ctypes
 import glob
-import importlib
 import json
 import logging
 import multiprocessing
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from planner.errors import CollocateError, ProblemError
+from planner.registry import import_plugin
 from planner.problem import Problem, load_problem, parse_problem, with_overrides
 from planner.results.solution import Solution
 from planner.solve import solve as planner_solve
@@ -403,14 +403,15 @@ def default_jobs(n_tasks: int) -> int:
 
 
 def import_plugins(names: Sequence[str]) -> None:
-    """Import the modules that register custom models (``--plugin``), in this process.
+    """Import the modules that register custom models (``--plugin``: a module name, or a ``.py``
+    file, :func:`planner.registry.import_plugin`), in this process.
 
     Raises:
         CollocateError: a module cannot be imported (field ``--plugin``).
     """
     for name in names:
         try:
-            importlib.import_module(name)
+            import_plugin(name)
         except Exception as exc:  # noqa: BLE001 - any failure of a user's module is a usage error
             raise CollocateError("--plugin", f"cannot import {name!r}: {type(exc).__name__}: {exc}") from None
 

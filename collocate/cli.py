@@ -23,6 +23,7 @@ import planner
 from collocate import commands
 from collocate.batch import import_plugins
 from planner.errors import CollocateError
+from planner.registry import plugin_spec
 from planner.results.output import parse_formats
 from service.cli import register as register_service_commands
 
@@ -107,9 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
                "Run 'collocate COMMAND --help' for each command.")
     parser.add_argument("--version", action="version", version=f"{PROG} {planner.__version__}")
     parser.add_argument("--debug", action="store_true", help="show Python tracebacks of internal errors")
-    parser.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="MODULE",
-                        help="import MODULE first, to register custom models (repeatable); every command "
-                             "(and serve's workers, batch's workers) sees them")
+    parser.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="MODULE|FILE.py",
+                        type=plugin_spec,
+                        help="import a module (by name, from the Python path or the current directory) or a .py "
+                             "file first, to register custom models (repeatable); every command (and serve's "
+                             "workers, batch's workers) sees them")
     parser.add_argument("--verbose", "-v", action="count", default=0,
                         help="log to stderr: -v what each solve did (INFO), -vv everything (DEBUG)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

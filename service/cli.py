@@ -23,6 +23,7 @@ import zenoh
 
 from planner.errors import CollocateError
 from planner.problem import inline_files, load_problem
+from planner.registry import plugin_spec
 from planner.results.hints import unverified, unverified_hint
 from planner.results.output import format_of, parse_formats, strip_format, suffix_of, write_formats
 from service.client import PlannerClient
@@ -68,8 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--workers", type=int, default=None, help=f"solver processes (default: one per core, "
                                                                 f"{default_workers()} here)")
     s.add_argument("--max-queue", type=int, default=16, help="requests that may wait for a worker (default: 16)")
-    s.add_argument("--plugin", action="append", default=[], metavar="MODULE",
-                   help="module imported at start-up (server and workers) to register custom models; repeatable")
+    s.add_argument("--plugin", action="append", default=[], metavar="MODULE|FILE.py", type=plugin_spec,
+                   help="module (by name, from the Python path or the current directory) or .py file imported at "
+                        "start-up (server and workers) to register custom models; repeatable")
     s.add_argument("--prewarm", action="append", type=Path, default=[], metavar="PATH",
                    help="problem file, or directory of *.toml, whose NLPs every worker compiles at start-up "
                         "(repeatable)")

@@ -16,7 +16,6 @@ Threads and processes of one instance::
 
 from __future__ import annotations
 
-import importlib
 import json
 import logging
 import os
@@ -32,6 +31,7 @@ import planner
 from planner.dynamics import model_catalog
 from planner.errors import CollocateError
 from planner.problem import load_problem, parse_problem, problem_json_schema
+from planner.registry import import_plugin
 from service.answer import Answer
 from service.config import ServiceConfig, default_problems_dir, endpoints_of, zenoh_config
 from service.intake import PARSE_JOB
@@ -99,7 +99,7 @@ class PlannerServer:
         """
         for name in self.config.plugins:
             try:
-                importlib.import_module(name)
+                import_plugin(name)
             except Exception as exc:  # noqa: BLE001 - whatever a plugin's import raises fails the start-up, naming it
                 raise RuntimeError(f"--plugin {name}: cannot import: {type(exc).__name__}: {exc}") from None
         problems_dir = Path(self.config.problems_dir) if self.config.problems_dir else default_problems_dir()

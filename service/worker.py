@@ -25,6 +25,7 @@ from planner.collocation.starts import combine_starts, solve_start
 from planner.errors import CollocateError
 from planner.problem import bind, load_problem
 from planner.problem.methods import get_method
+from planner.registry import import_plugin
 from planner.solve import solve
 from service.jobs import GatherJob, JobDone, JobOrder, StartJob, WorkerFatal, WorkerJob, WorkerReady, WorkerResult
 from service.protocol import ErrorCode, ServiceError, encode_solution
@@ -127,7 +128,7 @@ def worker_main(conn: Connection, plugins: Sequence[str], job_path: str, prewarm
     try:
         _limit_memory(max_memory)
         for name in plugins:
-            importlib.import_module(name)
+            import_plugin(name)
         run = _resolve(job_path)
         if job_path == DEFAULT_JOB:
             _prewarm(prewarm)

@@ -477,6 +477,24 @@ def test_batch_workers_import_the_plugins_too(tmp_path):
     assert (tmp_path / "out" / "p.json").is_file()
 
 
+def test_plugin_takes_a_file_path_or_a_module_in_the_current_directory_without_pythonpath(tmp_path):
+    """``--plugin ./lib/my_models.py`` (a TypeError once) and ``--plugin my_models`` from the folder
+    it is in (once: PYTHONPATH needed), for the command and for batch's workers."""
+    (tmp_path / "lib").mkdir()
+    problem, _ = _plugin_and_problem(tmp_path / "lib", "my_models3", "plugin_integrator3")
+    no_path = {"PYTHONPATH": str(REPO)}
+    by_path = run_cli("--plugin", "./lib/my_models3.py", "solve", str(problem), "--out", str(tmp_path / "s.json"),
+                      cwd=tmp_path, env=no_path)
+    assert by_path.returncode == 0, by_path.stderr
+    by_name = run_cli("--plugin", "my_models3", "check", str(tmp_path / "s.json"), cwd=tmp_path / "lib", env=no_path)
+    assert by_name.returncode == 0, by_name.stderr
+    batch = run_cli("--plugin", "lib/my_models3.py", "batch", str(problem), "--out", str(tmp_path / "out"),
+                    "--jobs", "1", cwd=tmp_path, env=no_path)
+    assert batch.returncode == 0 and (tmp_path / "out" / "p.json").is_file(), batch.stdout + batch.stderr
+    missing = run_cli("--plugin", "./nowhere.py", "models", cwd=tmp_path, env=no_path)
+    assert missing.returncode == 2 and "--plugin: cannot import" in missing.stderr and "no such file" in missing.stderr
+
+
 def test_schemas_declare_their_dialect_and_a_uri_id_and_ship_as_files():
     problem = json.loads(run_cli("schema").stdout)
     solution = json.loads(run_cli("schema", "--solution").stdout)
