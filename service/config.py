@@ -10,6 +10,7 @@ override it.  See ``docs/service.md``.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -119,6 +120,42 @@ def endpoints_of(conf: zenoh.Config, key: Literal["listen", "connect"]) -> list[
             out.extend(endpoints or [])
         return out
     return list(value or [])
+
+
+_RUST_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?")
+_HOST_PORT = re.compile(r"^(?P<proto>tcp|udp|tls|quic|ws)/(?:\[(?P<v6>[^\]]+)\]|(?P<host>[^:/\[\]]+)):(?P<port>\d+)$")
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """Zenoh's error text without the Rust source locations it appends (``at /.../unicast.rs:338``)."""
+    return _RUST_SOURCE.sub("", str(exc)).strip()
+
+
+def taken_endpoints(endpoints: Sequence[str]) -> list[str]:
+    """The ``tcp``/``udp``/``tls``/``quic``/``ws`` endpoints whose address something already listens
+    on (a bind probe, released at once), so that a server can refuse them before it starts anything.
+
+    Port 0 and endpoints of other protocols (``unixsock-stream``...) are not probed.
+    """
+    taken = []
+    for endpoint in endpoints:
+        match = _HOST_PORT.match(endpoint.split("#", 1)[0].split("?", 1)[0])
+        if match is None or int(match["port"]) == 0:
+            continue
+        kind = socket.SOCK_DGRAM if match["proto"] in ("udp", "quic") else socket.SOCK_STREAM
+        try:
+            infos = socket.getaddrinfo(match["v6"] or match["host"], int(match["port"]), type=kind)
+        except OSError:
+            continue  # an unresolvable host: Zenoh says so itself
+        for family, socktype, proto, _, address in infos[:1]:
+            with socket.socket(family, socktype, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # what a listener does: TIME_WAIT is free
+                try:
+                    probe.bind(address)
+                except OSError as exc:
+                    if exc.errno == errno.EADDRINUSE:
+                        taken.append(endpoint)
+    return taken
 
 
 def validate_prefix(prefix: str) -> str:
@@ -259,5 +296,6 @@ class ServiceConfig:
 
 
 __all__ = ["DEFAULT_ENDPOINT", "MODES", "ConfigError", "ServiceConfig", "zenoh_config", "endpoints_of",
+           "taken_endpoints", "zenoh_message",
            "validate_prefix", "validate_instance", "parse_size", "default_instance_id", "default_workers", "default_problems_dir",
            "pick_free_port"]

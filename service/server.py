@@ -33,7 +33,8 @@ from planner.errors import CollocateError
 from planner.problem import load_problem, parse_problem, problem_json_schema
 from planner.registry import import_plugin
 from service.answer import Answer
-from service.config import ServiceConfig, default_problems_dir, endpoints_of, zenoh_config
+from service.config import (ServiceConfig, default_problems_dir, endpoints_of, taken_endpoints, zenoh_config,
+                            zenoh_message)
 from service.intake import PARSE_JOB
 from service.pool import WorkerEvent, WorkerPool
 from service.protocol import PROTOCOL_VERSION, ErrorCode, Keys, ServiceError
@@ -113,6 +114,13 @@ class PlannerServer:
                 load_problem(path)
             except CollocateError as exc:
                 raise RuntimeError(f"--prewarm {path}: {exc}") from None
+        zconf = self._zconf if self._zconf is not None else zenoh_config()
+        self.listen = endpoints_of(zconf, "listen")
+        taken = taken_endpoints(self.listen)  # refused before any worker starts
+        if taken:
+            raise RuntimeError(f"--listen {taken[0]}: the address is in use (another collocate serve, or a Zenoh "
+                               f"router such as rmw_zenohd): listen elsewhere (--listen tcp/127.0.0.1:PORT), or join "
+                               f"that router as a client (--mode client --connect {taken[0]}; docs/service.md)")
         self._pool = WorkerPool(self.config.workers, plugins=self.config.plugins, job=self._job,
                                 prewarm=self.config.prewarm, max_memory=self.config.limits.max_worker_memory)
         self._pool.start(self.config.startup_timeout)  # before Zenoh starts its threads
@@ -120,15 +128,13 @@ class PlannerServer:
             self._parsers = WorkerPool(self.config.parse_workers, plugins=self.config.plugins, job=PARSE_JOB,
                                        max_memory=self.config.limits.max_worker_memory)
             self._parsers.launch()
-        zconf = self._zconf if self._zconf is not None else zenoh_config()
-        self.listen = endpoints_of(zconf, "listen")
         try:
             self._session = zenoh.open(zconf)
         except Exception as exc:  # noqa: BLE001 - zenoh's own errors: the session could not open
             self._pool.close(0)
             if self._parsers is not None:
                 self._parsers.close(0)
-            raise RuntimeError(f"cannot open the Zenoh session: {exc}") from None
+            raise RuntimeError(f"cannot open the Zenoh session: {zenoh_message(exc)}") from None
         self._scheduler = Scheduler(self.config, self.keys.instance, self._pool, self._parsers)
         self._scheduler.start()
         k = self.keys
@@ -182,8 +188,8 @@ class PlannerServer:
             log.info("instance %s: closing its Zenoh session", self.keys.instance)
             self._session.close()
             self._session = None
-        counts = self._scheduler.snapshot()["counts"] if self._scheduler is not None else {}
-        log.info("instance %s closed (%s)", self.keys.instance, counts)
+        if self._scheduler is not None:  # an instance that never started says nothing more than its error
+            log.info("instance %s closed (%s)", self.keys.instance, self._scheduler.snapshot()["counts"])
 
     def hurry(self) -> None:
         """During :meth:`close`: stop waiting for running solves (a second SIGINT/SIGTERM)."""

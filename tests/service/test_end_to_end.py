@@ -147,11 +147,40 @@ def test_both_plan_keys_and_both_encodings(session, client):
     assert any(client.plan(POINT_MASS, 30).stats.cache_hit for _ in range(3))
 
 
-def test_a_second_server_on_a_taken_port_exits_with_a_clear_error(service):
+def test_a_second_server_on_a_taken_port_exits_with_one_line_and_a_suggestion(service):
+    """One line naming the endpoint and what to do (listen elsewhere, or join as a client), no
+    Rust source paths, and no worker started (the server logs nothing: its pool never ran)."""
     run = subprocess.run([sys.executable, "-m", "service", "serve", "--listen", service.endpoint, "--workers", "1",
                           "--instance", "dup"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert run.returncode == 2
-    assert "cannot open the Zenoh session" in run.stderr and "Traceback" not in run.stderr
+    assert run.stderr.splitlines() == [f"collocate serve: error: --listen {service.endpoint}: the address is in use "
+                                       "(another collocate serve, or a Zenoh router such as rmw_zenohd): listen "
+                                       "elsewhere (--listen tcp/127.0.0.1:PORT), or join that router as a client "
+                                       f"(--mode client --connect {service.endpoint}; docs/service.md)"]
+
+
+def test_a_taken_port_is_refused_before_the_worker_pool_starts(monkeypatch):
+    import socket
+
+    import service.server as server_module
+    from service.config import ServiceConfig, taken_endpoints, zenoh_message
+    from service.server import PlannerServer
+
+    def no_pool(*_args, **_kwargs):
+        raise AssertionError("the pool started")
+
+    monkeypatch.setattr(server_module, "WorkerPool", no_pool)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        assert taken_endpoints([endpoint, "tcp/127.0.0.1:0", "unixsock-stream//tmp/x.sock"]) == [endpoint]
+        server = PlannerServer(ServiceConfig(workers=1), zenoh_config(listen=[endpoint]))
+        with pytest.raises(RuntimeError, match="the address is in use"):
+            server.start()
+        server.close(drain=False)
+    assert zenoh_message(RuntimeError("bind failed: in use (os error 98) at /x/src/tcp.rs:61.] at /y/unicast.rs:338.")) \
+        == "bind failed: in use (os error 98)]"
 
 
 def test_a_missing_plugin_stops_the_start_up(tmp_path):
