@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="send the problems to service instances found through Zenoh instead of "
                              "solving locally")
     remote.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+                        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:17447 (repeatable)")
     remote.add_argument("--prefix", metavar="PREFIX", help="service key prefix (default: the client's, collocate/v1)")
     remote.add_argument("--timeout", type=_positive_float, metavar="S", default=None,
                         help="seconds to wait for each remote solve (default: the client's)")

@@ -2,7 +2,7 @@
 process over Zenoh, print the summary, write the solution, stop the service.
 
 Run: ``make demo`` (or ``.venv/bin/python examples/demo.py [--out DIR]``).  The service listens
-on a free loopback port (the embedded default, ``tcp/127.0.0.1:7447``, may already be taken by a
+on a free loopback port (the embedded default, ``tcp/127.0.0.1:17447``, may already be taken by a
 ``collocate serve`` you left running) with multicast scouting off, so nothing leaves the machine.
 """
 

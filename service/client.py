@@ -4,7 +4,7 @@ Usage::
 
     from service.client import PlannerClient
 
-    with PlannerClient("tcp/127.0.0.1:7447") as client:
+    with PlannerClient("tcp/127.0.0.1:17447") as client:
         solution = client.plan(problem, timeout=60)      # a planner.results.solution.Solution
         print(solution.status, solution.final_time)
 
@@ -105,7 +105,7 @@ class PlannerClient:
     Thread-safe: several threads may call :meth:`plan` at once (see :meth:`plan_many`).
 
     Args:
-        connect: endpoint(s) of the instance(s) or router(s), default ``tcp/127.0.0.1:7447``.
+        connect: endpoint(s) of the instance(s) or router(s), default ``tcp/127.0.0.1:17447``.
         mode: Zenoh mode (``peer`` by default, ``client`` to go through a router).
         listen: endpoints this client listens on (default: none).
         config_file: a Zenoh JSON5 configuration (TLS, access control); see ``docs/service.md``.

@@ -1,8 +1,10 @@
 """Configuration of the planning service: the Zenoh session and the service's own settings.
 
 The embedded default works on a fresh machine with nothing else running: the server is a Zenoh
-*peer* listening on ``tcp/127.0.0.1:7447`` with multicast scouting off, and a client is a peer
-that listens nowhere and connects to that endpoint.  Deployments pass a real Zenoh
+*peer* listening on ``tcp/127.0.0.1:17447`` (:data:`DEFAULT_ENDPOINT`; not Zenoh's own 7447, which
+a router such as ROS 2's ``rmw_zenohd`` takes) with multicast scouting off, and a client is a peer
+that listens nowhere and connects to that endpoint.  A server in client mode (``--mode client
+--connect ROUTER``: joining an existing router) listens nowhere unless ``--listen`` says so.  Deployments pass a real Zenoh
 configuration file (JSON5: routers, TLS, access control); the file is then authoritative and
 only the options given explicitly on the command line (``--mode``, ``--listen``, ``--connect``)
 override it.  See ``docs/service.md``.
@@ -25,7 +27,7 @@ import planner
 from service.limits import GiB, SCHEMA_BOUNDED, RequestLimits, schema_upper_bound
 from service.protocol import DEFAULT_PREFIX
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:17447"  # 7447 is Zenoh routers' port (rmw_zenohd's too)
 Mode = Literal["peer", "client", "router"]
 MODES = ("peer", "client", "router")
 _INSTANCE_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
@@ -59,10 +61,11 @@ def zenoh_config(*, role: Literal["server", "client"] = "server", mode: Mode | N
     """Build the Zenoh configuration of a server or a client.
 
     Args:
-        role: ``server`` (default: peer listening on :data:`DEFAULT_ENDPOINT`) or ``client``
-            (default: peer listening nowhere, connecting to :data:`DEFAULT_ENDPOINT`).
+        role: ``server`` (default: peer listening on :data:`DEFAULT_ENDPOINT`; in client mode,
+            listening nowhere) or ``client`` (default: peer listening nowhere, connecting to
+            :data:`DEFAULT_ENDPOINT`).
         mode: ``peer``, ``client`` or ``router``; ``None`` keeps the default (or the file's).
-        listen: endpoints to listen on, e.g. ``["tcp/127.0.0.1:7447"]``; ``None`` keeps the default.
+        listen: endpoints to listen on, e.g. ``["tcp/127.0.0.1:17447"]``; ``None`` keeps the default.
         connect: endpoints to connect to; ``None`` keeps the default.
         config_file: a Zenoh JSON5 configuration file; when given, the embedded defaults are not
             applied and only ``mode``/``listen``/``connect`` given here override the file.
@@ -78,7 +81,7 @@ def zenoh_config(*, role: Literal["server", "client"] = "server", mode: Mode | N
     for option, endpoints in (("--listen", listen), ("--connect", connect)):
         for endpoint in endpoints or ():
             if not isinstance(endpoint, str) or "/" not in endpoint or endpoint.startswith("/"):
-                raise ConfigError(f"{option}: expected an endpoint such as tcp/127.0.0.1:7447, got {endpoint!r}")
+                raise ConfigError(f"{option}: expected an endpoint such as tcp/127.0.0.1:17447, got {endpoint!r}")
     if config_file is not None:
         path = Path(config_file)
         if not path.is_file():
@@ -91,8 +94,8 @@ def zenoh_config(*, role: Literal["server", "client"] = "server", mode: Mode | N
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps("peer"))
         conf.insert_json5("scouting/multicast/enabled", "false")
-        if role == "server":
-            conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_ENDPOINT]))
+        if role == "server":  # a client of a router reaches everything through it: no listener of its own
+            conf.insert_json5("listen/endpoints", json.dumps([] if mode == "client" else [DEFAULT_ENDPOINT]))
         else:
             conf.insert_json5("listen/endpoints", json.dumps([]))
             conf.insert_json5("connect/endpoints", json.dumps([DEFAULT_ENDPOINT]))

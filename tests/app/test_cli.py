@@ -41,7 +41,7 @@ def test_top_level_help_lists_every_command():
 @pytest.mark.parametrize("cmd,expected", [
     ("solve", ["PROBLEM", "--out", "--format", "--allow-unverified", "csv, npz, or ros", "JointTrajectory", "sweep"]),
     ("batch", ["PATH", "--jobs", "--out", "--format", "--report", "--remote", "--connect", "--prefix",
-               "--timeout", "tcp/127.0.0.1:7447", "--allow-unverified"]),
+               "--timeout", "tcp/127.0.0.1:17447", "--allow-unverified"]),
     ("plot", ["SOLUTION", "--out", "--animate", "--size", "--fps", "--max-frames"]),
     ("check", ["SOLUTION", "verification"]),
     ("problems", ["--dir"]),

@@ -53,7 +53,7 @@ def test_batch_remote_without_a_service_fails_fast_and_clearly(tmp_path):
 
 def test_remote_flags_without_remote_are_a_usage_error(tmp_path):
     (tmp_path / "slide.toml").write_text(FAST_PROBLEM_TOML)
-    proc = run_cli("batch", str(tmp_path / "slide.toml"), "--connect", "tcp/127.0.0.1:7447")
+    proc = run_cli("batch", str(tmp_path / "slide.toml"), "--connect", "tcp/127.0.0.1:17447")
     assert proc.returncode == 2 and "add --remote" in proc.stderr
 
 

@@ -69,6 +69,33 @@ class ServiceProcess:
         return self.proc.returncode
 
 
+ROUTER = """
+import json, sys, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"router"')
+conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+session = zenoh.open(conf)
+print("router ready", flush=True)
+sys.stdin.read()  # until the test closes our stdin
+session.close()
+"""
+
+
+def start_router(endpoint: str) -> subprocess.Popen:
+    """A Zenoh router (a Python session in router mode) listening on ``endpoint``, once it is ready;
+    :func:`stop_router` ends it."""
+    router = subprocess.Popen([sys.executable, "-c", ROUTER, endpoint], cwd=ROOT, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    assert router.stdout.readline().strip() == "router ready"
+    return router
+
+
+def stop_router(router: subprocess.Popen) -> None:
+    router.stdin.close()
+    router.wait(15)
+
+
 def get_all(session: zenoh.Session, key: str, payload: bytes | None = None, timeout: float = 30.0) -> list:
     """Every reply to one Zenoh query of ``key`` (``payload`` the query's body; ``timeout`` s)."""
     kwargs = {"timeout": timeout}

@@ -1,5 +1,5 @@
 """The planning service end to end: each instance is a ``python -m service serve`` subprocess on
-loopback (free ports, never 7447), queried from this process and from client subprocesses."""
+loopback (free ports, never the default 17447 nor Zenoh's 7447), queried from this process and from client subprocesses."""
 
 from __future__ import annotations
 

@@ -224,10 +224,12 @@ def test_default_zenoh_configs_are_loopback_peers_without_multicast():
     server = zenoh_config()
     assert json.loads(server.get_json("mode")) == "peer"
     assert json.loads(server.get_json("scouting/multicast/enabled")) is False
-    assert endpoints_of(server, "listen") == ["tcp/127.0.0.1:7447"]
+    assert endpoints_of(server, "listen") == ["tcp/127.0.0.1:17447"]
     client = zenoh_config(role="client")
     assert endpoints_of(client, "listen") == []
-    assert endpoints_of(client, "connect") == ["tcp/127.0.0.1:7447"]
+    assert endpoints_of(client, "connect") == ["tcp/127.0.0.1:17447"]
+    joining = zenoh_config(mode="client", connect=["tcp/127.0.0.1:7447"])  # a server joining a router
+    assert endpoints_of(joining, "listen") == [] and json.loads(joining.get_json("mode")) == "client"
     custom = zenoh_config(mode="client", listen=[], connect=["tcp/127.0.0.1:9999"])
     assert json.loads(custom.get_json("mode")) == "client"
     assert endpoints_of(custom, "connect") == ["tcp/127.0.0.1:9999"]

@@ -16,22 +16,11 @@ import pytest
 from planner.results.solution import Status
 from service.client import PlannerClient
 from service.config import pick_free_port
-from tests.service.instances import ROOT, ServiceProcess, wait_for
+from tests.service.instances import ROOT, ServiceProcess, start_router, stop_router, wait_for
 from tests.service.support import with_changes
 
 pytestmark = pytest.mark.timeout(240)
 
-ROUTER = """
-import json, sys, zenoh
-conf = zenoh.Config()
-conf.insert_json5("mode", '"router"')
-conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
-conf.insert_json5("scouting/multicast/enabled", "false")
-session = zenoh.open(conf)
-print("router ready", flush=True)
-sys.stdin.read()  # until the test closes our stdin
-session.close()
-"""
 CLIENTS, PER_CLIENT, KILL_AFTER = 4, 25, 30
 
 
@@ -60,9 +49,7 @@ def _routed_client_main() -> None:
 @pytest.fixture(scope="module")
 def deployment():
     router_endpoint = f"tcp/127.0.0.1:{pick_free_port()}"
-    router = subprocess.Popen([sys.executable, "-c", ROUTER, router_endpoint], cwd=ROOT, stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
-    assert router.stdout.readline().strip() == "router ready"
+    router = start_router(router_endpoint)
     instances = [ServiceProcess(f"routed-{i}", workers=1, extra=("--mode", "client", "--connect", router_endpoint))
                  for i in range(3)]
     try:
@@ -72,8 +59,7 @@ def deployment():
     finally:
         for inst in instances:
             inst.stop()  # the killed one has exited already
-        router.stdin.close()
-        router.wait(15)
+        stop_router(router)
 
 
 def test_independent_clients_do_not_all_start_on_the_same_instance(deployment):
