@@ -207,7 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("names", nargs="*", metavar="NAME", help="only these models (default: all)")
     p.set_defaults(func=commands.cmd_models)
 
-    p = sub.add_parser("cache", help="the disk cache of compiled NLPs: info or clear")
+    p = sub.add_parser("cache", help="the disk cache of compiled NLPs: info or clear",
+                       description="The disk cache of compiled NLPs (docs/performance.md): info shows its "
+                                   "directory, entries, size and bound (COLLOCATE_CACHE_MAX, least recently used "
+                                   "first) and the background compiles still running; clear deletes the entries.")
     p.add_argument("cache_action", choices=["info", "clear"], help="show the cache, or delete its entries")
     p.set_defaults(func=commands.cmd_cache)
 

@@ -305,8 +305,17 @@ def cmd_cache(args: argparse.Namespace) -> int:
     if args.cache_action == "clear":
         print(f"removed {store.clear()} entries from {store.cache_dir()}")
         return 0
-    for k, v in store.info().items():
+    info = store.info()
+    running = info.pop("pending")
+    bound = info.pop("max_bytes")
+    for k, v in info.items():
         print(f"{k}: {v}")
+    print(f"max_bytes: {bound if bound is not None else 'none'} ("
+          + (f"{bound / 1024 ** 2:.0f} MiB, COLLOCATE_CACHE_MAX; the least recently used entries are deleted first"
+             if bound is not None else "unbounded: COLLOCATE_CACHE_MAX=none") + ")")
+    print(f"pending: {len(running)} background compile{'s' if len(running) != 1 else ''} running")
+    for job in running:
+        print(f"  {job['entry']}  {job['what']}  (pid {job['pid']}, {job['seconds']:.0f} s so far)")
     return 0
 
 

@@ -30,7 +30,7 @@ from planner.nlp.graph import graph_of, point_function
 from planner.nlp.key import SOURCE_DIGEST, StructureKey, scheme_of, structure_key
 from planner.nlp.layout import Shape
 from planner.nlp.store import (NLP_FUNCTIONS, _SHAPE_SUFFIX, compile_entry, compiler_available, digest, discard,
-                               entry_path, generate, mode, writable_dir)
+                               entry_path, evict, generate, mode, note_pending, touch, writable_dir)
 from planner.problem import Bound, Problem, bind
 from planner.transcription import Scheme
 
@@ -58,6 +58,7 @@ def _load(key: StructureKey, scheme: Scheme, shape: Shape, path, solver_options:
         return None
     if store_shape:
         _write_shape(path, shape)
+    touch(path)  # used now: the least recently used entries go first (COLLOCATE_CACHE_MAX)
     return make_compiled(key, scheme, shape, solver, x_full, started, "disk", str(path),
                                  solver_options=solver_options, deadline=deadline)
 
@@ -108,11 +109,14 @@ def _compile_now(key: StructureKey, model: Model, scheme: Scheme, solver_options
     except (OSError, RuntimeError):
         return None
     compile_entry(source, path, wait=True)
-    return _load(key, scheme, gr.shape, path, solver_options, started, store_shape=True) if path.exists() else None
+    if not path.exists():
+        return None
+    evict(path.parent, keep=(path,))
+    return _load(key, scheme, gr.shape, path, solver_options, started, store_shape=True)
 
 
 def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_options: dict, wait: bool = False,
-                  background: Callable[[], bool] | None = None) -> CompiledNLP:
+                  background: Callable[[Path], bool] | None = None) -> CompiledNLP:
     """The NLP of a structure from the disk cache, or built now.
 
     ``COLLOCATE_COMPILE=off`` (or no writable cache directory, or no compiler): the in-memory SX
@@ -130,7 +134,8 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
 
     Args:
         wait: compile a missing entry now (the service's prewarm).
-        background: starts a detached compile of this structure; returns False when it could not.
+        background: starts a detached compile of this structure into the entry it is given;
+            returns False when it could not.
     """
     m = mode()
     directory = writable_dir() if m != "off" and compiler_available() else None
@@ -148,7 +153,7 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
             return nlp
     compiling = m == "auto" and not wait and background is not None
     nlp = build_nlp(key, model, scheme, solver_options, "mx" if compiling else "sx")
-    if compiling and background():
+    if compiling and background(path):
         nlp.pending = path
     return nlp
 
@@ -176,7 +181,7 @@ def obtain(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
     scheme = scheme_of(bound)
     key, opts = structure_key(bound, scheme)
     nlp, hit = CACHE.get(key, lambda: load_or_build(key, bound.model, scheme, opts, wait=wait,
-                                                    background=lambda: _compile_elsewhere(bound.problem)))
+                                                    background=lambda path: _compile_elsewhere(bound.problem, path)))
     if hit and nlp.pending is not None:
         newer = refreshed(nlp, bound.model)
         if newer is not nlp:
@@ -185,8 +190,9 @@ def obtain(bound: Bound, wait: bool = False) -> tuple[CompiledNLP, bool]:
     return nlp, hit
 
 
-def _compile_elsewhere(problem) -> bool:
-    """Start a detached process that compiles this problem's structure into the disk cache.
+def _compile_elsewhere(problem, target: Path) -> bool:
+    """Start a detached process that compiles this problem's structure into the disk cache entry
+    ``target`` (marked pending there until it exists: :func:`planner.nlp.store.pending`).
 
     It outlives this process; a model registered only in this process's Python is unknown there,
     so its structure is not compiled (the service's prewarm compiles such models in-process).
@@ -200,6 +206,7 @@ def _compile_elsewhere(problem) -> bool:
         proc.stdin.close()
     except OSError:
         return False
+    note_pending(target, proc.pid, f"NLP of {problem.name}")
     return True
 
 

@@ -27,23 +27,31 @@ sidecar: the graph is built once and the sidecar written).
 - When: ``$COLLOCATE_COMPILE`` is ``auto`` (default: a missing entry is compiled by a detached
   process while this one builds the NLP in memory and solves, as without a disk cache), ``sync`` (compile now and wait; the
   service's prewarm does this) or ``off`` (never touch the disk; the tests' default).
+- Bounded: ``$COLLOCATE_CACHE_MAX`` (a size such as ``512M`` or ``2G``, or bytes; ``0`` or
+  ``none``: unbounded; default :data:`DEFAULT_MAX_BYTES`) caps the entries' total size.  Loading an
+  entry marks it used (its modification time); after each compile the least recently used entries
+  are deleted until the total fits (the new one is kept).  A process that has an entry loaded keeps
+  it: a deleted library stays mapped until that process ends.
+- Background compiles leave a marker ``pending-*.json`` (the entry, the compiler's pid, what it
+  compiles, when it started) until they finish, so :func:`pending` (``collocate cache info``)
+  lists the ones still running.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
+import time
 import uuid
 from pathlib import Path
 from typing import Callable
 
 import casadi as ca
-
-
-
 
 FORMAT = 1  # bump when the generated functions or their order change
 COMPILER = os.environ.get("COLLOCATE_CC", "gcc")
@@ -54,6 +62,9 @@ _SUFFIX = ".so"
 _SHAPE_SUFFIX = ".json"  # an NLP entry's sidecar (shape_path)
 _PREFIXES = ("nlp", "fns")  # NLP entries, function libraries
 _compiling: set[Path] = set()  # function libraries this process started a detached compile of
+DEFAULT_MAX_BYTES = 512 * 1024 ** 2  # COLLOCATE_CACHE_MAX's default: a few hundred structures (about 1 MB each)
+_PENDING = "pending-"  # prefix of a background compile's marker
+_SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([kKmMgGtT]?)i?[bB]?\s*")
 
 
 def mode() -> str:
@@ -158,14 +169,130 @@ def entries(directory: Path | None = None, prefixes: tuple[str, ...] = _PREFIXES
     return sorted(p for prefix in prefixes for p in d.glob(f"{prefix}-*{_SUFFIX}")) if d.is_dir() else []
 
 
+def max_bytes() -> int | None:
+    """The bound on the cache's total size from ``$COLLOCATE_CACHE_MAX`` (``None``: unbounded).
+
+    ``512M``, ``2G``, ``1.5G``, ``800k`` or a number of bytes; ``0``, ``none``, ``off`` or
+    ``unbounded`` for no bound; unset or unreadable: :data:`DEFAULT_MAX_BYTES`.
+    """
+    text = os.environ.get("COLLOCATE_CACHE_MAX")
+    if text is None or not text.strip():
+        return DEFAULT_MAX_BYTES
+    if text.strip().lower() in ("none", "off", "unbounded"):
+        return None
+    match = _SIZE.fullmatch(text)
+    if match is None:
+        return DEFAULT_MAX_BYTES
+    size = int(float(match.group(1)) * 1024 ** " kmgt".index(match.group(2).lower() or " "))
+    return size or None
+
+
+def _size(path: Path) -> int:
+    """Bytes of an entry and its sidecar."""
+    total = 0
+    for f in (path, path.with_suffix(_SHAPE_SUFFIX)):
+        try:
+            total += f.stat().st_size
+        except OSError:
+            pass
+    return total
+
+
+def touch(path: Path) -> None:
+    """Mark an entry used now (its modification time), for the least-recently-used bound."""
+    try:
+        os.utime(path)
+    except OSError:
+        pass
+
+
+def evict(directory: Path | None = None, keep: tuple[Path, ...] = ()) -> list[Path]:
+    """Delete the least recently used entries until their total fits :func:`max_bytes`.
+
+    Args:
+        directory: the cache directory (default: the configured one).
+        keep: entries never deleted here (the one just compiled).
+
+    Returns:
+        The entries deleted, oldest first.
+    """
+    bound = max_bytes()
+    if bound is None:
+        return []
+    used = []
+    for path in entries(directory):
+        try:
+            used.append((path.stat().st_mtime, path, _size(path)))
+        except OSError:  # another process removed it
+            continue
+    total = sum(size for _, _, size in used)
+    gone = []
+    for _, path, size in sorted(used, key=lambda row: row[0]):
+        if total <= bound:
+            break
+        if path in keep:
+            continue
+        discard(path)
+        total -= size
+        gone.append(path)
+    return gone
+
+
+def note_pending(target: Path, pid: int, what: str) -> None:
+    """Record a background compile of ``target`` (by process ``pid``), until it finishes."""
+    marker = target.with_name(f"{_PENDING}{target.stem}.json")
+    try:
+        marker.write_text(json.dumps({"entry": target.name, "pid": pid, "what": what, "started": time.time()}))
+    except OSError:
+        pass
+
+
+def _running(pid: int) -> bool:
+    """True while process ``pid`` runs (a zombie, finished but not yet reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def pending(directory: Path | None = None) -> list[dict]:
+    """The background compiles still running: ``{entry, pid, what, seconds}`` each, oldest first.
+
+    A marker whose entry exists or whose process is gone is removed.
+    """
+    d = directory or cache_dir()
+    out = []
+    for marker in sorted(d.glob(f"{_PENDING}*.json")) if d.is_dir() else []:
+        try:
+            data = json.loads(marker.read_text())
+            entry, pid = d / str(data["entry"]), int(data["pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            marker.unlink(missing_ok=True)
+            continue
+        if entry.exists() or not _running(pid):
+            marker.unlink(missing_ok=True)
+            continue
+        out.append({"entry": entry.name, "pid": pid, "what": str(data.get("what", "")),
+                    "seconds": max(0.0, time.time() - float(data.get("started", time.time())))})
+    return sorted(out, key=lambda row: -row["seconds"])
+
+
 def info() -> dict:
-    """What ``collocate cache info`` shows: the directory, its entries and their total size."""
+    """What ``collocate cache info`` shows: the directory, its entries and their total size, the
+    bound (``max_bytes``, ``None`` when unbounded) and the background compiles still running."""
     d = cache_dir()
     files = entries(d)
     existing = next((p for p in (d, *d.parents) if p.exists()), d)
     return {"dir": str(d), "writable": os.access(existing, os.W_OK), "mode": mode(), "compiler": COMPILER,
             "compiler_found": compiler_available(), "flags": " ".join(CFLAGS), "casadi": ca.__version__,
-            "entries": len(files), "bytes": sum(f.stat().st_size for f in files)}
+            "entries": len(files), "bytes": sum(_size(f) for f in files), "max_bytes": max_bytes(),
+            "pending": pending(d)}
 
 
 def clear() -> int:
@@ -215,15 +342,23 @@ def function_library(parts: tuple[str, ...], names: tuple[str, ...], make: Calla
         except (OSError, RuntimeError):
             return None
         _compiling.add(path)
-        compile_entry(source, path, wait=now)
-        if not now or not path.exists():
+        proc = compile_entry(source, path, wait=now)
+        if not now:
+            if proc is not None:
+                note_pending(path, proc.pid, "verification functions")
             return None
+        if not path.exists():
+            return None
+        evict(directory, keep=(path,))
     try:
-        return {name: ca.external(name, str(path)) for name in names}
+        out = {name: ca.external(name, str(path)) for name in names}
     except RuntimeError:
         discard(path)
         return None
+    touch(path)
+    return out
 
 
 __all__ = ["function_library", "mode", "cache_dir", "writable_dir", "digest", "entry_path", "generate",
-           "compile_entry", "discard", "entries", "info", "clear", "NLP_FUNCTIONS", "CFLAGS", "COMPILER"]
+           "compile_entry", "discard", "entries", "info", "clear", "max_bytes", "evict", "touch", "note_pending",
+           "pending", "NLP_FUNCTIONS", "CFLAGS", "COMPILER", "DEFAULT_MAX_BYTES"]

@@ -6,6 +6,7 @@ implementation of the same NLP functions); warm starts against IPOPT's own itera
 
 from __future__ import annotations
 
+import os
 import shutil
 import threading
 import time
@@ -61,11 +62,11 @@ def _source_of(problem) -> str:
 def test_compiled_library_gives_the_in_memory_answer_and_is_loaded_not_recompiled(compiled_entry, monkeypatch):
     monkeypatch.setenv("COLLOCATE_CACHE_DIR", str(compiled_entry.parent))
     monkeypatch.setenv("COLLOCATE_COMPILE", "sync")
-    stamp = compiled_entry.stat().st_mtime_ns
+    inode = compiled_entry.stat().st_ino
     CACHE.clear()  # as in a fresh process: only the disk entry is left
     compiled = planner.solve(PENDULUM)
     assert compiled.ok and _source_of(PENDULUM) == "disk"
-    assert compiled_entry.stat().st_mtime_ns == stamp  # loaded, not recompiled
+    assert compiled_entry.stat().st_ino == inode  # loaded, not recompiled (a compile renames a new file onto it)
     monkeypatch.setenv("COLLOCATE_COMPILE", "off")
     CACHE.clear()
     in_memory = planner.solve(PENDULUM)
@@ -257,3 +258,85 @@ def test_cache_hit_is_true_only_for_a_structure_cached_before_this_solve():
     assert len(first.stats.rounds) > 1 and len({r.intervals for r in first.stats.rounds}) == 1
     assert first.stats.cache_hit is False
     assert solve(problem).stats.cache_hit is True
+
+
+# --- the bound (COLLOCATE_CACHE_MAX) and the background compiles -----------------------------------
+
+def _fake_entries(directory: Path, sizes: dict[str, int]) -> dict[str, Path]:
+    """Entries of the given sizes (bytes, library and sidecar together), used in the order given."""
+    directory.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for k, (name, size) in enumerate(sizes.items()):
+        lib = directory / f"nlp-{name}.so"
+        lib.write_bytes(b"x" * (size - 10))
+        lib.with_suffix(".json").write_bytes(b"y" * 10)
+        os.utime(lib, (1_000_000 + k, 1_000_000 + k))
+        out[name] = lib
+    return out
+
+
+@pytest.mark.parametrize("text, expected", [(None, nlp_store.DEFAULT_MAX_BYTES), ("2G", 2 * 1024 ** 3),
+                                            ("1.5M", int(1.5 * 1024 ** 2)), ("4096", 4096), ("none", None),
+                                            ("0", None), ("lots", nlp_store.DEFAULT_MAX_BYTES)])
+def test_the_bound_reads_sizes_and_none(text, expected, monkeypatch):
+    if text is None:
+        monkeypatch.delenv("COLLOCATE_CACHE_MAX", raising=False)
+    else:
+        monkeypatch.setenv("COLLOCATE_CACHE_MAX", text)
+    assert nlp_store.max_bytes() == expected
+
+
+def test_the_least_recently_used_entries_go_first_and_the_new_one_stays(tmp_path, monkeypatch):
+    """Rules out evicting by name or size, counting only the libraries, or deleting the entry
+    just compiled (the oldest here, as a compile that took long would be)."""
+    files = _fake_entries(tmp_path, {"a": 300, "b": 300, "c": 300, "d": 300})
+    nlp_store.touch(files["b"])  # b used now: the newest
+    monkeypatch.setenv("COLLOCATE_CACHE_MAX", "700")
+    gone = nlp_store.evict(tmp_path, keep=(files["a"],))
+    assert gone == [files["c"], files["d"]]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nlp-a.json", "nlp-a.so", "nlp-b.json", "nlp-b.so"]
+    monkeypatch.setenv("COLLOCATE_CACHE_MAX", "none")
+    assert nlp_store.evict(tmp_path) == []
+
+
+def test_a_compile_evicts_the_older_entries_down_to_the_bound(cache_dir, monkeypatch):
+    """A real compile into a cache over its bound (1 byte: nothing else fits) deletes the older
+    entries and keeps the one it wrote."""
+    old = _fake_entries(cache_dir, {"old1": 4000, "old2": 4000})
+    monkeypatch.setenv("COLLOCATE_CACHE_MAX", "1")
+    assert planner.solve(PENDULUM).ok
+    assert not any(p.exists() for p in old.values())
+    assert len(nlp_store.entries(cache_dir)) == 1  # the last compile's own entry
+
+
+def test_loading_an_entry_marks_it_used(compiled_entry, cache_dir):
+    cache_dir.mkdir()
+    entry = cache_dir / compiled_entry.name
+    shutil.copy(compiled_entry, entry)
+    shutil.copy(compiled_entry.with_suffix(".json"), entry.with_suffix(".json"))
+    os.utime(entry, (1_000, 1_000))
+    assert planner.solve(PENDULUM).ok and _source_of(PENDULUM) == "disk"
+    assert entry.stat().st_mtime > 1_000_000  # now, not 1970
+
+
+def test_a_background_compile_is_listed_while_it_runs(tmp_path, capsys, monkeypatch):
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("COLLOCATE_CACHE_DIR", str(tmp_path))
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        nlp_store.note_pending(tmp_path / "nlp-abc.so", worker.pid, "NLP of panda_p2p")
+        nlp_store.note_pending(tmp_path / "nlp-done.so", worker.pid, "finished")
+        (tmp_path / "nlp-done.so").write_bytes(b"lib")
+        running = nlp_store.pending(tmp_path)
+        assert [(r["entry"], r["what"], r["pid"]) for r in running] == [("nlp-abc.so", "NLP of panda_p2p", worker.pid)]
+        args = build_parser().parse_args(["cache", "info"])
+        assert args.func(args) == 0
+        out = capsys.readouterr().out
+        assert "pending: 1 background compile running" in out and "NLP of panda_p2p" in out
+        assert "max_bytes: 536870912 (512 MiB, COLLOCATE_CACHE_MAX" in out
+    finally:
+        worker.kill()
+        worker.wait()
+    assert nlp_store.pending(tmp_path) == [] and not list(tmp_path.glob("pending-*"))

@@ -80,10 +80,10 @@ def test_a_compiled_verification_reports_the_in_memory_numbers_and_is_loaded_fro
     assert compiled["final"] == pytest.approx(in_memory["final"], rel=1e-12, abs=1e-14)
     assert compiled["deviation"] == pytest.approx(in_memory["deviation"], rel=1e-12, abs=1e-14)
     assert compiled["passed"] == in_memory["passed"] and compiled["limits"] == in_memory["limits"]
-    stamp = entry.stat().st_mtime_ns
+    inode = entry.stat().st_ino
     verify_integrators._libraries.clear()  # as a fresh process: only the disk entry is left
     again = _report(verify_verdict.verify(bound, fn))
-    assert entry.stat().st_mtime_ns == stamp  # loaded, not recompiled
+    assert entry.stat().st_ino == inode  # loaded, not recompiled (a compile renames a new file onto it)
     assert again["local"] == pytest.approx(in_memory["local"], rel=1e-12, abs=1e-14)
 
 
