@@ -190,7 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="List the shipped problems (problems/*.toml) with their model, method "
                                    "and description.")
     p.add_argument("--dir", metavar="DIR", help="list this folder instead (default: $COLLOCATE_PROBLEMS, or "
-                                                "problems/ next to the package or in the current directory)")
+                                                "the shipped problems of the installed package, or problems/ in "
+                                                "the current directory)")
+    p.add_argument("--path", action="store_true",
+                   help="print the folder only, e.g. to copy a template: cp \"$(collocate problems --path)/"
+                        "acrobot_swingup.toml\" .")
     p.set_defaults(func=commands.cmd_problems)
 
     p = sub.add_parser("schema", help="print the JSON Schema of a problem (or of a Solution)",

@@ -14,7 +14,6 @@ import tomllib
 from pathlib import Path
 from typing import Any, Sequence
 
-import planner
 from collocate import render
 from collocate.batch import (Result, ProblemFile, default_jobs, expand_paths, load_tasks, member_stem, output_stem,
                              reject_solution_file, run_local, run_remote, run_sweep, sweep_members)
@@ -25,7 +24,7 @@ from planner.errors import CollocateError
 from planner.nlp import store
 from planner.results.output import TEXT_FORMATS, format_of, read_solution, strip_format, to_text, write_formats
 from planner.results.plots import DEFAULT_ANIMATION_SIZE, DEFAULT_PLOT_SIZE, animate_solution, plot_solution
-from planner.problem import load_problem, problem_json_schema
+from planner.problem import load_problem, problem_json_schema, shipped_problems_dir
 from planner.results.solution import Solution, solution_json_schema
 from service.client import PlannerClient
 
@@ -264,10 +263,11 @@ def cmd_check(args: argparse.Namespace) -> int:
 # --- listings ---------------------------------------------------------------------------------
 
 def problems_dir() -> Path | None:
-    """The shipped ``problems/`` folder: ``$COLLOCATE_PROBLEMS``, next to the package, or in the cwd."""
+    """The shipped problems: ``$COLLOCATE_PROBLEMS``, the package's own (the checkout's ``problems/``,
+    or the files an installed wheel holds), or ``problems/`` in the current directory."""
     env = os.environ.get("COLLOCATE_PROBLEMS")
     candidates = [Path(env)] if env else []
-    candidates += [Path(planner.__file__).resolve().parent.parent / "problems", Path.cwd() / "problems"]
+    candidates += [shipped_problems_dir(), Path.cwd() / "problems"]
     for c in candidates:
         if c.is_dir():
             return c
@@ -282,6 +282,9 @@ def cmd_problems(args: argparse.Namespace) -> int:
     if folder is None or not folder.is_dir():
         raise CliError(f"no problems folder found{f' at {folder}' if folder else ''} "
                        "(set COLLOCATE_PROBLEMS or pass --dir)", EXIT_FAILED)
+    if args.path:
+        print(folder)
+        return EXIT_OK
     files = sorted(folder.glob("*.toml"))
     table = Table(title=f"{len(files)} problems in {folder}", title_justify="left")
     for col in ("file", "model", "method", "description"):

@@ -23,7 +23,7 @@ from typing import Literal, Sequence
 
 import zenoh
 
-import planner
+from planner.problem import shipped_problems_dir
 from service.limits import GiB, SCHEMA_BOUNDED, RequestLimits, schema_upper_bound
 from service.protocol import DEFAULT_PREFIX
 
@@ -202,8 +202,8 @@ def default_workers() -> int:
 
 
 def default_problems_dir() -> Path:
-    """The repository's ``problems/`` directory (next to the ``planner`` package)."""
-    return Path(planner.__file__).resolve().parent.parent / "problems"
+    """The shipped ``problems/`` (package data, so an installed wheel serves them too)."""
+    return shipped_problems_dir()
 
 
 def pick_free_port(host: str = "127.0.0.1") -> int:

@@ -148,6 +148,12 @@ def inline_files(problem: Problem) -> Problem:
     return problem.model_copy(update={"model": model})
 
 
+def shipped_problems_dir() -> Path:
+    """The shipped problem files (``problems/*.toml``): package data of :mod:`planner.problem`
+    (``shipped`` links to the checkout's ``problems/``; a wheel holds the files themselves)."""
+    return (Path(__file__).parent / "shipped").resolve()
+
+
 def problem_json_schema() -> dict:
     """JSON Schema of a problem (the request schema of the service)."""
     schema = Problem.model_json_schema()
@@ -182,4 +188,5 @@ def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
         raise ProblemError(f"sweep.{path}" if inner.field is None else inner.field, inner.reason) from None
 
 
-__all__ = ["parse_problem", "load_problem", "inline_files", "problem_json_schema", "with_overrides"]
+__all__ = ["parse_problem", "load_problem", "inline_files", "problem_json_schema", "with_overrides",
+           "shipped_problems_dir"]
