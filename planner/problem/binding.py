@@ -17,7 +17,7 @@ from pydantic import ValidationError
 from planner.dynamics import Model, build_model
 from planner.dynamics.urdf import read_urdf_file, robot_model, shipped_model
 from planner.errors import ModelError, ProblemError
-from planner.problem.methods import require_feature
+from planner.problem.methods import get_method, require_feature
 from planner.problem.reading import _from_validation, parse_problem
 from planner.problem.schema import FREE, ModelSpec, Problem
 from planner.terms.constraints import check_blocks, check_boundary_acceleration, check_waypoints
@@ -56,6 +56,31 @@ class Bound:
     def final_tolerance(self) -> np.ndarray:
         """``xf_tol``, zeros when no tolerance was given."""
         return np.zeros_like(self.xf) if self.xf_tol is None else self.xf_tol
+
+
+MIN_OUTPUT_INTERVALS = 10  # output.dt gives at least this many sample intervals over the horizon
+
+
+def _check_output_rate(problem: Problem) -> None:
+    """Refuse an ``output.dt`` too coarse for the horizon of a transcribed problem: fewer than
+    :data:`MIN_OUTPUT_INTERVALS` intervals over ``T`` (over ``T_max`` when the final time is free)
+    is a period in the wrong unit (``dt = 10`` meaning 10 ms), not a trajectory anyone can follow.
+
+    Raises:
+        ProblemError: naming ``output.dt``.
+    """
+    hz, dt = problem.horizon, problem.output.dt
+    if hz is None or not get_method(problem.method).transcribes:
+        return  # a retiming's duration is known only once it is computed
+    T = hz.T if hz.T is not None else hz.T_max
+    if T is None or T / dt >= MIN_OUTPUT_INTERVALS:
+        return
+    over = f"T = {T:g} s" if hz.T is not None else f"T <= T_max = {T:g} s"
+    whole = math.floor(T / dt)
+    samples = whole + 1 + (T - whole * dt > 1e-9 * T)  # the last sample is at T
+    raise ProblemError("output.dt", f"{dt:g} s gives {samples} samples "
+                                    f"over {over}: output.dt is the sample period in seconds (10 ms is 0.01); give "
+                                    f"at most T / {MIN_OUTPUT_INTERVALS} = {T / MIN_OUTPUT_INTERVALS:g} s")
 
 
 def _check_features(problem: Problem) -> None:
@@ -236,6 +261,7 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
                 raise ProblemError(f"path.waypoints[{r}]", f"expected {nq} values for model {model.name}, got {len(row)}")
     check_cost_table(model, problem.cost)
     _check_features(problem)
+    _check_output_rate(problem)
     check_waypoints(problem, model)
     check_boundary_acceleration(problem, model)
     check_blocks(problem, model)  # the blocks' own checks: task-space goals, obstacles

@@ -108,6 +108,11 @@ def parse_problem(data: Mapping | str | bytes | Problem, *, strict: bool = False
 def load_problem(path: str | Path) -> Problem:
     """Read a problem file (``.toml`` or ``.json``).
 
+    A file is read as strictly as a service request (``parse_problem(..., strict=True)``): TOML and
+    JSON have numbers, booleans and strings of their own, so ``N = "100"`` is refused as it is over
+    the wire.  Only Python callers (:func:`parse_problem` of a mapping) get pydantic's coercion,
+    for NumPy scalars and the like.
+
     Raises:
         ProblemError: unreadable file, bad syntax (field ``None``, reason with the line), or an
             invalid field.
@@ -118,12 +123,12 @@ def load_problem(path: str | Path) -> Problem:
     except OSError as exc:
         raise ProblemError(None, f"cannot read {path}: {exc.strerror or exc}") from None
     if path.suffix.lower() == ".json":
-        return _resolve_files(parse_problem(text), path.parent)
+        return _resolve_files(parse_problem(text, strict=True), path.parent)
     try:
         data = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ProblemError(None, f"{path.name}: invalid TOML: {exc}") from None
-    return _resolve_files(parse_problem(data), path.parent)
+    return _resolve_files(parse_problem(data, strict=True), path.parent)
 
 
 def _resolve_files(problem: Problem, folder: Path) -> Problem:

@@ -71,3 +71,34 @@ def test_the_client_sends_the_text_of_the_urdf_file_it_read(urdf_problem):
         assert isinstance(sent, Problem)
         assert sent.model.urdf is None and sent.model.urdf_text == PENDULUM_URDF and sent.model.name == "pendulum"
         bind(sent, allow_files=False)  # what the service accepts
+
+
+# --- no silently wrong outputs --------------------------------------------------------------------
+
+@pytest.mark.parametrize("horizon, dt, words", [({"T": 6.0}, 10.0, "10 s gives 2 samples over T = 6 s"),
+                                                ({"T_min": 1.0, "T_max": 6.0}, 1.0, "over T <= T_max = 6 s")])
+def test_an_output_period_in_the_wrong_unit_is_refused_naming_the_field(horizon, dt, words):
+    """``output.dt = 10`` with T = 6 s (a user thinking in ms) gave a 2-sample trajectory."""
+    with pytest.raises(CollocateError) as err:
+        bind({"model": {"name": "pendulum"}, "horizon": horizon, "output": {"dt": dt}})
+    assert err.value.field == "output.dt" and words in err.value.reason and "10 ms is 0.01" in err.value.reason
+    bind({"model": {"name": "pendulum"}, "horizon": horizon, "output": {"dt": 0.6}})  # 10 intervals: kept
+
+
+def test_a_file_is_read_as_strictly_as_a_request(tmp_path):
+    """``N = "100"`` in a file was accepted while the same value over the wire was refused."""
+    from planner.problem import parse_problem
+
+    text = '[model]\nname = "pendulum"\n[horizon]\nT = 1.0\n[transcription]\nN = "100"\n'
+    (tmp_path / "p.toml").write_text(text)
+    (tmp_path / "p.json").write_text('{"model": {"name": "pendulum"}, "horizon": {"T": 1.0}, '
+                                     '"transcription": {"N": "100"}}')
+    for name in ("p.toml", "p.json"):
+        with pytest.raises(CollocateError) as err:
+            load_problem(tmp_path / name)
+        assert err.value.field == "transcription.N" and "got a string" in err.value.reason
+    ints = '[model]\nname = "pendulum"\n[horizon]\nT = 1\n[limits]\ntau_max = [3]\n'  # an integer is a number
+    (tmp_path / "ints.toml").write_text(ints)
+    assert load_problem(tmp_path / "ints.toml").horizon.T == 1.0
+    assert parse_problem({"model": {"name": "pendulum"}, "horizon": {"T": 1.0},
+                          "transcription": {"N": "100"}}).transcription.N == 100  # Python callers: coerced
