@@ -339,6 +339,7 @@ def test_models_lists_the_shipped_robots_with_their_chain_and_urdf_limits():
     text = " ".join(proc.stdout.split())  # rich wraps long lines
     assert "ur5 (robot)" in text and "panda (robot)" in text
     assert "chain world -> tool0; URDF tau_max 150, 150, 150, 28, 28, 28" in text
+    assert "q_min..q_max [-6.28319, 6.28319], [-6.28319, 6.28319], [-3.14159, 3.14159]" in text  # position limits
     assert "chain panda_link0 -> panda_hand_tcp" in text and "shoulder_pan_joint" in text
 
 
@@ -504,6 +505,28 @@ def test_schemas_declare_their_dialect_and_a_uri_id_and_ship_as_files():
         shipped = json.loads((REPO / "planner" / "schemas" / f"{name}.schema.json").read_text())
         assert shipped == schema, f"planner/schemas/{name}.schema.json is stale: regenerate it with collocate schema"
     assert "joint_names" in solution["$defs"]["Trajectory"]["properties"]
+
+
+def test_make_robots_adds_the_robots_extra_and_a_panda_problem_solves(tmp_path):
+    """``make robots`` installs the checkout's robots extra (example-robot-data, no pin: the URDF
+    reader is the core's), which the test environment has; then ``robot = "panda"`` solves (one
+    coarse round: the point is the install, not the accuracy)."""
+    import tomllib
+
+    robots = subprocess.run(["make", "-n", "-B", "robots"], cwd=REPO, capture_output=True, text=True,
+                            check=True).stdout
+    assert '-e ".[robots]"' in robots and "[test]" not in robots
+    extra = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]["robots"]
+    assert [e.split(">")[0] for e in extra] == ["example-robot-data"]
+    (tmp_path / "panda.toml").write_text(
+        '[model]\nrobot = "panda"\n[initial]\nq = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]\n'
+        'qd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[final]\nq = [0.4, -0.6, 0.2, -2.0, 0.1, 1.7, 1.0]\n'
+        'qd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[horizon]\nT = 1.5\n[cost]\neffort = 1.0\n'
+        '[transcription]\nmethod = "trapezoidal"\nN = 8\ntol = 1e-3\nmax_rounds = 1\n')
+    proc = run_cli("solve", str(tmp_path / "panda.toml"), "-o", str(tmp_path / "panda.json"), "--allow-unverified",
+                   env={"COLLOCATE_COMPILE": "off"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert read_solution(tmp_path / "panda.json").status.value == "optimal"
 
 
 def test_make_demo_installs_the_package_without_the_test_extras():
