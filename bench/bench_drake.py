@@ -1,7 +1,8 @@
 """collocate against Drake's DirectCollocation and the naive Opti baseline, same problems, one run.
 
 Run: ``python -m bench.bench_drake [--N 100] [--repeats 2]``.  Writes bench/results/drake.md.  Drake is an
-optional peer (``pip install collocate[bench]``); without it the Drake columns are skipped with
+optional peer (the bench extra: ``.venv/bin/python -m pip install -e ".[bench]"`` in the
+checkout); without it the Drake columns are skipped with
 a line saying so.
 
 The problems (Drake's benchmark set; Hermite–Simpson, N intervals, IPOPT tol 1e-8 everywhere):
@@ -221,7 +222,8 @@ def main() -> None:
         have_drake = True
     except ImportError:
         have_drake = False
-        print("Drake is not installed (pip install 'collocate[bench]'): the Drake columns are skipped")
+        print("Drake is not installed (in the checkout: .venv/bin/python -m pip install -e '.[bench]'): "
+              "the Drake columns are skipped")
     from bench.naive_opti import solve_naive
     from planner.problem import Problem, bind
 

@@ -29,8 +29,8 @@ input and, in the implicit form, the accelerations):
 - cost: ``effort * sum h/6 (|u_k|^2 + 4 |u_m|^2 + |u_e|^2) + time * T``.
 
 The problems: bench/bench_drake.py's pendulum (free T), cart-pole (T = 2 s) and acrobot (free T),
-and a 7-joint chain: the Franka Panda from example-robot-data (``pip install
-'collocate[robots]'``) point to point, free T in [0.2, 5] s, cost 1e-3 integral |u|^2 + T,
+and a 7-joint chain: the Franka Panda from example-robot-data (``make robots`` in the
+checkout) point to point, free T in [0.2, 5] s, cost 1e-3 integral |u|^2 + T,
 under the URDF's torque, velocity and joint limits; without example-robot-data a built-in planar
 7-link chain is used instead (a line says so).
 """
