@@ -2,8 +2,10 @@
 
 Exit status: 0 on success, 1 when a solve (or a check) fails, 2 for a usage error or an invalid
 input file (the message names the file and the field), 3 when no service instance answers
-(``--remote``, ``collocate query``), 130 when interrupted, 141 (128 + SIGPIPE, as a shell reports
-a process its pipe closed) when the reader of stdout went away (``| head``).  The commands live in
+(``--remote``, ``collocate query``), 4 when a converged answer fails its verification (``solve``,
+``batch``, ``query``; ``--allow-unverified`` exits 0 instead), 130 when interrupted, 141 (128 +
+SIGPIPE, as a shell reports a process its pipe closed) when the reader of stdout went away
+(``| head``).  The commands live in
 :mod:`collocate.commands`, what they print in :mod:`collocate.render`; the service's ``serve``
 and ``query`` commands are added by :func:`service.cli.register`.
 """
@@ -21,6 +23,7 @@ import planner
 from collocate import commands
 from collocate.batch import import_plugins
 from planner.errors import CollocateError
+from planner.registry import plugin_spec
 from planner.results.output import parse_formats
 from service.cli import register as register_service_commands
 
@@ -76,21 +79,40 @@ def _add_format(p: argparse.ArgumentParser, what: str) -> None:
                         "list (json,csv,npz) for several")
 
 
+def _add_allow_unverified(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-unverified", action="store_true",
+                   help=f"exit 0 for a converged answer that fails its verification (default: exit "
+                        f"{commands.EXIT_UNVERIFIED}, with a hint naming transcription.tol)")
+    p.add_argument("--strict", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, except that help and usage written to a reader that went away raise
+    :class:`BrokenPipeError` (exit 141) where argparse would swallow the error and exit 0."""
+
+    def _print_message(self, message: str, file=None) -> None:
+        if message:
+            (file or sys.stderr).write(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command, the service's ``serve`` and ``query`` included."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=PROG,
         description="Trajectory optimization by direct collocation: solve problem files, batches and "
                     "sweeps, plot and check solutions.",
         epilog="Exit status: 0 success, 1 a solve or check failed, 2 usage error or invalid input, "
-               "3 no service instance answered (--remote, query), 130 interrupted, 141 stdout closed "
+               "3 no service instance answered (--remote, query), 4 an answer failed its verification "
+               "(solve, batch, query; --allow-unverified gives 0), 130 interrupted, 141 stdout closed "
                "by its reader (| head). "
                "Run 'collocate COMMAND --help' for each command.")
     parser.add_argument("--version", action="version", version=f"{PROG} {planner.__version__}")
     parser.add_argument("--debug", action="store_true", help="show Python tracebacks of internal errors")
-    parser.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="MODULE",
-                        help="import MODULE first, to register custom models (repeatable); every command "
-                             "(and serve's workers, batch's workers) sees them")
+    parser.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="MODULE|FILE.py",
+                        type=plugin_spec,
+                        help="import a module (by name, from the Python path or the current directory) or a .py "
+                             "file first, to register custom models (repeatable); every command (and serve's "
+                             "workers, batch's workers) sees them")
     parser.add_argument("--verbose", "-v", action="count", default=0,
                         help="log to stderr: -v what each solve did (INFO), -vv everything (DEBUG)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -100,14 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "T, iterations, times, verification) and write the solution. A file with "
                                    "a 'sweep' is solved once per sweep value, each solve warm-started from the "
                                    "previous one. Exit status 0 when every solve converged (optimal or "
-                                   "acceptable), 1 otherwise, 2 for an invalid file.")
+                                   "acceptable) and passed its verification, 1 when a solve failed, 2 for an "
+                                   f"invalid file, {commands.EXIT_UNVERIFIED} when an answer failed its "
+                                   "verification (unless --allow-unverified).")
     p.add_argument("problem", metavar="PROBLEM", help="problem file (.toml or .json)")
     p.add_argument("--out", "-o", metavar="PATH",
                    help="output file; its suffix (.json, .csv, .npz, .ros.json) picks the format unless --format "
                         "is given; '-' writes one text format (json by default, csv or ros) to stdout (default: PROBLEM_STEM.solution.json "
                         "in the current directory; sweep members get _0, _1, ... before the suffix)")
     _add_format(p, "output format")
-    p.add_argument("--strict", action="store_true", help="also exit 1 when the verification fails")
+    _add_allow_unverified(p)
     p.set_defaults(func=commands.cmd_solve)
 
     p = sub.add_parser("batch", help="solve many problem files in parallel",
@@ -115,7 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "glob patterns) in a pool of worker processes, with a progress bar, then "
                                    "print a summary table. A broken file is reported with its error and the "
                                    "rest still solve. A file with a 'sweep' runs in one worker, each member "
-                                   "warm-started from the previous. Exit status 1 when any problem failed.")
+                                   "warm-started from the previous. Exit status 1 when any problem failed, "
+                                   f"{commands.EXIT_UNVERIFIED} when every solve converged but an answer failed its "
+                                   "verification (unless --allow-unverified).")
     p.add_argument("paths", nargs="+", metavar="PATH", help="problem files, directories or glob patterns")
     p.add_argument("--jobs", "-j", type=_positive_int, metavar="K",
                    help="worker processes (default: one per CPU core, at most one per file; "
@@ -125,12 +151,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "problem file (sweep members: STEM_0, STEM_1, ...) (default: out)")
     _add_format(p, "output formats")
     p.add_argument("--report", metavar="FILE", help="also write the summary as JSON to FILE")
+    _add_allow_unverified(p)
     remote = p.add_argument_group("remote solving (through running 'collocate serve' instances)")
     remote.add_argument("--remote", action="store_true",
                         help="send the problems to service instances found through Zenoh instead of "
                              "solving locally")
     remote.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+                        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:17447 (repeatable)")
     remote.add_argument("--prefix", metavar="PREFIX", help="service key prefix (default: the client's, collocate/v1)")
     remote.add_argument("--timeout", type=_positive_float, metavar="S", default=None,
                         help="seconds to wait for each remote solve (default: the client's)")
@@ -163,7 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="List the shipped problems (problems/*.toml) with their model, method "
                                    "and description.")
     p.add_argument("--dir", metavar="DIR", help="list this folder instead (default: $COLLOCATE_PROBLEMS, or "
-                                                "problems/ next to the package or in the current directory)")
+                                                "the shipped problems of the installed package, or problems/ in "
+                                                "the current directory)")
+    p.add_argument("--path", action="store_true",
+                   help="print the folder only, e.g. to copy a template: cp \"$(collocate problems --path)/"
+                        "acrobot_swingup.toml\" .")
     p.set_defaults(func=commands.cmd_problems)
 
     p = sub.add_parser("schema", help="print the JSON Schema of a problem (or of a Solution)",
@@ -180,7 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("names", nargs="*", metavar="NAME", help="only these models (default: all)")
     p.set_defaults(func=commands.cmd_models)
 
-    p = sub.add_parser("cache", help="the disk cache of compiled NLPs: info or clear")
+    p = sub.add_parser("cache", help="the disk cache of compiled NLPs: info or clear",
+                       description="The disk cache of compiled NLPs (docs/performance.md): info shows its "
+                                   "directory, entries, size and bound (COLLOCATE_CACHE_MAX, least recently used "
+                                   "first) and the background compiles still running; clear deletes the entries.")
     p.add_argument("cache_action", choices=["info", "clear"], help="show the cache, or delete its entries")
     p.set_defaults(func=commands.cmd_cache)
 
@@ -223,7 +257,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments without the program name (default: ``sys.argv[1:]``).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit:  # --help, --version, a usage error: what argparse printed must reach its reader
+            sys.stdout.flush()
+            raise
+    except BrokenPipeError:  # ... which went away
+        _silence_stdout()
+        return commands.EXIT_BROKEN_PIPE
     setup_logging(args.verbose)
     if hasattr(args, "plugin"):  # serve has its own --plugin: its workers import both
         args.plugin = list(args.plugins) + [p for p in args.plugin if p not in args.plugins]

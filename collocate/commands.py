@@ -14,21 +14,22 @@ import tomllib
 from pathlib import Path
 from typing import Any, Sequence
 
-import planner
 from collocate import render
 from collocate.batch import (Result, ProblemFile, default_jobs, expand_paths, load_tasks, member_stem, output_stem,
                              reject_solution_file, run_local, run_remote, run_sweep, sweep_members)
 from planner.verify.saved import check_saved
 from planner.dynamics import model_catalog
+from planner.dynamics.urdf import ROBOTS_COMMAND
 from planner.errors import CollocateError
 from planner.nlp import store
 from planner.results.output import TEXT_FORMATS, format_of, read_solution, strip_format, to_text, write_formats
 from planner.results.plots import DEFAULT_ANIMATION_SIZE, DEFAULT_PLOT_SIZE, animate_solution, plot_solution
-from planner.problem import load_problem, problem_json_schema
+from planner.problem import load_problem, problem_json_schema, shipped_problems_dir
 from planner.results.solution import Solution, solution_json_schema
 from service.client import PlannerClient
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 3, 130, 141
+EXIT_UNVERIFIED = 4  # a converged answer that failed its verification (service.cli.EXIT_UNVERIFIED, the same)
 DISCOVERY_SECONDS = 5.0  # --remote: how long to wait for a first service instance
 
 
@@ -116,10 +117,20 @@ def cmd_solve(args: argparse.Namespace) -> int:
     else:
         render.results_table(results, console)
         render.failures(results, console, args.debug)
+    render.unverified(results, console, args.allow_unverified, EXIT_UNVERIFIED)
     if any(r.invalid for r in results):
         return EXIT_USAGE
-    ok = all(r.ok and (r.solution.verification.passed or not args.strict) for r in results)
-    return EXIT_OK if ok else EXIT_FAILED
+    return _exit_status(results, args.allow_unverified)
+
+
+def _exit_status(results: Sequence[Result], allow_unverified: bool) -> int:
+    """1 when a solve failed, else :data:`EXIT_UNVERIFIED` when an answer failed its verification
+    (0 with ``--allow-unverified``), else 0."""
+    if not all(r.ok for r in results):
+        return EXIT_FAILED
+    if not allow_unverified and any(r.unverified for r in results):
+        return EXIT_UNVERIFIED
+    return EXIT_OK
 
 
 # --- batch ------------------------------------------------------------------------------------
@@ -198,15 +209,16 @@ def cmd_batch(args: argparse.Namespace) -> int:
     if results and any(r.outputs for r in results):
         console.print(render.text(f"outputs: {out_dir}/ ({', '.join(formats)})", "dim"))
     render.failures(results, console, args.debug)
+    render.unverified(results, console, args.allow_unverified, EXIT_UNVERIFIED)
     if args.report:
         report = {"results": [r.summary() for r in results], "formats": formats, "out": str(out_dir),
-                  "failed": sum(not r.ok for r in results)}
+                  "failed": sum(not r.ok for r in results), "unverified": sum(r.unverified for r in results)}
         try:
             Path(args.report).parent.mkdir(parents=True, exist_ok=True)
             Path(args.report).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         except OSError as exc:
             raise CliError(f"{args.report}: cannot write: {exc.strerror or exc}", EXIT_FAILED) from None
-    return EXIT_OK if all(r.ok for r in results) else EXIT_FAILED
+    return _exit_status(results, args.allow_unverified)
 
 
 # --- plot and check ---------------------------------------------------------------------------
@@ -251,10 +263,11 @@ def cmd_check(args: argparse.Namespace) -> int:
 # --- listings ---------------------------------------------------------------------------------
 
 def problems_dir() -> Path | None:
-    """The shipped ``problems/`` folder: ``$COLLOCATE_PROBLEMS``, next to the package, or in the cwd."""
+    """The shipped problems: ``$COLLOCATE_PROBLEMS``, the package's own (the checkout's ``problems/``,
+    or the files an installed wheel holds), or ``problems/`` in the current directory."""
     env = os.environ.get("COLLOCATE_PROBLEMS")
     candidates = [Path(env)] if env else []
-    candidates += [Path(planner.__file__).resolve().parent.parent / "problems", Path.cwd() / "problems"]
+    candidates += [shipped_problems_dir(), Path.cwd() / "problems"]
     for c in candidates:
         if c.is_dir():
             return c
@@ -269,6 +282,9 @@ def cmd_problems(args: argparse.Namespace) -> int:
     if folder is None or not folder.is_dir():
         raise CliError(f"no problems folder found{f' at {folder}' if folder else ''} "
                        "(set COLLOCATE_PROBLEMS or pass --dir)", EXIT_FAILED)
+    if args.path:
+        print(folder)
+        return EXIT_OK
     files = sorted(folder.glob("*.toml"))
     table = Table(title=f"{len(files)} problems in {folder}", title_justify="left")
     for col in ("file", "model", "method", "description"):
@@ -292,8 +308,17 @@ def cmd_cache(args: argparse.Namespace) -> int:
     if args.cache_action == "clear":
         print(f"removed {store.clear()} entries from {store.cache_dir()}")
         return 0
-    for k, v in store.info().items():
+    info = store.info()
+    running = info.pop("pending")
+    bound = info.pop("max_bytes")
+    for k, v in info.items():
         print(f"{k}: {v}")
+    print(f"max_bytes: {bound if bound is not None else 'none'} ("
+          + (f"{bound / 1024 ** 2:.0f} MiB, COLLOCATE_CACHE_MAX; the least recently used entries are deleted first"
+             if bound is not None else "unbounded: COLLOCATE_CACHE_MAX=none") + ")")
+    print(f"pending: {len(running)} background compile{'s' if len(running) != 1 else ''} running")
+    for job in running:
+        print(f"  {job['entry']}  {job['what']}  (pid {job['pid']}, {job['seconds']:.0f} s so far)")
     return 0
 
 
@@ -356,15 +381,20 @@ def _robot_line(robot: dict) -> str:
     """Where a shipped robot comes from and its URDF limits (``[model] robot = NAME``)."""
     where = f"  URDF {robot['urdf']} ({robot['source']})"
     if not robot.get("installed"):
-        return where + ": not installed (pip install 'collocate[robots]')"
+        return where + f": not installed ({ROBOTS_COMMAND} in the checkout adds it)"
 
     def values(key: str) -> str:
         return ", ".join("-" if v is None else f"{v:g}" for v in robot[key])
 
+    def ranges() -> str:
+        return ", ".join("-" if lo is None or hi is None else f"[{lo:g}, {hi:g}]"
+                         for lo, hi in zip(robot["q_min"], robot["q_max"]))
+
     return (where + f", chain {robot['base']} -> {robot['tip']}; URDF tau_max {values('tau_max')} (N m or N), "
-            f"qd_max {values('qd_max')}")
+            f"qd_max {values('qd_max')} (rad/s or m/s), q_min..q_max {ranges()} (rad or m; - none)")
 
 
-__all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED", "flat_formats",
+__all__ = ["CliError", "EXIT_BROKEN_PIPE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_UNAVAILABLE", "EXIT_INTERRUPTED",
+           "EXIT_UNVERIFIED", "flat_formats",
            "cmd_solve", "cmd_batch", "cmd_plot", "cmd_check", "cmd_problems", "cmd_schema", "cmd_models",
            "problems_dir"]

@@ -22,14 +22,23 @@ if TYPE_CHECKING:
 # --- consoles and formatting ------------------------------------------------------------------
 
 def make_console(stderr: bool = False) -> "Console":
-    """A rich console; pipes and files get plain text, wide enough for the tables."""
+    """A rich console; pipes and files get plain text, wide enough for the tables.
+
+    A reader that went away (``collocate models | head -1``) raises :class:`BrokenPipeError` to
+    the entry point, which exits 141, where rich's own handling would exit 1.
+    """
     from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            self.quiet = True
+            raise BrokenPipeError
 
     stream = sys.stderr if stderr else sys.stdout
     width = None
     if not stream.isatty() and not os.environ.get("COLUMNS"):
         width = 160
-    return Console(file=stream, width=width, highlight=False, soft_wrap=False)
+    return _Console(file=stream, width=width, highlight=False, soft_wrap=False)
 
 
 def text(value: Any, style: str = ""):
@@ -194,5 +203,20 @@ def failures(results: Sequence[Result], console: "Console", debug: bool = False)
             console.print(text(f"  {r.name}{where}: ", "bold") + text(reason))
 
 
+def unverified(results: Sequence[Result], console: "Console", allowed: bool, code: int) -> None:
+    """Name each converged answer that failed its verification, with the hint that fixes it
+    (:func:`planner.results.hints.unverified_hint`) and what the exit status will be."""
+    from planner.results.hints import unverified_hint
+
+    bad = [r for r in results if r.unverified]
+    if not bad:
+        return
+    console.print(text(f"{len(bad)} answer{'s' if len(bad) != 1 else ''} failed verification"
+                       + (" (--allow-unverified: exit status 0)" if allowed
+                          else f" (exit status {code}; --allow-unverified exits 0)") + ":", "bold yellow"))
+    for r in bad:
+        console.print(text(f"  {r.name}: ", "bold") + text(f"hint: {unverified_hint(r.solution)}"))
+
+
 __all__ = ["make_console", "text", "num", "status_style", "file_error", "solution_summary",
-           "verification_block", "results_table", "failures"]
+           "verification_block", "results_table", "failures", "unverified"]

@@ -4,7 +4,7 @@ Usage::
 
     from service.client import PlannerClient
 
-    with PlannerClient("tcp/127.0.0.1:7447") as client:
+    with PlannerClient("tcp/127.0.0.1:17447") as client:
         solution = client.plan(problem, timeout=60)      # a planner.results.solution.Solution
         print(solution.status, solution.final_time)
 
@@ -38,7 +38,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import zenoh
 
-from planner.problem import Problem, load_problem
+from planner.problem import Problem, inline_files, load_problem
 from planner.results.solution import Solution, Status
 from service.config import zenoh_config, validate_prefix
 from service.protocol import (DEFAULT_PREFIX, ErrorCode, Keys, ReplyMeta, ServiceError, decode_reply,
@@ -58,16 +58,22 @@ ProblemLike = Problem | Mapping | str | os.PathLike
 def as_problem(problem: ProblemLike) -> Problem | Mapping:
     """What :meth:`PlannerClient.plan` accepts, as a request's problem: a path (``str`` or
     ``os.PathLike``) to a problem file is read with :func:`planner.problem.load_problem`; a
-    :class:`~planner.problem.Problem` or a mapping (JSON data, validated by the server) is kept.
+    :class:`~planner.problem.Problem` is kept, and so is a mapping (JSON data, validated by the
+    server).  A problem whose ``model.urdf`` names a file (relative to its problem file) travels
+    with that file's text as ``model.urdf_text`` (:func:`planner.problem.inline_files`): the
+    service reads no files.
 
     Raises:
         TypeError: anything else.
         planner.errors.ProblemError: the file cannot be read or is not a valid problem.
+        planner.errors.ModelError: (field ``model.urdf``) its URDF file cannot be read.
     """
-    if isinstance(problem, (Problem, Mapping)):
+    if isinstance(problem, Problem):
+        return inline_files(problem)
+    if isinstance(problem, Mapping):
         return problem
     if isinstance(problem, (str, os.PathLike)):
-        return load_problem(problem)
+        return inline_files(load_problem(problem))
     raise TypeError(f"a problem must be a Problem, a mapping of its fields or the path of a .toml/.json problem "
                     f"file, got {type(problem).__name__}")
 
@@ -99,7 +105,7 @@ class PlannerClient:
     Thread-safe: several threads may call :meth:`plan` at once (see :meth:`plan_many`).
 
     Args:
-        connect: endpoint(s) of the instance(s) or router(s), default ``tcp/127.0.0.1:7447``.
+        connect: endpoint(s) of the instance(s) or router(s), default ``tcp/127.0.0.1:17447``.
         mode: Zenoh mode (``peer`` by default, ``client`` to go through a router).
         listen: endpoints this client listens on (default: none).
         config_file: a Zenoh JSON5 configuration (TLS, access control); see ``docs/service.md``.

@@ -16,8 +16,8 @@ from pydantic import ValidationError
 
 from planner.dynamics import Model, build_model
 from planner.dynamics.urdf import read_urdf_file, robot_model, shipped_model
-from planner.errors import ProblemError
-from planner.problem.methods import require_feature
+from planner.errors import ModelError, ProblemError
+from planner.problem.methods import get_method, require_feature
 from planner.problem.reading import _from_validation, parse_problem
 from planner.problem.schema import FREE, ModelSpec, Problem
 from planner.terms.constraints import check_blocks, check_boundary_acceleration, check_waypoints
@@ -56,6 +56,31 @@ class Bound:
     def final_tolerance(self) -> np.ndarray:
         """``xf_tol``, zeros when no tolerance was given."""
         return np.zeros_like(self.xf) if self.xf_tol is None else self.xf_tol
+
+
+MIN_OUTPUT_INTERVALS = 10  # output.dt gives at least this many sample intervals over the horizon
+
+
+def _check_output_rate(problem: Problem) -> None:
+    """Refuse an ``output.dt`` too coarse for the horizon of a transcribed problem: fewer than
+    :data:`MIN_OUTPUT_INTERVALS` intervals over ``T`` (over ``T_max`` when the final time is free)
+    is a period in the wrong unit (``dt = 10`` meaning 10 ms), not a trajectory anyone can follow.
+
+    Raises:
+        ProblemError: naming ``output.dt``.
+    """
+    hz, dt = problem.horizon, problem.output.dt
+    if hz is None or not get_method(problem.method).transcribes:
+        return  # a retiming's duration is known only once it is computed
+    T = hz.T if hz.T is not None else hz.T_max
+    if T is None or T / dt >= MIN_OUTPUT_INTERVALS:
+        return
+    over = f"T = {T:g} s" if hz.T is not None else f"T <= T_max = {T:g} s"
+    whole = math.floor(T / dt)
+    samples = whole + 1 + (T - whole * dt > 1e-9 * T)  # the last sample is at T
+    raise ProblemError("output.dt", f"{dt:g} s gives {samples} samples "
+                                    f"over {over}: output.dt is the sample period in seconds (10 ms is 0.01); give "
+                                    f"at most T / {MIN_OUTPUT_INTERVALS} = {T / MIN_OUTPUT_INTERVALS:g} s")
 
 
 def _check_features(problem: Problem) -> None:
@@ -119,22 +144,32 @@ def model_from_spec(spec: ModelSpec | Mapping, allow_files: bool = True) -> Mode
     return _model_of(spec, allow_files)[0]
 
 
-def _model_of(spec: ModelSpec, allow_files: bool) -> tuple[Model, dict]:
-    """The model of a spec, and the default limits its URDF gives (empty for registered models)."""
+def _model_of(spec: ModelSpec, allow_files: bool) -> tuple[Model, dict, ModelSpec]:
+    """The model of a spec, the default limits its URDF gives (empty for registered models), and
+    the spec as a saved solution records it: a URDF file's text inline (no machine path), a
+    shipped robot with the SHA-256 of its URDF."""
     if not spec.is_urdf:
-        return build_model(spec.name, spec.params), {}
+        return build_model(spec.name, spec.params), {}, spec
     if spec.robot is not None:
         model, robot = shipped_model(spec.robot, spec.params, spec.base, spec.tip)
         model = model if spec.name == spec.robot else replace(model, name=spec.name)
+        portable = spec.model_copy(update={"urdf_sha256": robot.digest})
     elif spec.urdf is not None:
         if not allow_files:
             raise ProblemError("model.urdf", "file paths are not accepted here; send the URDF inline as "
                                              "model.urdf_text")
-        model, robot = robot_model(read_urdf_file(spec.urdf), spec.name, spec.params, spec.base, spec.tip,
-                                   "model.urdf")
+        text = read_urdf_file(spec.urdf)
+        model, robot = robot_model(text, spec.name, spec.params, spec.base, spec.tip, "model.urdf")
+        portable = spec.model_copy(update={"urdf": None, "urdf_text": text})
     else:
         model, robot = robot_model(spec.urdf_text, spec.name, spec.params, spec.base, spec.tip)
-    return model, robot.limits()
+        portable = spec
+    if spec.urdf_sha256 is not None and spec.urdf_sha256 != robot.digest:
+        source = f"robot {spec.robot!r}" if spec.robot is not None else "the URDF text"
+        raise ModelError("model.urdf_sha256", f"{source} has SHA-256 {robot.digest[:16]}..., not "
+                                              f"{spec.urdf_sha256[:16]}... as recorded: another file (for a shipped "
+                                              "robot, another version of example-robot-data) than the one solved")
+    return model, robot.limits(), portable
 
 
 def _json_bound(v: float) -> float | None:
@@ -154,7 +189,9 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
             ``limits.tau_max: expected 1 value for model acrobot (1 actuator), got 2``.
     """
     problem = parse_problem(problem)
-    model, defaults = _model_of(problem.model, allow_files)
+    model, defaults, portable = _model_of(problem.model, allow_files)
+    if portable is not problem.model:  # what the Solution's spec records: no machine path
+        problem = problem.model_copy(update={"model": portable})
     nq, nu = model.nq, model.nu
     joints = "joints" if model.mechanical else "states"
     acts = "actuator" + ("s" if nu != 1 else "")
@@ -224,6 +261,7 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
                 raise ProblemError(f"path.waypoints[{r}]", f"expected {nq} values for model {model.name}, got {len(row)}")
     check_cost_table(model, problem.cost)
     _check_features(problem)
+    _check_output_rate(problem)
     check_waypoints(problem, model)
     check_boundary_acceleration(problem, model)
     check_blocks(problem, model)  # the blocks' own checks: task-space goals, obstacles

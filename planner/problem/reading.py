@@ -15,6 +15,7 @@ from typing import Any, Mapping
 
 from pydantic import ValidationError
 
+from planner.dynamics.urdf import read_urdf_file
 from planner.errors import ProblemError
 from planner.problem.methods import method_names
 from planner.problem.schema import JSON_SCHEMA_DIALECT, SCHEMA_VERSION, Problem
@@ -108,6 +109,11 @@ def parse_problem(data: Mapping | str | bytes | Problem, *, strict: bool = False
 def load_problem(path: str | Path) -> Problem:
     """Read a problem file (``.toml`` or ``.json``).
 
+    A file is read as strictly as a service request (``parse_problem(..., strict=True)``): TOML and
+    JSON have numbers, booleans and strings of their own, so ``N = "100"`` is refused as it is over
+    the wire.  Only Python callers (:func:`parse_problem` of a mapping) get pydantic's coercion,
+    for NumPy scalars and the like.
+
     Raises:
         ProblemError: unreadable file, bad syntax (field ``None``, reason with the line), or an
             invalid field.
@@ -118,12 +124,12 @@ def load_problem(path: str | Path) -> Problem:
     except OSError as exc:
         raise ProblemError(None, f"cannot read {path}: {exc.strerror or exc}") from None
     if path.suffix.lower() == ".json":
-        return _resolve_files(parse_problem(text), path.parent)
+        return _resolve_files(parse_problem(text, strict=True), path.parent)
     try:
         data = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ProblemError(None, f"{path.name}: invalid TOML: {exc}") from None
-    return _resolve_files(parse_problem(data), path.parent)
+    return _resolve_files(parse_problem(data, strict=True), path.parent)
 
 
 def _resolve_files(problem: Problem, folder: Path) -> Problem:
@@ -133,6 +139,25 @@ def _resolve_files(problem: Problem, folder: Path) -> Problem:
         return problem
     model = problem.model.model_copy(update={"urdf": str((folder / urdf).resolve())})
     return problem.model_copy(update={"model": model})
+
+
+def inline_files(problem: Problem) -> Problem:
+    """The problem with its ``model.urdf`` file read into ``model.urdf_text`` (its label kept), so
+    that it can travel: what a client sends a service, which reads no files.
+
+    Raises:
+        ModelError: (field ``model.urdf``) the file is unreadable, too large or not UTF-8.
+    """
+    if problem.model.urdf is None:
+        return problem
+    model = problem.model.model_copy(update={"urdf": None, "urdf_text": read_urdf_file(problem.model.urdf)})
+    return problem.model_copy(update={"model": model})
+
+
+def shipped_problems_dir() -> Path:
+    """The shipped problem files (``problems/*.toml``): package data of :mod:`planner.problem`
+    (``shipped`` links to the checkout's ``problems/``; a wheel holds the files themselves)."""
+    return (Path(__file__).parent / "shipped").resolve()
 
 
 def problem_json_schema() -> dict:
@@ -169,4 +194,5 @@ def with_overrides(problem: Problem, overrides: Mapping[str, Any]) -> Problem:
         raise ProblemError(f"sweep.{path}" if inner.field is None else inner.field, inner.reason) from None
 
 
-__all__ = ["parse_problem", "load_problem", "problem_json_schema", "with_overrides"]
+__all__ = ["parse_problem", "load_problem", "inline_files", "problem_json_schema", "with_overrides",
+           "shipped_problems_dir"]

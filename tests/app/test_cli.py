@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from planner.results.output import read_solution
-from tests.support import FAST_PROBLEM_TOML, REPO, make_solution, run_cli
+from tests.support import FAST_PROBLEM_TOML, REPO, UNVERIFIED_PROBLEM_TOML, make_solution, run_cli
 
 COMMANDS = ["solve", "batch", "plot", "check", "problems", "schema", "models"]
 SHIPPED = sorted(p.stem for p in (REPO / "problems").glob("*.toml"))
@@ -39,9 +39,9 @@ def test_top_level_help_lists_every_command():
 
 
 @pytest.mark.parametrize("cmd,expected", [
-    ("solve", ["PROBLEM", "--out", "--format", "--strict", "csv, npz, or ros", "JointTrajectory", "sweep"]),
+    ("solve", ["PROBLEM", "--out", "--format", "--allow-unverified", "csv, npz, or ros", "JointTrajectory", "sweep"]),
     ("batch", ["PATH", "--jobs", "--out", "--format", "--report", "--remote", "--connect", "--prefix",
-               "--timeout", "tcp/127.0.0.1:7447"]),
+               "--timeout", "tcp/127.0.0.1:17447", "--allow-unverified"]),
     ("plot", ["SOLUTION", "--out", "--animate", "--size", "--fps", "--max-frames"]),
     ("check", ["SOLUTION", "verification"]),
     ("problems", ["--dir"]),
@@ -139,6 +139,40 @@ def test_solve_exits_non_zero_when_the_solve_fails(tmp_path):
     assert proc.returncode == 1, proc.stdout
     assert "infeasible" in proc.stdout
     assert read_solution(tmp_path / "impossible.solution.json").status.value == "infeasible"
+
+
+def test_an_answer_that_fails_its_verification_exits_4_with_a_hint_naming_transcription_tol(tmp_path):
+    """Rules out exit 0 for an unverified answer (the old default), a code shared with a failed
+    solve (1), and a hint that blames N instead of naming the field and the limit that stopped."""
+    path = tmp_path / "coarse.toml"
+    path.write_text(UNVERIFIED_PROBLEM_TOML)
+    proc = run_cli("solve", str(path), "-o", str(tmp_path / "coarse.json"))
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "verification           FAILED" in proc.stdout or "FAILED" in proc.stdout
+    hint = next(line for line in proc.stdout.splitlines() if "hint:" in line)
+    assert "transcription.tol" in hint and "transcription.max_rounds" in hint
+    assert read_solution(tmp_path / "coarse.json").status.value == "optimal"  # still written
+    allowed = run_cli("solve", str(path), "-o", str(tmp_path / "coarse.json"), "--allow-unverified")
+    assert allowed.returncode == 0 and "--allow-unverified: exit status 0" in allowed.stdout
+    assert run_cli("solve", str(path), "-o", "-").returncode == 4  # the summary on stderr, the same code
+    _no_traceback(proc)
+
+
+def test_batch_exits_4_when_every_solve_converged_but_one_failed_verification(tmp_path, fast):
+    (tmp_path / "coarse.toml").write_text(UNVERIFIED_PROBLEM_TOML)
+    report = tmp_path / "report.json"
+    proc = run_cli("batch", str(fast), str(tmp_path / "coarse.toml"), "--jobs", "1", "--out", str(tmp_path / "out"),
+                   "--report", str(report))
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "coarse_swing: hint:" in proc.stdout and "transcription.tol" in proc.stdout
+    assert json.loads(report.read_text())["unverified"] == 1
+    assert run_cli("batch", str(fast), str(tmp_path / "coarse.toml"), "--jobs", "1", "--out", str(tmp_path / "out"),
+                   "--allow-unverified").returncode == 0
+    broken = tmp_path / "impossible.toml"  # a failed solve outranks an unverified answer: 1
+    broken.write_text(FAST_PROBLEM_TOML.replace("T = 1.0", "T = 0.5").replace('name = "slide"', 'name = "nope"')
+                      + "[limits]\ntau_max = [1.0]\n")
+    assert run_cli("batch", str(broken), str(tmp_path / "coarse.toml"), "--jobs", "1",
+                   "--out", str(tmp_path / "out")).returncode == 1
 
 
 def test_a_sweep_of_five_torque_limits_solves_with_warm_starts(tmp_path):
@@ -305,7 +339,30 @@ def test_models_lists_the_shipped_robots_with_their_chain_and_urdf_limits():
     text = " ".join(proc.stdout.split())  # rich wraps long lines
     assert "ur5 (robot)" in text and "panda (robot)" in text
     assert "chain world -> tool0; URDF tau_max 150, 150, 150, 28, 28, 28" in text
+    assert "q_min..q_max [-6.28319, 6.28319], [-6.28319, 6.28319], [-3.14159, 3.14159]" in text  # position limits
     assert "chain panda_link0 -> panda_hand_tcp" in text and "shoulder_pan_joint" in text
+
+
+@pytest.mark.parametrize("args", [["--help"], ["solve", "--help"], ["models"], ["models", "acrobot"], ["problems"],
+                                  ["schema"], ["cache", "info"], ["solve", "FAST", "-o", "-"], ["check", "SOLVED"],
+                                  ["query", "--help"], ["--version"]])
+def test_every_command_exits_141_when_its_reader_went_away(args, fast, tmp_path):
+    """stdout is a pipe whose reader closed before the command wrote (``| head`` that already
+    quit): 141 for every command, never rich's exit 1 nor a traceback."""
+    solved = tmp_path / "solved.json"
+    if "SOLVED" in args:
+        assert run_cli("solve", str(fast), "-o", str(solved)).returncode == 0
+    args = [str(fast) if a == "FAST" else str(solved) if a == "SOLVED" else a for a in args]
+    read, write = os.pipe()
+    os.close(read)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "NO_COLOR": "1"}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "collocate", *args], stdout=write, stderr=subprocess.PIPE,
+                              text=True, cwd=tmp_path, env=env, timeout=240)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141, (args, proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr
 
 
 def test_the_console_script_runs_the_same_program():
@@ -421,6 +478,24 @@ def test_batch_workers_import_the_plugins_too(tmp_path):
     assert (tmp_path / "out" / "p.json").is_file()
 
 
+def test_plugin_takes_a_file_path_or_a_module_in_the_current_directory_without_pythonpath(tmp_path):
+    """``--plugin ./lib/my_models.py`` (a TypeError once) and ``--plugin my_models`` from the folder
+    it is in (once: PYTHONPATH needed), for the command and for batch's workers."""
+    (tmp_path / "lib").mkdir()
+    problem, _ = _plugin_and_problem(tmp_path / "lib", "my_models3", "plugin_integrator3")
+    no_path = {"PYTHONPATH": str(REPO)}
+    by_path = run_cli("--plugin", "./lib/my_models3.py", "solve", str(problem), "--out", str(tmp_path / "s.json"),
+                      cwd=tmp_path, env=no_path)
+    assert by_path.returncode == 0, by_path.stderr
+    by_name = run_cli("--plugin", "my_models3", "check", str(tmp_path / "s.json"), cwd=tmp_path / "lib", env=no_path)
+    assert by_name.returncode == 0, by_name.stderr
+    batch = run_cli("--plugin", "lib/my_models3.py", "batch", str(problem), "--out", str(tmp_path / "out"),
+                    "--jobs", "1", cwd=tmp_path, env=no_path)
+    assert batch.returncode == 0 and (tmp_path / "out" / "p.json").is_file(), batch.stdout + batch.stderr
+    missing = run_cli("--plugin", "./nowhere.py", "models", cwd=tmp_path, env=no_path)
+    assert missing.returncode == 2 and "--plugin: cannot import" in missing.stderr and "no such file" in missing.stderr
+
+
 def test_schemas_declare_their_dialect_and_a_uri_id_and_ship_as_files():
     problem = json.loads(run_cli("schema").stdout)
     solution = json.loads(run_cli("schema", "--solution").stdout)
@@ -430,6 +505,28 @@ def test_schemas_declare_their_dialect_and_a_uri_id_and_ship_as_files():
         shipped = json.loads((REPO / "planner" / "schemas" / f"{name}.schema.json").read_text())
         assert shipped == schema, f"planner/schemas/{name}.schema.json is stale: regenerate it with collocate schema"
     assert "joint_names" in solution["$defs"]["Trajectory"]["properties"]
+
+
+def test_make_robots_adds_the_robots_extra_and_a_panda_problem_solves(tmp_path):
+    """``make robots`` installs the checkout's robots extra (example-robot-data, no pin: the URDF
+    reader is the core's), which the test environment has; then ``robot = "panda"`` solves (one
+    coarse round: the point is the install, not the accuracy)."""
+    import tomllib
+
+    robots = subprocess.run(["make", "-n", "-B", "robots"], cwd=REPO, capture_output=True, text=True,
+                            check=True).stdout
+    assert '-e ".[robots]"' in robots and "[test]" not in robots
+    extra = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]["robots"]
+    assert [e.split(">")[0] for e in extra] == ["example-robot-data"]
+    (tmp_path / "panda.toml").write_text(
+        '[model]\nrobot = "panda"\n[initial]\nq = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]\n'
+        'qd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[final]\nq = [0.4, -0.6, 0.2, -2.0, 0.1, 1.7, 1.0]\n'
+        'qd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[horizon]\nT = 1.5\n[cost]\neffort = 1.0\n'
+        '[transcription]\nmethod = "trapezoidal"\nN = 8\ntol = 1e-3\nmax_rounds = 1\n')
+    proc = run_cli("solve", str(tmp_path / "panda.toml"), "-o", str(tmp_path / "panda.json"), "--allow-unverified",
+                   env={"COLLOCATE_COMPILE": "off"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert read_solution(tmp_path / "panda.json").status.value == "optimal"
 
 
 def test_make_demo_installs_the_package_without_the_test_extras():
