@@ -15,15 +15,21 @@ log = logging.getLogger("service.server")
 
 
 class Answer:
-    """One Zenoh query, answered at most once and always dropped after its answer."""
+    """One Zenoh query, answered at most once and always dropped after its answer.
 
-    __slots__ = ("_query", "_key", "_lock", "_done")
+    ``on_ok(payload, encoding, attachment)``, when given, is called after a successful reply was
+    sent (the ROS 2 adapter publishes it; it must not block).
+    """
 
-    def __init__(self, query: zenoh.Query, key: str) -> None:
+    __slots__ = ("_query", "_key", "_lock", "_done", "_on_ok")
+
+    def __init__(self, query: zenoh.Query, key: str,
+                 on_ok: Callable[[bytes, str, bytes | None], None] | None = None) -> None:
         self._query = query
         self._key = key
         self._lock = threading.Lock()
         self._done = False
+        self._on_ok = on_ok
 
     @property
     def key(self) -> str:
@@ -55,8 +61,11 @@ class Answer:
 
     def ok(self, payload: bytes, encoding: str, attachment: bytes | None = None) -> bool:
         """Reply with a sample (and drop)."""
-        return self._finish(lambda q: q.reply(self._key, payload, encoding=zenoh.Encoding(encoding),
+        sent = self._finish(lambda q: q.reply(self._key, payload, encoding=zenoh.Encoding(encoding),
                                               attachment=attachment))
+        if sent and self._on_ok is not None:
+            self._on_ok(payload, encoding, attachment)
+        return sent
 
     def err(self, error: ServiceError) -> bool:
         """Reply with an error body (and drop)."""

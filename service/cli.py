@@ -25,6 +25,7 @@ from service.client import PlannerClient
 from service.config import (DEFAULT_ENDPOINT, MODES, ConfigError, ServiceConfig, default_instance_id, default_workers,
                             parse_size, zenoh_config)
 from service.protocol import DEFAULT_PREFIX, ErrorCode, RequestLimits, ServiceError
+from service.ros2 import cli as ros2_cli
 from service.server import PlannerServer
 
 _LIMIT_DEFAULTS = RequestLimits()
@@ -81,6 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--warm-start-memory", type=_size, default=64 * 1024 ** 2, metavar="SIZE",
                    help="memory those answers may take together, e.g. 64M (default: 64M)")
     s.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    ros2_cli.add_arguments(serve)
     lim = serve.add_argument_group("limits")
     lim.add_argument("--max-payload", type=int, default=_LIMIT_DEFAULTS.max_payload_bytes, metavar="BYTES")
     lim.add_argument("--max-N", dest="max_N", type=int, default=_LIMIT_DEFAULTS.max_N)
@@ -171,7 +173,8 @@ def run_serve(args: argparse.Namespace) -> int:
                                warm_start_memory=args.warm_start_memory, parse_workers=args.parse_workers)
         zconf = zenoh_config(role="server", mode=args.mode, listen=args.listen, connect=args.connect,
                              config_file=args.zenoh_config)
-        server = PlannerServer(config, zconf)
+        ros2 = ros2_cli.make_adapter(ros2_cli.options_from_args(args), limits)
+        server = PlannerServer(config, zconf, on_answer=ros2.on_answer if ros2 else None)
     except ConfigError as exc:
         print(f"collocate serve: error: {exc}", file=sys.stderr)
         return 2
@@ -186,18 +189,25 @@ def run_serve(args: argparse.Namespace) -> int:
     try:
         try:
             server.start()
+            if ros2 is not None:
+                ros2.start(server.submit)
         except RuntimeError as exc:
             print(f"collocate serve: error: {exc}", file=sys.stderr)
             server.close(drain=False)
             return 2
         print(f"collocate serve: ready instance={config.instance} prefix={config.prefix} "
-              f"listen={','.join(server.listen) or '-'} workers={config.workers}", flush=True)
+              f"listen={','.join(server.listen) or '-'} workers={config.workers}"
+              + (f" ros2 {ros2.describe()}" if ros2 is not None else ""), flush=True)
         server.serve_forever(stop)
+        if ros2 is not None:
+            ros2.stop_admitting()
         server.close()
         print(f"collocate serve: stopped instance={config.instance}", flush=True)
         return 0
     finally:
         server.close(drain=False)
+        if ros2 is not None:
+            ros2.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
 

@@ -70,9 +70,12 @@ class PlannerServer:
         config: service settings (validated here).
         zconf: the Zenoh configuration (default: :func:`service.config.zenoh_config`).
         job: worker job ``"module:function"`` (tests substitute a stand-in).
+        on_answer: called with ``(payload, encoding, attachment)`` of every successful plan reply
+            (the ROS 2 adapter's publisher, :mod:`service.ros2.adapter`); it must not block.
     """
 
-    def __init__(self, config: ServiceConfig, zconf: zenoh.Config | None = None, *, job: str = DEFAULT_JOB) -> None:
+    def __init__(self, config: ServiceConfig, zconf: zenoh.Config | None = None, *, job: str = DEFAULT_JOB,
+                 on_answer: Callable[[bytes, str, bytes | None], None] | None = None) -> None:
         self.config = config.validate()
         self.keys = Keys(config.prefix, config.instance)
         self._zconf = zconf
@@ -88,6 +91,7 @@ class PlannerServer:
         self._info: dict[str, bytes] = {}
         self._closed = False
         self._own_plan = zenoh.KeyExpr(self.keys.plan_on(config.instance))
+        self._on_answer = on_answer
         self.listen: list[str] = []
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -185,6 +189,15 @@ class PlannerServer:
         counts = self._scheduler.snapshot()["counts"] if self._scheduler is not None else {}
         log.info("instance %s closed (%s)", self.keys.instance, counts)
 
+    def submit(self, answer, data: bytes) -> str | None:
+        """Hand a plan request from another front end (the ROS 2 adapter) to the scheduler, as if it
+        came on the plan key: ``data`` is the JSON payload, ``answer`` gets the one answer (``key``,
+        ``done``, ``ok``, ``err``, as :class:`~service.answer.Answer`).  Returns ``None``, or the reason
+        it was refused (the caller answers ``BUSY``)."""
+        if self._scheduler is None or self._closed:
+            return "this instance is not serving"
+        return self._scheduler.admit(answer, data)
+
     def hurry(self) -> None:
         """During :meth:`close`: stop waiting for running solves (a second SIGINT/SIGTERM)."""
         if self._scheduler is not None:
@@ -209,7 +222,7 @@ class PlannerServer:
 
     def _on_plan(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
-        answer = Answer(query, key)
+        answer = Answer(query, key, self._on_answer)
         scheduler = self._scheduler
         try:
             if key not in (self.keys.plan, self.keys.plan_on(self.keys.instance)):
