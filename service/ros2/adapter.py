@@ -312,7 +312,7 @@ class Ros2Adapter:
                 continue
             try:
                 entity.undeclare()
-            except Exception:  # noqa: BLE001 - the session may already be gone; close it anyway
+            except Exception:
                 log.exception("ROS 2: undeclare failed")
         self._tokens, self._declared, self._publisher = {}, [], None
         if self._session is not None:
@@ -349,7 +349,7 @@ class Ros2Adapter:
                 return
             self._reply(query, self._meta_or_blank(attachment), _response_of_error(
                 self.types, ServiceError(ErrorCode.BUSY, None, reason, retryable=True), ""))
-        except Exception:  # noqa: BLE001 - a callback must not raise into Zenoh; the query is dropped
+        except Exception:
             log.exception("ROS 2 request callback failed")
             query.drop()
 
@@ -383,7 +383,7 @@ class Ros2Adapter:
                 self._waiting -= 1
             try:
                 getattr(self, f"_do_{item[0]}")(*item[1:])
-            except Exception:  # noqa: BLE001 - one bad item must not stop the node; it is answered below
+            except Exception:
                 log.exception("ROS 2 adapter: %s failed", item[0])
                 self._rescue(item)
 
@@ -396,7 +396,7 @@ class Ros2Adapter:
             elif item[0] in ("answer", "error"):
                 answer = item[1]
                 self._reply(answer.query, answer.meta, _response_of_error(self.types, error, answer.request_id))
-        except Exception:  # noqa: BLE001 - last resort: the query is dropped by _reply
+        except Exception:
             log.exception("ROS 2 adapter: could not answer after a failure")
 
     def _do_call(self, query: zenoh.Query, payload: bytes, attachment: bytes | None) -> None:
@@ -481,12 +481,12 @@ class Ros2Adapter:
             data = self.types.encode(response, RESPONSE_TYPE)
             att = wire.Attachment(meta.sequence, wire.now_ns(), meta.gid).pack()
             query.reply(self.service_key, data, attachment=att)
-        except Exception:  # noqa: BLE001 - the caller may be gone; the query is still dropped
+        except Exception:
             log.exception("ROS 2: could not send a response")
         finally:
             try:
                 query.drop()
-            except Exception:  # noqa: BLE001 - already dropped
+            except Exception:
                 log.exception("ROS 2: could not drop a query")
 
     @staticmethod

@@ -74,6 +74,11 @@ class Listener:
         att = sample.attachment.to_bytes() if sample.attachment is not None else None
         self.samples.put((sample.payload.to_bytes(), att))
 
+    def drain(self) -> None:
+        """Forget what was heard so far."""
+        while not self.samples.empty():
+            self.samples.get_nowait()
+
     def next(self, timeout: float = 60.0):
         payload, att = self.samples.get(timeout=timeout)
         return TYPES.decode(payload, TRAJECTORY_TYPE), wire.unpack_attachment(att)
