@@ -180,15 +180,26 @@ class TypeSupport:
         return bytes(self.store.serialize_cdr(message, type_name, little_endian=True))
 
     def decode(self, data: bytes, type_name: str) -> Any:
-        """Parse a CDR payload as ``type_name`` (at most 3 bytes of padding may follow it).
+        """Parse a CDR payload (either byte order) as ``type_name``.
+
+        Bytes after the message are ignored, as CDR readers do: rclpy's ``serialize_message`` (Fast
+        DDS) sends its size estimate, a few bytes more than the message, and rosbags' own
+        ``deserialize_cdr`` would refuse more than 3 of them.
 
         Raises:
             CdrError: the payload is not of that type.
         """
+        raw = memoryview(bytes(data))
+        if len(raw) < 4 or bytes(raw[:2]) not in (b"\x00\x00", b"\x00\x01"):
+            raise CdrError(f"not a {type_name} in CDR: expected the header 00 01 00 00 (or 00 00 00 00), got "
+                           f"{bytes(raw[:4]).hex(' ') or 'nothing'}")
+        msgdef = self.store.get_msgdef(type_name)
+        parse = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
         try:
-            return self.store.deserialize_cdr(bytes(data), type_name)
+            message, _end = parse(raw[4:], 0, msgdef.cls, self.store)
         except Exception as exc:  # noqa: BLE001 - any parse failure of foreign bytes is a bad request
-            raise CdrError(f"not a {type_name} in CDR: {exc}") from None
+            raise CdrError(f"not a {type_name} in CDR: {type(exc).__name__}: {exc}") from None
+        return message
 
     def new(self, type_name: str, **fields) -> Any:
         """A message of ``type_name`` with every field not given at its zero value."""

@@ -75,11 +75,9 @@ def test_bytes_that_are_not_a_request_are_refused(types, data):
         types.decode(data, REQUEST_TYPE)
 
 
-def test_more_than_padding_after_the_end_is_refused(types):
+def test_bytes_after_the_message_are_ignored_as_cdr_readers_do(types):
     data = types.encode(types.request("x"), REQUEST_TYPE)
-    assert types.decode(data + b"\0\0\0", REQUEST_TYPE).problem == "x"  # padding to 4 bytes is allowed
-    with pytest.raises(CdrError):
-        types.decode(data + bytes(8), REQUEST_TYPE)
+    assert types.decode(data + bytes(11), REQUEST_TYPE).problem == "x"  # rclpy sends its size estimate
 
 
 def test_a_trajectory_keeps_every_sample_exactly(types):
