@@ -11,7 +11,7 @@ use std::time::Duration;
 use oxidros_msg::common_interfaces::sensor_msgs::msg::JointState;
 use oxidros_msg::common_interfaces::trajectory_msgs::msg::JointTrajectory;
 use oxidros_msg::msg::RosString;
-use oxidros_zenoh::Context;
+use oxidros_zenoh::{Context, DurabilityPolicy, Profile};
 use ros2_types::{ServiceMsg, TypeSupport};
 
 // collocate_interfaces/srv/PlanJointTrajectory, field for field as ros2/collocate_interfaces/srv/PlanJointTrajectory.srv
@@ -46,7 +46,8 @@ pub struct PlanJointTrajectory_Response {
     pub request_id: RosString<0>,
 }
 
-ros2_types::ros2_service!(collocate_interfaces, PlanJointTrajectory);
+// The Ros2Msg derive of an interface_type = "srv" pair also makes the service type PlanJointTrajectory
+// (ros2_types::ServiceMsg: its type name and hash).
 
 type Failure = Box<dyn std::error::Error + Send + Sync>;
 
@@ -74,7 +75,10 @@ async fn main() -> Result<(), Failure> {
         let topic = arg(&args, 2, "topic")?;
         let count: usize = arg(&args, 3, "count")?.parse()?;
         let seconds: u64 = arg(&args, 4, "seconds")?.parse()?;
-        let mut subscriber = node.z_create_subscriber::<JointTrajectory>(&topic, None)?;
+        // TRANSIENT_LOCAL: oxidros-zenoh 0.5.9 asks a VOLATILE subscription for a history of 0 samples,
+        // which zenoh-ext 1.10 refuses; a transient-local one hears a volatile publisher all the same.
+        let qos = Profile { durability: DurabilityPolicy::TransientLocal, ..Profile::default() };
+        let mut subscriber = node.z_create_subscriber::<JointTrajectory>(&topic, Some(qos))?;
         println!("{}", serde_json::json!({"ready": true}));
         for _ in 0..count {
             let message = tokio::time::timeout(Duration::from_secs(seconds), subscriber.z_recv()).await??;
