@@ -14,8 +14,8 @@ from __future__ import annotations
 import pickle
 from dataclasses import dataclass
 
-from planner.dynamics import list_models
-from planner.errors import listing
+from planner.dynamics.models import family_of
+from planner.errors import CollocateError
 from service.errors import ErrorCode, ServiceError
 from service.jobs import WorkerResult
 from service.limits import RequestLimits
@@ -38,10 +38,11 @@ def read_request(payload: bytes, limits: RequestLimits, workers: int) -> Request
         raise ServiceError(ErrorCode.BAD_REQUEST, "model.urdf", "the service reads no files: send the URDF inline as "
                            "model.urdf_text, or name a shipped robot with model.robot", retryable=False,
                            request_id=request.request_id)
-    models = list_models()
-    if not spec.is_urdf and spec.name not in models:
-        raise ServiceError(ErrorCode.UNKNOWN_MODEL, "model.name", f"unknown model {spec.name!r} (known: "
-                           f"{listing(models)})", retryable=False, request_id=request.request_id)
+    if not spec.is_urdf:
+        try:
+            family_of(spec.name)
+        except CollocateError as exc:
+            raise ServiceError.from_collocate(exc, request_id=request.request_id) from None
     return request
 
 

@@ -297,6 +297,17 @@ def _compile(family_name: str, names: tuple[str, ...], structure: tuple, extra: 
     return fn, chain, B, tuple(j.type for j in chain.joints)
 
 
+def family_of(name: object) -> Family:
+    """The registered family ``name``.
+
+    Raises:
+        UnknownModelError: field ``model.name``, listing the registered models.
+    """
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY, MODELS_LISTED)})")
+    return _REGISTRY[name]
+
+
 def build_model(name: str, params: Mapping | None = None) -> Model:
     """Build a registered model with validated parameters.
 
@@ -312,9 +323,7 @@ def build_model(name: str, params: Mapping | None = None) -> Model:
         ModelError: a parameter is unknown, of the wrong type or out of bounds
             (field ``model.params.<name>``).
     """
-    if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY, MODELS_LISTED)})")
-    family = _REGISTRY[name]
+    family = family_of(name)
     names, values, structure = _flatten(family, params or {})
     if family.check is not None:
         family.check(_table(names, values))
@@ -347,9 +356,7 @@ def model_dims(name: str, params: Mapping | None = None) -> tuple[int, int, bool
     Raises:
         UnknownModelError, ModelError: as :func:`build_model`.
     """
-    if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownModelError("model.name", f"unknown model {name!r} (known: {listing(_REGISTRY, MODELS_LISTED)})")
-    family = _REGISTRY[name]
+    family = family_of(name)
     names, values, _structure = _flatten(family, params or {})
     if family.check is not None:
         family.check(_table(names, values))
