@@ -441,7 +441,7 @@ class Scheduler:
             job.warm_start = (self._warm.get((request.warm_start, request.warm_token))
                               if request.warm_token is not None else None)
             query.warm = USED if job.warm_start is not None else UNKNOWN
-        if fans_out(problem, self.config.workers):
+        if job.warm_start is None and fans_out(problem, self.config.workers):  # a re-plan never re-runs the starts
             fan = FanOut(query, job, problem.solver.starts, now, starts_until=now + wall - 2 * reserve,
                          gather_by=now + wall - reserve, hard=hard)
             self._fanouts[query.query_id] = fan

@@ -28,7 +28,8 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     (and, as the structure is then the same, its multipliers) to the first round.
     ``transcription.tol`` then refines the mesh (:func:`planner.collocation.refine.refine`).
     ``solver.starts = K > 1`` solves from K diverse starts, each refined, and keeps the best
-    verified answer (:func:`planner.collocation.starts.best_of_starts`).  The answer's ``spec`` is
+    verified answer (:func:`planner.collocation.starts.best_of_starts`); with a converged warm
+    start it solves from that answer alone (its starts chose it).  The answer's ``spec`` is
     the problem as posed; its knots hold the mesh and degree it was refined to.
 
     Returns:
@@ -54,10 +55,14 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
         pr = pr.model_copy(deep=True)
         pr.transcription.N, pr.transcription.coarse_start = len(mesh), "off"
         bound = dataclasses.replace(bound, problem=pr)
-    if pr.solver.starts > 1:
+    warm = warm_start is not None and warm_start.ok and warm_start.knots is not None
+    if pr.solver.starts > 1 and not warm:
         sol = best_of_starts(bound, warm_start, deadline_at, mesh)
-    else:
-        sol = solve_start(bound, 0, warm_start, deadline_at, mesh).solution
+    else:  # a warm start is the answer its own starts chose: start there, never re-run them
+        sol = solve_start(dataclasses.replace(bound, problem=pr.model_copy(
+            update={"solver": pr.solver.model_copy(update={"starts": 1})})), 0, warm_start, deadline_at, mesh).solution
+        if pr.solver.starts > 1:
+            sol.message += f"; solver.starts = {pr.solver.starts} not re-run: started from the warm start's answer"
     if sol.spec is not None:
         sol.spec = posed  # the problem as posed: the knots hold the refined mesh and degree
     return sol

@@ -52,12 +52,32 @@ def _duals_of(setup: Setup, warm_start: Solution | None):
     nlp = setup.nlp
     if m is None or m.structure != nlp.key.digest() or len(m.x) != nlp.layout.size or len(m.lam_g) != nlp.n_g:
         return None
-    x = np.asarray(m.x, dtype=float)
+    x = np.asarray(m.x, dtype=float).copy()
     hz = setup.bound.problem.horizon
     if hz.T is not None:  # a fixed final time is a variable with equal bounds: take the new one
-        x = x.copy()
         x[nlp.layout.blocks["T"][0]] = hz.T
+    _move_ends(setup, x)
     return x, (np.asarray(m.lam_x, dtype=float), np.asarray(m.lam_g, dtype=float))
+
+
+def _move_ends(setup: Setup, x: np.ndarray) -> None:
+    """Shift a warm start's states (in ``x``, in place) by the change of the fixed boundary states,
+    blended linearly in time from the initial change to the final one, so that a neighbouring
+    query starts on its own boundary conditions (the +0.05 rad acrobot at N = 550: 69 iterations
+    from the unshifted point)."""
+    lay, bound = setup.nlp.layout, setup.bound
+    X = lay.view(x, "X")  # (nx, columns): every grid point, or the knots (compressed)
+    if X.shape[1] < 2:
+        return
+    d0 = np.where(np.isnan(bound.x0), 0.0, bound.x0 - X[:, 0])
+    df = np.where(np.isnan(bound.xf), 0.0, bound.xf - X[:, -1])
+    if not (np.any(d0) or np.any(df)):
+        return
+    times = setup.nlp.grid.times(setup.mesh)
+    s = times if X.shape[1] == len(times) else np.linspace(0.0, 1.0, X.shape[1])
+    shifted = X + np.outer(d0, 1.0 - s) + np.outer(df, s)
+    start, (rows, cols) = lay.blocks["X"]
+    x[start:start + rows * cols] = shifted.T.ravel()
 
 
 def _start_point(setup: Setup, warm_start: Solution | None, outcome: Outcome):

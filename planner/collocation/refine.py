@@ -69,6 +69,7 @@ SWITCH_SHRINK = 10.0
 SETTLED = 0.1      # a switch the rounds cannot pin closer ends them once the objective changes < SETTLED tol
 SWITCH_GAP = 3.0   # a switch crosses the range within SWITCH_GAP mesh intervals (else: a smooth arc)
 JUNCTION_SPLIT = 8  # a junction's bracket is cut into this many intervals a round
+EVENT_WIDTH = 1e-4  # ... and a switch's or a junction's bracket no narrower than this fraction of T (conditioning)
 OBJECTIVE_GROWTH = 4.0  # refining for the objective alone stops at this many times the defect's intervals
 STALLED, STALL_GROWTH = 0.5, 1.5  # a round on the same N whose defect fell less than 2x: grow N 1.5x
 MAX_JUNCTIONS = 12  # more junctions than this: a chattering (singular) arc, left to the error estimates
@@ -494,7 +495,7 @@ def _degree_cap(bound: Bound) -> int:
 
 
 def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: float | None,
-           started: float, on_mesh: bool = False) -> Solution:
+           started: float, on_mesh: bool = False, previous: Solution | None = None) -> Solution:
     """Refine the mesh of a first solve until the defect is within ``transcription.tol`` and the
     objective's estimated error within ``transcription.objective_tol``.
 
@@ -510,6 +511,10 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         started: ``time.perf_counter()`` when the first solve started (its round's time).
         on_mesh: the first solve was on a given mesh (a refined warm start's), so its structure
             takes the interval fractions as parameters; else it is the uniform mesh's.
+        previous: the answer whose final mesh the first solve is on (a refined warm start): the
+            first round's change is measured against its objective, and its refinement's limits
+            carry over (one that stopped at the objective's budget is at it), so a re-plan that
+            lands where that refinement ended needs no further round.
 
     Returns:
         The last converged round's Solution, its ``stats.rounds`` listing every round and its
@@ -540,10 +545,13 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         br = np.asarray(fn.breakpoints, dtype=float) / T
         brackets = [(x / T, a / T, b / T) for x, a, b in switch_brackets(bound, fn)] if uniform is None else []
         switches = [x for x, _, _ in brackets]
-        width = tol if otol is None else min(tol, otol)  # a bracket the objective cannot see
+        width = max(tol if otol is None else min(tol, otol), EVENT_WIDTH)  # a bracket the objective cannot see
         junc, note = _junctions(bound, sol, br, brackets, width, on_mesh) if uniform is None else ([], None)
         est = sol._estimate
         change = _change(rounds) if bracketed else None
+        if change is None and len(rounds) == 1 and previous is not None and previous.objective is not None \
+                and sol.objective is not None:
+            change = abs(sol.objective - previous.objective) / max(1.0, abs(sol.objective))
         objective_error = max(est.relative if est is not None else 0.0, change or 0.0)
         rounds[-1].objective_error = sol.stats.objective_error = objective_error
         objective_ok = otol is None or est is None or est.relative <= otol
@@ -553,6 +561,8 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         defect_ok = v.max_relative_defect is not None and v.max_relative_defect <= tol
         if defect_ok and n_defect is None:
             n_defect = len(v.interval_defects)
+            if previous is not None and previous.stats.stopped_by == "transcription.objective_tol":
+                n_defect = int(n_defect / OBJECTIVE_GROWTH)  # that refinement was at the objective's budget
         events_done = not open_events or settled
         if defect_ok and objective_ok and events_done:
             break
@@ -617,11 +627,11 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
             pr.transcription.degree = degree = p
         at = time.perf_counter()
         rounds_bound, bound = bound, dataclasses.replace(bound, problem=pr)
-        previous = obtain(rounds_bound, mesh=on_mesh)[0]
+        previous_nlp = obtain(rounds_bound, mesh=on_mesh)[0]
 
-        def start(setup, fn=fn, sol=sol, previous=previous, fractions=np.diff(br)):
+        def start(setup, fn=fn, sol=sol, nlp=previous_nlp, fractions=np.diff(br)):
             """The previous round's trajectory on this mesh, with its multipliers carried over."""
-            return guess_from_warm_start(setup, fn), transferred_duals(previous, sol, fractions, setup)
+            return guess_from_warm_start(setup, fn), transferred_duals(nlp, sol, fractions, setup)
 
         new, new_fn = solve_once(bound, None, deadline_at, mesh=mesh if uniform is None else None, start=start)
         rounds.append(_round_of(new, time.perf_counter() - at, [s * T for s in switches], degree,

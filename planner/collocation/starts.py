@@ -102,7 +102,9 @@ def solve_start(bound: Bound, index: int, warm_start: Solution | None = None, de
             label, w0 = candidates[0]
             sol, fn = solve_once(bound, None, deadline_at, mesh, start=lambda setup: w0)
     if bound.problem.transcription.refine_tol is not None:
-        sol = refine(bound, sol, fn, deadline_at, started, on_mesh=mesh is not None)
+        # on a refined warm start's final mesh, its objective is the previous round's
+        previous = warm_start if mesh is not None and warm_start is not None and warm_start.ok else None
+        sol = refine(bound, sol, fn, deadline_at, started, on_mesh=mesh is not None, previous=previous)
     return StartRun(index, label, sol)
 
 

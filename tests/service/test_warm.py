@@ -182,10 +182,10 @@ def test_a_store_of_no_entries_asks_workers_for_nothing():
     assert job.warm_start is None
 
 
-def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
-    """solver.starts = 3 on 2 workers: start 0 begins from the named answer; the diverse starts
-    and the gather part do not carry it (they do not read it), and the gather's point is kept.
-    Rules out copying the warm point into every part and losing a fan-out's answer for re-plans."""
+def test_a_re_plan_of_a_many_start_problem_is_one_job_from_the_warm_start():
+    """solver.starts = 3 on 2 workers: a first query fans its starts out; a re-plan that names a
+    kept answer is one job starting from that answer's point (its starts chose it: they are not
+    re-run), and its own point is kept.  Rules out re-running the starts of a re-plan."""
     s, pool = _scheduler(workers=2)
     first, tid, _ = _ask(s, pool, 0.0, request_id="a")
     _done(s, pool, tid, b"point-a")
@@ -195,24 +195,12 @@ def test_a_fanned_out_re_plan_sends_the_warm_start_to_the_usual_start_only():
                                        warm_token=_extra(first)["warm_token"])) is None
     s._take_intake()
     s._dispatch(1.0)
-    jobs = {a[1]: a[2] for a in pool.assigned[1:]}
-    assert jobs[(2, 0)].warm_start == b"point-a" and jobs[(2, 1)].warm_start is None
-    for part in list(jobs):
-        worker = next(w for w in pool.workers() if w.job_id == part)
-        worker.state, worker.job_id = "idle", None
-        s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=part, result=WorkerResult(True, b"run", status="optimal")))
-    s._dispatch(2.0)
-    while len(pool.assigned) < 5:  # start 2, then the gather
-        part = pool.assigned[-1][1]
-        worker = next(w for w in pool.workers() if w.job_id == part)
-        worker.state, worker.job_id = "idle", None
-        s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=part, result=WorkerResult(True, b"run", status="optimal")))
-        s._dispatch(3.0)
-    gather_part, gather_job = pool.assigned[-1][1], pool.assigned[-1][2]
-    assert gather_part == (2, -1) and gather_job.warm_start is None and gather_job.keep_warm is True
-    worker = next(w for w in pool.workers() if w.job_id == gather_part)
+    assert len(pool.assigned) == 2 and not s._fanouts  # the first query's job and this one, whole
+    part, job = pool.assigned[-1][1], pool.assigned[-1][2]
+    assert job.warm_start == b"point-a" and job.keep_warm is True
+    worker = next(w for w in pool.workers() if w.job_id == part)
     worker.state, worker.job_id = "idle", None
-    s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=gather_part,
+    s._on_event(WorkerEvent("done", 0, pid=worker.pid, job_id=part,
                             result=WorkerResult(True, b"answer", status="optimal", warm=b"point-b", elapsed=0.1)))
     assert _extra(reply)["warm_start"] == USED
     assert s._warm.get(("b", _extra(reply)["warm_token"])) == b"point-b"

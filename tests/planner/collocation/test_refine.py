@@ -388,16 +388,17 @@ def test_a_start_index_outside_the_starts_is_refused_and_a_start_after_the_deadl
     assert all("the deadline passed" in s.label for s in sol.stats.starts[1:])
 
 
-def test_the_usual_start_of_k_starts_takes_the_warm_start():
-    """solver.starts = 2 warm-started with the answer of the same problem: the usual start
-    converges at once from its multipliers (at most 3 iterations), the diverse one does not."""
-    data = _pendulum_swing(starts=1, N=20)
-    data["transcription"]["tol"] = "off"  # the fixed mesh's warm start (a refined one: tests/planner/nlp/test_cache.py)
+def test_a_warm_started_many_start_solve_starts_from_the_warm_start_alone():
+    """solver.starts = 4 warm-started with that problem's own many-start answer: the answer is the
+    warm start's, in at most 3 iterations, and the starts are not re-run (the warm start is what
+    they chose).  Rules out a re-plan that pays for every start again."""
+    data = _pendulum_swing(starts=4, N=20)
     first = solve(data)
-    again = solve(dict(data, solver={"starts": 2}), warm_start=first)
-    usual = again.stats.starts[0]
-    assert usual.label == "usual start" and usual.objective == pytest.approx(first.objective, rel=1e-7)
-    assert again.stats.iterations - solve(dict(data, solver={"starts": 2})).stats.iterations < 0
+    assert first.ok and len(first.stats.starts) == 4
+    again = solve(data, warm_start=first)
+    assert again.objective == pytest.approx(first.objective, rel=1e-7)
+    assert again.stats.iterations <= 3 and again.stats.starts == []
+    assert "not re-run" in again.message
 
 
 def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
