@@ -1,11 +1,10 @@
-"""collocate against Drake's DirectCollocation and the naive Opti baseline, same problems, one run.
+"""Time to a verified answer: collocate at its default settings against Drake's DirectCollocation.
 
-Run: ``python -m bench.bench_drake [--N 100] [--repeats 2]``.  Writes bench/results/drake.md.  Drake is an
-optional peer (the bench extra: ``.venv/bin/python -m pip install -e ".[bench]"`` in the
-checkout); without it the Drake columns are skipped with
-a line saying so.
+Run: ``python -m bench.bench_drake [--repeats 2] [--only NAME ...]``.  Writes bench/results/drake.md.
+Drake is an optional peer (the bench extra: ``.venv/bin/python -m pip install -e ".[bench]"`` in the
+checkout); without it the Drake columns are skipped with a line saying so.
 
-The problems (Drake's benchmark set; Hermite–Simpson, N intervals, IPOPT tol 1e-8 everywhere):
+The problems (Drake's benchmark set; IPOPT tol 1e-8 everywhere):
 
 - pendulum: Drake's PendulumPlant (m = 1 kg, l = 0.5 m, b = 0.1), swing-up, T free in [1, 10] s,
   |u| <= 3 N m, cost integral u^2 + T;
@@ -14,21 +13,22 @@ The problems (Drake's benchmark set; Hermite–Simpson, N intervals, IPOPT tol 1
 - acrobot: Drake's AcrobotPlant (Spong's parameters, b1 = b2 = 0.1), swing-up, T free in [2, 6] s,
   |u| <= 8 N m, cost integral u^2 + T.
 
-Columns (collocate runs each in a fresh process; build + solve + verify, imports excluded):
+Every answer, of either tool, is judged by one function, :func:`bench.independent_check.check`
+(its own numpy equations of motion: a dense defect and an RK4 one-interval error, both <= 1e-3).
 
-- *Drake*: DirectCollocation construction + IPOPT solve, in this process;
-- *naive*: bench/naive_opti.py, build + solve;
-- *empty cache*: a fresh process with an empty ``COLLOCATE_CACHE_DIR`` (the structure is built in
-  memory and solved; its library compiles in the background);
-- *cache warm*: a fresh process once the libraries exist (a ``sync`` prebuild child fills the
-  cache after the empty-cache run);
-- *in memory*: ``COLLOCATE_COMPILE=off`` (the SX build of every earlier release);
-- *repeat* / *neighbour*: in the warm process, the same query again with ``warm_start=`` the first
-  answer, and the initial angles moved by 0.05 rad, warm-started: iterations and time (the
-  neighbour once more, its warm solver made: the fastest of 3).
+1. **Time to a verified answer.**  Drake at N = 100, 200, 300, 400 (Hermite–Simpson, its only
+   scheme), the smallest N that passes the check: its build + solve time.  collocate with the
+   problem as a user writes it (no ``transcription`` or ``solver`` table: refinement to its default
+   tolerance), build + solve + verify, in a fresh process, with an empty cache and once the cache
+   holds every structure the solve uses (a ``sync`` prebuild child fills it).
+2. **Fixed N = 100** (``transcription.tol = "off"``): the same table as before refinement was the
+   default, each answer checked.
+3. **Warm starts** in the cache-warm process: the same query again with ``warm_start=`` the first
+   answer (repeat), and the initial angles moved by 0.05 rad (neighbour; the fastest of 3 once the
+   warm solver exists), for the default and the fixed-mesh answers.
 
 Drake, empty cache and cache warm run ``--repeats`` times, alternating, and each keeps its fastest
-run (a shared machine's noise is one-sided); the other columns run once.
+run (a machine's noise is one-sided); the other columns run once.  Imports are excluded.
 """
 
 from __future__ import annotations
@@ -45,16 +45,24 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.independent_check import check, collocate_interpolants, drake_interpolants
 from bench.report import write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 PI = math.pi
+DRAKE_N = (100, 200, 300, 400)
 
 
-def problems(N: int) -> dict[str, dict]:
-    """The three problems as collocate problem data (angles: collocate's q = Drake's theta - pi/2)."""
-    common = {"transcription": {"method": "hermite_simpson", "N": N}, "output": {"dt": 0.01},
-              "solver": {"tol": 1e-8}}
+def problems(N: int | None = 100) -> dict[str, dict]:
+    """The three problems as collocate problem data (angles: collocate's q = Drake's theta - pi/2).
+
+    Args:
+        N: a fixed Hermite–Simpson mesh of N intervals (``transcription.tol = "off"``); ``None``:
+            the problem as a user writes it, every transcription and solver setting its default.
+    """
+    common = {"output": {"dt": 0.01}}
+    if N is not None:
+        common.update(transcription={"method": "hermite_simpson", "N": N, "tol": "off"}, solver={"tol": 1e-8})
     return {
         "pendulum": dict(common, name="pendulum", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
                          initial={"q": [-PI / 2], "qd": [0.0]}, final={"q": [PI / 2], "qd": [0.0]},
@@ -140,83 +148,132 @@ def solve_drake(name: str, N: int, q_shift: float = 0.0) -> dict:
     done = time.perf_counter()
     T = float(sum(result.GetSolution(dircol.time_step(i))[0] if hasattr(result.GetSolution(dircol.time_step(i)), "__len__")
                   else result.GetSolution(dircol.time_step(i)) for i in range(N)))
-    return {"build": built - started, "solve": done - built, "total": done - started,
-            "ok": bool(result.is_success()), "objective": float(result.get_optimal_cost()), "T": T}
+    verdict = check(name, *drake_interpolants(dircol, result)).as_dict() if result.is_success() else None
+    return {"build": built - started, "solve": done - built, "total": done - started, "N": N,
+            "ok": bool(result.is_success()), "objective": float(result.get_optimal_cost()), "T": T, "check": verdict}
+
+
+def drake_verified(name: str, sizes=DRAKE_N) -> dict:
+    """Drake at each N of ``sizes`` in turn until its answer passes the check: that solve, with
+    ``tried`` listing every N's objective and check (``passed = False`` when none did)."""
+    tried = []
+    for N in sizes:
+        run = solve_drake(name, N)
+        tried.append(run)
+        if run["check"] is not None and run["check"]["passed"]:
+            return dict(run, passed=True, tried=tried)
+    return dict(tried[-1], passed=False, tried=tried)
 
 
 # --- collocate in a fresh process --------------------------------------------------------------
 
-def child(name: str, N: int) -> None:
-    """Solve one problem in this (fresh) process and print the timings as JSON."""
+def _timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def child(name: str, N: int | None) -> None:
+    """Solve one problem in this (fresh) process and print the timings and checks as JSON."""
     import planner
     data = problems(N)[name]
-    t = time.perf_counter()
-    first = planner.solve(data)
-    t_first = time.perf_counter() - t
-    t = time.perf_counter()
-    again = planner.solve(data, warm_start=first)
-    t_again = time.perf_counter() - t
-    t = time.perf_counter()
-    near = planner.solve(neighbour(data), warm_start=first)
-    t_near = time.perf_counter() - t
-    t_near2 = math.inf
-    for _ in range(3):  # the warm solver exists now; the fastest of 3 (a shared machine's noise is one-sided)
-        t = time.perf_counter()
-        planner.solve(neighbour(data), warm_start=first)
-        t_near2 = min(t_near2, time.perf_counter() - t)
+    first, t_first = _timed(lambda: planner.solve(data))
+    again, t_again = _timed(lambda: planner.solve(data, warm_start=first))
+    near, t_near = _timed(lambda: planner.solve(neighbour(data), warm_start=first))
+    t_near2 = min(_timed(lambda: planner.solve(neighbour(data), warm_start=first))[1]
+                  for _ in range(3))  # the warm solver exists now; the fastest of 3
+    rounds = [{"intervals": r.intervals, "iterations": r.iterations} for r in first.stats.rounds]
     print(json.dumps({"total": t_first, "build": first.stats.build_time, "solve": first.stats.solve_time,
-                      "verify": first.stats.verify_time, "status": first.status.value, "objective": first.objective,
-                      "T": first.final_time, "iterations": first.stats.iterations,
+                      "verify": first.stats.verify_time, "status": first.status.value, "passed": bool(first.verification and first.verification.passed),
+                      "objective": first.objective, "T": first.final_time, "iterations": first.stats.iterations,
+                      "intervals": len(first.trajectory.pieces.breaks) - 1, "rounds": rounds,
+                      "check": check(name, *collocate_interpolants(name, first)).as_dict(),
                       "repeat_iterations": again.stats.iterations, "repeat_time": t_again,
                       "repeat_objective": again.objective, "neighbour_iterations": near.stats.iterations,
                       "neighbour_time": t_near, "neighbour_time_reused": t_near2, "neighbour_status": near.status.value,
-                      "neighbour_objective": near.objective}))
+                      "neighbour_passed": bool(near.verification and near.verification.passed), "neighbour_objective": near.objective}))
 
 
-def run_child(name: str, N: int, cache: str, compile_mode: str) -> dict:
+def _n_arg(N: int | None) -> str:
+    return "default" if N is None else str(N)
+
+
+def run_child(name: str, N: int | None, cache: str, compile_mode: str) -> dict:
     env = dict(os.environ, COLLOCATE_CACHE_DIR=cache, COLLOCATE_COMPILE=compile_mode, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "bench.bench_drake", "--child", name, "--N", str(N)], env=env,
+    out = subprocess.run([sys.executable, "-m", "bench.bench_drake", "--child", name, "--N", _n_arg(N)], env=env,
                          capture_output=True, text=True, check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def wait_for_compiles(name: str, N: int, cache: str, timeout: float = 600.0) -> float:
+def wait_for_compiles(name: str, N: int | None, cache: str, timeout: float = 900.0) -> float:
     """Fill ``cache`` with every library a solve of ``name`` uses and wait for the compilers.
 
     The detached compilers an empty-cache solve starts write their generated source only once
     their graph is built, so waiting for no ``gen_*.c`` alone can return before they began (the
-    warm child then builds in memory); a child in ``sync`` mode compiles what is still missing.
+    warm child then builds in memory); a child in ``sync`` mode compiles what is still missing
+    (every round's structure of a refined solve: :func:`planner.collocation.prebuild` solves once).
     """
     started = time.perf_counter()
     env = dict(os.environ, COLLOCATE_CACHE_DIR=cache, COLLOCATE_COMPILE="sync", PYTHONPATH=str(ROOT))
-    subprocess.run([sys.executable, "-m", "bench.bench_drake", "--prebuild", name, "--N", str(N)], env=env,
+    subprocess.run([sys.executable, "-m", "bench.bench_drake", "--prebuild", name, "--N", _n_arg(N)], env=env,
                    check=True, cwd=ROOT, capture_output=True)
     while any(Path(cache).glob("gen_*.c")) and time.perf_counter() - started < timeout:
         time.sleep(0.2)
     return time.perf_counter() - started
 
 
-def prebuild_child(name: str, N: int) -> None:
+def prebuild_child(name: str, N: int | None) -> None:
     """Compile (or find) every NLP a solve of ``name`` uses, in this process."""
     from planner.collocation import prebuild
     from planner.problem import Problem, bind
     prebuild(bind(Problem.model_validate(problems(N)[name])))
 
 
+def collocate_runs(name: str, N: int | None, repeats: int) -> tuple[dict, dict, float]:
+    """The fastest of ``repeats`` empty-cache and cache-warm fresh processes, and the longest
+    compile wait."""
+    empties, warms, waits = [], [], []
+    for _ in range(repeats):
+        cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
+        empties.append(run_child(name, N, cache, "auto"))
+        waits.append(wait_for_compiles(name, N, cache))
+        warms.append(run_child(name, N, cache, "auto"))
+    return fastest(empties), fastest(warms), max(waits)
+
+
+def fastest(runs: list[dict]) -> dict:
+    return min(runs, key=lambda r: r["total"])
+
+
+def _check_cell(c: dict | None) -> str:
+    if c is None:
+        return "-"
+    return f"{'pass' if c['passed'] else 'FAIL'} ({c['dense_defect']:.1e} / {c['interval_error']:.1e})"
+
+
+def _num(run: dict | None, key: str, fmt: str) -> str:
+    return "-" if run is None else format(run[key], fmt)
+
+
+def _ratio(a: float | None, b: float) -> str:
+    return "-" if a is None else f"{a / b:.1f}x"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=2, help="runs of Drake, empty cache and cache warm (fastest kept)")
+    ap.add_argument("--only", nargs="*", help="problem names (default: all three)")
+    ap.add_argument("--N", default="100", help=argparse.SUPPRESS)
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--prebuild", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    n_arg = None if args.N == "default" else int(args.N)
     if args.child:
-        child(args.child, args.N)
+        child(args.child, n_arg)
         return
     if args.prebuild:
-        prebuild_child(args.prebuild, args.N)
+        prebuild_child(args.prebuild, n_arg)
         return
-    N = args.N
     try:
         import pydrake  # noqa: F401 - only whether Drake is installed
         have_drake = True
@@ -227,56 +284,96 @@ def main() -> None:
     from bench.naive_opti import solve_naive
     from planner.problem import Problem, bind
 
-    rows = []
     R = max(1, args.repeats)
-
-    def fastest(runs: list[dict]) -> dict:
-        return min(runs, key=lambda r: r["total"])
-
-    for name, data in problems(N).items():
+    load_start = os.getloadavg()[0]
+    rows = {}
+    for name in args.only or list(problems()):
+        row = {}
         # Drake and collocate alternate, R times; each column keeps its fastest run
-        drakes, empties, warms, waits = [], [], [], []
+        dv, d100 = [], []
         for _ in range(R):
             if have_drake:
-                drakes.append(solve_drake(name, N))
-            cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
-            empties.append(run_child(name, N, cache, "auto"))
-            waits.append(wait_for_compiles(name, N, cache))
-            warms.append(run_child(name, N, cache, "auto"))
-        drake = fastest(drakes) if have_drake else None
-        empty, warm, waited = fastest(empties), fastest(warms), max(waits)
-        drake_near = solve_drake(name, N, 0.05) if have_drake else None
-        naive = solve_naive(bind(Problem.model_validate(data)))
-        memory = run_child(name, N, tempfile.mkdtemp(prefix="collocate-bench-off-"), "off")
-        rows.append((name, drake, drake_near, naive, empty, warm, memory, waited))
-        print(name, json.dumps({"drake": drake, "naive": naive, "empty": empty, "warm": warm, "memory": memory,
-                                "compile_wait": waited}), flush=True)
-    out = [f"# collocate vs Drake DirectCollocation (N = {N}, Hermite–Simpson, IPOPT tol 1e-8)", "",
-           f"load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())} (2 cores); "
-           f"Drake, empty cache and cache warm: the fastest of {R} alternating runs, the others once", "",
-           "| problem | Drake build+solve s | naive s | collocate empty cache s | cache warm s | in memory s | "
-           "Drake / warm | Drake / empty | naive / warm | objective (Drake; naive; collocate) | iterations cold |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name, drake, _, naive, empty, warm, memory, _w in rows:
-        d = drake["total"] if drake else float("nan")
-        dobj = f"{drake['objective']:.6g}" if drake else "-"
-        out.append(f"| {name} | {d:.3f} | {naive['total']:.3f} | {empty['total']:.3f} | {warm['total']:.3f} | "
-                   f"{memory['total']:.3f} | {d / warm['total']:.1f}x | {d / empty['total']:.1f}x | "
-                   f"{naive['total'] / warm['total']:.1f}x | {dobj}; {naive['objective']:.6g}; {warm['objective']:.6g} | "
-                   f"{warm['iterations']} |")
-    out += ["", "Warm starts (in the cache-warm process; `warm_start=` the first answer):", "",
-            "| problem | repeat: iterations | repeat s | neighbour (+0.05 rad): iterations | neighbour s | "
-            "neighbour, solver reused s | neighbour / cold | Drake neighbour (cold) s |",
-            "|---|---|---|---|---|---|---|---|"]
-    for name, drake, drake_near, naive, empty, warm, memory, _w in rows:
-        dn = f"{drake_near['total']:.3f}" if drake_near else "-"
-        out.append(f"| {name} | {warm['repeat_iterations']} | {warm['repeat_time']:.3f} | {warm['neighbour_iterations']} | "
-                   f"{warm['neighbour_time']:.3f} | {warm['neighbour_time_reused']:.3f} | "
-                   f"{warm['neighbour_time_reused'] / warm['total']:.0%} | {dn} |")
-    out += ["", "Split of the cache-warm first solve (s):", "", "| problem | build | solve | verify |", "|---|---|---|---|"]
-    for name, *_rest in rows:
-        warm = _rest[4]
-        out.append(f"| {name} | {warm['build']:.3f} | {warm['solve']:.3f} | {warm['verify']:.3f} |")
+                dv.append(drake_verified(name))
+                d100.append(next(r for r in dv[-1]["tried"] if r["N"] == 100))
+            row["default"] = collocate_runs(name, None, 1)
+            row.setdefault("default_runs", []).append(row["default"])
+            row["fixed"] = collocate_runs(name, 100, 1)
+            row.setdefault("fixed_runs", []).append(row["fixed"])
+        row["default"] = tuple(fastest([r[i] for r in row["default_runs"]]) if i < 2 else max(r[2] for r in row["default_runs"])
+                               for i in range(3))
+        row["fixed"] = tuple(fastest([r[i] for r in row["fixed_runs"]]) if i < 2 else max(r[2] for r in row["fixed_runs"])
+                             for i in range(3))
+        row["drake_verified"] = fastest(dv) if dv else None
+        row["drake100"] = fastest(d100) if d100 else None
+        row["drake_near"] = solve_drake(name, 100, 0.05) if have_drake else None
+        row["naive"] = solve_naive(bind(Problem.model_validate(problems(100)[name])))
+        rows[name] = row
+        print(name, json.dumps({k: v for k, v in row.items() if not k.endswith("_runs")}, default=str), flush=True)
+
+    load_end = os.getloadavg()[0]
+    out = ["# Time to a verified answer: collocate (default settings) against Drake DirectCollocation", "",
+           f"load average (1 min) at the start {load_start:.2f}, at the end {load_end:.2f} (2 cores); Drake, empty "
+           f"cache and cache warm: the fastest of {R} alternating runs, the others once.  Check: "
+           "bench/independent_check.py (dense defect / RK4 one-interval error, both <= 1e-3).", "",
+           "## Time to a verified answer", "",
+           f"Drake: the smallest N of {', '.join(map(str, DRAKE_N))} whose answer passes; collocate: the problem "
+           "without a transcription or solver table (refined to its default tolerance).", "",
+           "| problem | Drake N | Drake s | Drake objective | Drake check | collocate intervals (rounds) | "
+           "empty cache s | cache warm s | collocate objective | collocate check | Drake / warm | Drake / empty |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, row in rows.items():
+        dv, (empty, warm, _w) = row["drake_verified"], row["default"]
+        dn = "-" if dv is None else (str(dv["N"]) if dv["passed"] else f"none <= {DRAKE_N[-1]}")
+        dt = None if dv is None else dv["total"]
+        out.append(f"| {name} | {dn} | {'-' if dt is None else f'{dt:.3f}'} | "
+                   f"{_num(dv, 'objective', '.6g')} | {_check_cell(dv and dv['check'])} | "
+                   f"{warm['intervals']} ({len(warm['rounds'])}) | {empty['total']:.3f} | {warm['total']:.3f} | "
+                   f"{warm['objective']:.6g} | {_check_cell(warm['check'])} | "
+                   f"{_ratio(dt if dv and dv['passed'] else None, warm['total'])} | "
+                   f"{_ratio(dt if dv and dv['passed'] else None, empty['total'])} |")
+    out += ["", "Drake at every N tried (build + solve s, objective, check):", ""]
+    for name, row in rows.items():
+        if row["drake_verified"]:
+            out.append(f"- {name}: " + "; ".join(f"N = {r['N']}: {r['total']:.3f} s, {r['objective']:.6g}, "
+                                                 f"{_check_cell(r['check'])}" for r in row["drake_verified"]["tried"]))
+    out += ["", "## Fixed N = 100 (transcription.tol = \"off\")", "",
+            "| problem | Drake s | naive s | collocate empty cache s | cache warm s | Drake / warm | Drake / empty | "
+            "naive / warm | objective (Drake; naive; collocate) | check (Drake; collocate) | iterations cold |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, row in rows.items():
+        d, naive, (empty, warm, _w) = row["drake100"], row["naive"], row["fixed"]
+        dt = None if d is None else d["total"]
+        out.append(f"| {name} | {'-' if d is None else f'{dt:.3f}'} | {naive['total']:.3f} | {empty['total']:.3f} | "
+                   f"{warm['total']:.3f} | {_ratio(dt, warm['total'])} | {_ratio(dt, empty['total'])} | "
+                   f"{naive['total'] / warm['total']:.1f}x | "
+                   f"{_num(d, 'objective', '.6g')}; {naive['objective']:.6g}; {warm['objective']:.6g} | "
+                   f"{_check_cell(d and d['check'])}; {_check_cell(warm['check'])} | {warm['iterations']} |")
+    out += ["", "## Warm starts (cache-warm process; `warm_start=` the first answer)", "",
+            "| problem | answer | cold iterations | cold s | repeat: iterations | repeat s | neighbour (+0.05 rad): "
+            "iterations | neighbour s | neighbour, solver reused s | neighbour / cold | neighbour passed | "
+            "Drake neighbour (N = 100, cold) s |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, row in rows.items():
+        dn = row["drake_near"]
+        for label in ("default", "fixed"):
+            warm = row[label][1]
+            out.append(f"| {name} | {label} | {warm['iterations']} | {warm['total']:.3f} | {warm['repeat_iterations']} | "
+                       f"{warm['repeat_time']:.3f} | {warm['neighbour_iterations']} | {warm['neighbour_time']:.3f} | "
+                       f"{warm['neighbour_time_reused']:.3f} | {warm['neighbour_time_reused'] / warm['total']:.0%} | "
+                       f"{warm['neighbour_passed']} | {_num(dn, 'total', '.3f')} |")
+    out += ["", "## Rounds of the default answer (iterations per round; later rounds as a share of the first)", "",
+            "| problem | intervals per round | iterations per round | largest later round / first |", "|---|---|---|---|"]
+    for name, row in rows.items():
+        rounds = row["default"][1]["rounds"]
+        its = [r["iterations"] for r in rounds]
+        share = f"{max(its[1:]) / max(1, its[0]):.0%}" if len(its) > 1 else "-"
+        out.append(f"| {name} | {', '.join(str(r['intervals']) for r in rounds)} | {', '.join(map(str, its))} | {share} |")
+    out += ["", "Split of the cache-warm first solve (s):", "", "| problem | answer | build | solve | verify | compile wait |",
+            "|---|---|---|---|---|---|"]
+    for name, row in rows.items():
+        for label in ("default", "fixed"):
+            warm, waited = row[label][1], row[label][2]
+            out.append(f"| {name} | {label} | {warm['build']:.3f} | {warm['solve']:.3f} | {warm['verify']:.3f} | {waited:.1f} |")
     text = "\n".join(out) + "\n"
     print(text)
     print(f"written to {write_result('drake.md', text)}")

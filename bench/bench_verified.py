@@ -146,9 +146,11 @@ def row(name: str, data: dict) -> str:
 
     fv, dv = fixed.verification, default.verification
     oe = default.stats.objective_error
+    its = [r.iterations for r in default.stats.rounds]
+    later = f"{max(its[1:]) / max(1, its[0]):.0%}" if len(its) > 1 else "-"
     return (f"| {name} | {'yes' if fv.passed else 'NO'} | {fixed.objective:.8g}{err(fixed)} | {n_of(fixed)} | "
             f"{t_fixed:.2f} | {'yes' if dv.passed else 'NO'} | {default.objective:.8g}{err(default)} | {n_of(default)} | "
-            f"{len(default.stats.rounds)} | {'-' if oe is None else f'{oe:.1e}'} | {default.stats.stopped_by or '-'} | "
+            f"{len(default.stats.rounds)} | {', '.join(map(str, its))} | {later} | {'-' if oe is None else f'{oe:.1e}'} | {default.stats.stopped_by or '-'} | "
             f"{t_default:.2f} | {t_default / max(t_fixed, 1e-9):.1f}x |")
 
 
@@ -168,8 +170,9 @@ def main() -> int:
              "(`tol = 1e-3`, `objective_tol = 1e-6`).  In parentheses: the error against the known optimum "
              "(relative to max(1, |J*|)).", "",
              "| problem | fixed: passed | objective | N | s | default: passed | objective | intervals | rounds | "
-             "objective error est. | stopped by | s | default / fixed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "iterations per round | largest later round / first | objective error est. | stopped by | s | "
+             "default / fixed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, data in cases.items():
         line = row(name, data)
         print(line, flush=True)

@@ -70,6 +70,7 @@ SETTLED = 0.1      # a switch the rounds cannot pin closer ends them once the ob
 SWITCH_GAP = 3.0   # a switch crosses the range within SWITCH_GAP mesh intervals (else: a smooth arc)
 JUNCTION_SPLIT = 8  # a junction's bracket is cut into this many intervals a round
 EVENT_WIDTH = 1e-4  # ... and a switch's or a junction's bracket no narrower than this fraction of T (conditioning)
+DUALS_WITHIN = 10.0  # a round's multipliers start the next one when its defect is within this many tol
 OBJECTIVE_GROWTH = 4.0  # refining for the objective alone stops at this many times the defect's intervals
 STALLED, STALL_GROWTH = 0.5, 1.5  # a round on the same N whose defect fell less than 2x: grow N 1.5x
 MAX_JUNCTIONS = 12  # more junctions than this: a chattering (singular) arc, left to the error estimates
@@ -629,9 +630,14 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         rounds_bound, bound = bound, dataclasses.replace(bound, problem=pr)
         previous_nlp = obtain(rounds_bound, mesh=on_mesh)[0]
 
-        def start(setup, fn=fn, sol=sol, nlp=previous_nlp, fractions=np.diff(br)):
-            """The previous round's trajectory on this mesh, with its multipliers carried over."""
-            return guess_from_warm_start(setup, fn), transferred_duals(nlp, sol, fractions, setup)
+        near = rounds[-1].max_defect is not None and rounds[-1].max_defect <= DUALS_WITHIN * tol
+
+        def start(setup, fn=fn, sol=sol, nlp=previous_nlp, fractions=np.diff(br), near=near):
+            """The previous round's trajectory on this mesh; its multipliers carried over (a barrier
+            started nearly closed) only when that round was near the tolerance, so that the answer
+            will move little (from far off, IPOPT's own barrier start: the acrobot from N = 50,
+            717 iterations in all against 1753)."""
+            return guess_from_warm_start(setup, fn), (transferred_duals(nlp, sol, fractions, setup) if near else None)
 
         new, new_fn = solve_once(bound, None, deadline_at, mesh=mesh if uniform is None else None, start=start)
         rounds.append(_round_of(new, time.perf_counter() - at, [s * T for s in switches], degree,

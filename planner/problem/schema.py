@@ -222,7 +222,7 @@ class Transcription(_Strict):
         default=None, ge=2, le=5000,
         description="mesh refinement: the most intervals a refined mesh may have (null: scaled to the problem, "
                     "as many as keep the NLP near 200 000 variables, between 1000 and 5000)")
-    max_rounds: int = Field(default=8, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
+    max_rounds: int = Field(default=12, ge=1, le=50, description="mesh refinement: the most solves (rounds)")
     max_degree: int | None = Field(
         default=None, ge=1, le=9,
         description="mesh refinement, radau: the highest degree p-refinement may raise the collocation degree to "
