@@ -184,13 +184,14 @@ def run_attempts(setup: Setup, w0: np.ndarray, *, retry: bool = True, outcome: O
         lo, hi = setup.bounds_for(attempt.T_bounds)
         r, st, dt = _ipopt(setup, attempt.w0, lo, hi, attempt.weights, attempt.duals, max_iter)
         out.solve_time += dt
-        out.iterations += int(st.get("iter_count", 0) or 0)
+        n = int(st.get("iter_count", 0) or 0)
         if attempt.then_fix and st.get("success"):
             r, st, dt = _ipopt(setup, np.array(r["x"]).ravel(), setup.lo, setup.hi, setup.weights, max_iter=max_iter)
             out.solve_time += dt
-            out.iterations += int(st.get("iter_count", 0) or 0)
+            n += int(st.get("iter_count", 0) or 0)
+        out.iterations += n
         status, message = status_of(st.get("return_status", ""), bool(st.get("success")))
-        out.tried.append(f"{attempt.label}: {status.value}")
+        out.tried.append(f"{attempt.label}: {status.value} in {n} iterations")
         if out.result is None or status.ok or status == Status.TIMEOUT:
             out.result, out.solver_stats, out.status, out.message = r, st, status, message
         if status.ok or status == Status.TIMEOUT or not retry:

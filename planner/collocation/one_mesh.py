@@ -38,7 +38,8 @@ def _coarse_start(setup: Setup, outcome: Outcome) -> tuple[np.ndarray | None, fl
     part = run_attempts(coarse, first, retry=False)
     outcome.iterations += part.iterations
     outcome.solve_time += part.solve_time
-    outcome.tried.append(f"coarse start on N = {coarse.bound.problem.transcription.N}: {part.status.value}")
+    outcome.tried.append(f"coarse start on N = {coarse.bound.problem.transcription.N}: {part.status.value} "
+                         f"in {part.iterations} iterations")
     build = 0.0 if coarse.cache_hit else coarse.nlp.build_time
     if not part.status.ok:
         return None, build

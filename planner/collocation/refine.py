@@ -71,6 +71,7 @@ SWITCH_GAP = 3.0   # a switch crosses the range within SWITCH_GAP mesh intervals
 JUNCTION_SPLIT = 8  # a junction's bracket is cut into this many intervals a round
 EVENT_WIDTH = 1e-4  # ... and a switch's or a junction's bracket no narrower than this fraction of T (conditioning)
 DUALS_WITHIN = 10.0  # a round's multipliers start the next one when its defect is within this many tol
+CARRIED_LIMITS = ("transcription.max_rounds", "transcription.max_intervals")  # a re-plan keeps these stops
 OBJECTIVE_GROWTH = 4.0  # refining for the objective alone stops at this many times the defect's intervals
 STALLED, STALL_GROWTH = 0.5, 1.5  # a round on the same N whose defect fell less than 2x: grow N 1.5x
 MAX_JUNCTIONS = 12  # more junctions than this: a chattering (singular) arc, left to the error estimates
@@ -576,6 +577,12 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
             break
         if len(rounds) >= tr.max_rounds:
             why, stopped = f"transcription.max_rounds = {tr.max_rounds} reached", "transcription.max_rounds"
+            break
+        if (len(rounds) == 1 and previous is not None and previous.stats.stopped_by in CARRIED_LIMITS
+                and defect_ok and change is not None and change <= SAFETY * (otol if otol is not None else tol)):
+            # a re-plan that lands where a refinement ended at its limit: the same answer, the same limit
+            why, stopped = f"the warm start's refinement had stopped at {previous.stats.stopped_by}", \
+                previous.stats.stopped_by
             break
         if deadline_at is not None and time.monotonic() >= deadline_at:
             why, stopped = "solver.max_wall_time ran out", "solver.max_wall_time"

@@ -401,6 +401,23 @@ def test_a_warm_started_many_start_solve_starts_from_the_warm_start_alone():
     assert "not re-run" in again.message
 
 
+def test_a_re_plan_of_an_answer_stopped_at_max_rounds_keeps_that_stop_and_answer():
+    """Hermite–Simpson pendulum at the default tolerances with max_rounds = 2 (it needs a third
+    round for the objective): the answer stops at transcription.max_rounds with its defect within
+    tol; the same query warm-started from it is one round of at most 3 iterations, the same
+    objective and the same stop, not two more rounds.  Rules out a repeat that refines further than
+    the answer it repeats (and a carried stop that skips an unmet defect: the defect is checked)."""
+    data = _pendulum_swing(N=50, method="hermite_simpson")
+    data["transcription"]["max_rounds"] = 2
+    first = solve(data)
+    assert first.ok and first.stats.stopped_by == "transcription.max_rounds", first.message
+    assert first.verification.max_relative_defect <= 1e-3
+    again = solve(data, warm_start=first)
+    assert again.stats.iterations <= 3 and len(again.stats.rounds) == 1, again.stats.rounds
+    assert again.stats.stopped_by == "transcription.max_rounds"
+    assert again.objective == pytest.approx(first.objective, rel=1e-7)
+
+
 def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
     """A diverse start given a non-uniform mesh (a refined warm start's) is laid out and solved on
     it: its answer's intervals are that mesh's (rules out a mesh taken for the deadline)."""
