@@ -46,3 +46,21 @@ def point_mass(**extra):
           "horizon": {"T": 1.0}, "cost": {"effort": 1.0}}
     pr.update(extra)
     return bind(pr)
+
+
+def slow_iterations(monkeypatch, seconds: float = 0.02) -> None:
+    """Make every IPOPT iteration of this process's solves last at least ``seconds`` (for the
+    rest of the test): the deadline callback sleeps before it looks at the clock, so a solve of
+    ``n`` iterations lasts at least ``n * seconds`` on any machine (the in-process counterpart of
+    tests/service/slow_iterations.py)."""
+    import time
+
+    from planner.nlp.compiled import DeadlineCallback
+
+    original = DeadlineCallback.eval
+
+    def eval_slowly(self, arg):
+        time.sleep(seconds)
+        return original(self, arg)
+
+    monkeypatch.setattr(DeadlineCallback, "eval", eval_slowly)

@@ -12,6 +12,7 @@ Each says which wrong answer it rules out.
 from __future__ import annotations
 
 import json
+import time
 import threading
 from types import SimpleNamespace
 
@@ -139,16 +140,22 @@ def test_when_every_instance_is_busy_the_client_backs_off_then_asks_them_again()
     assert len(c.sent) == 3 and result.solution.message == f"from {result.instance}"
 
 
-def test_an_instance_that_answers_nothing_is_avoided_for_a_while_and_the_other_asked():
+def _still_clock(monkeypatch) -> None:
+    """The client's clock stands still (at 1000 s): no time passes between two of its looks, on any machine."""
+    monkeypatch.setattr(client_module, "time", SimpleNamespace(monotonic=lambda: 1000.0, sleep=time.sleep))
+
+
+def test_an_instance_that_answers_nothing_is_avoided_for_a_while_and_the_other_asked(monkeypatch):
     """An empty reply set (a killed instance whose token has not expired yet): the client marks it
     suspect for ``SUSPECT_SECONDS`` and asks the other.  A second request then avoids it although
     it reports the lower load.  Rules out raising on the empty reply and asking the dead instance
     first again."""
+    _still_clock(monkeypatch)
     c = Scripted(("dead", "live"), {PLAN.format("dead"): [("empty", None)], PLAN.format("live"): [_solved("live")]})
     c.note_load("live", {"in_flight": 3, "workers": 1})
     assert c.plan_detailed(POINT_MASS, 30).attempts == 2
     assert c.keys_asked == [PLAN.format("dead"), PLAN.format("live")]
-    assert c._suspect["dead"] - client_module.time.monotonic() == pytest.approx(SUSPECT_SECONDS, abs=0.5)
+    assert c._suspect["dead"] - client_module.time.monotonic() == SUSPECT_SECONDS
     c.note_load("live", {"in_flight": 3, "workers": 1})
     assert c.plan(POINT_MASS, 30).message == "live" and c.keys_asked[2] == PLAN.format("live")
 
@@ -175,15 +182,18 @@ def test_an_attempt_timeout_moves_a_hanging_request_to_the_next_instance():
     assert k2 == PLAN.format("ok") and t2 == 2.0 and result.attempts == 2
 
 
-def test_the_deadline_sent_leaves_a_margin_of_a_tenth_at_most_a_second():
+def test_the_deadline_sent_leaves_a_margin_of_a_tenth_at_most_a_second(monkeypatch):
     """A 5 s request is sent with deadline 4.5 s; a 30 s one with 29 s (the margin caps at 1 s):
     the instance must answer before the client stops listening.  Rules out sending the whole
-    timeout (the answer would arrive after the client gave up) or no margin cap."""
+    timeout (the answer would arrive after the client gave up) or no margin cap.  The client's
+    clock stands still here, so the values are exact on any machine (no time passes between the
+    call and the send)."""
+    _still_clock(monkeypatch)
     for timeout, deadline in ((5.0, 4.5), (30.0, 29.0)):
         c = Scripted(("a",), {PLAN.format("a"): [_solved("ok")]})
         c.plan(POINT_MASS, timeout)
         ((_, request, budget),) = c.sent
-        assert budget == pytest.approx(timeout, abs=0.05) and request["deadline"] == pytest.approx(deadline, abs=0.05)
+        assert budget == pytest.approx(timeout, rel=1e-12) and request["deadline"] == pytest.approx(deadline, rel=1e-12)
 
 
 def test_without_liveliness_the_any_instance_key_is_asked_once_then_unavailable():

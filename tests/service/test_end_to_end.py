@@ -85,6 +85,15 @@ def _health(session: zenoh.Session, instance: str) -> dict:
     return json.loads(replies[0].ok.payload.to_bytes())
 
 
+def _held(release: Path, name: str) -> dict:
+    """The pendulum swing-up whose job waits until the file ``release`` exists (a ``held-*``
+    problem, :mod:`tests.service.slow_iterations`): still running whenever the test looks, until
+    the test creates that file."""
+    data = from_file("pendulum_swingup", f"held-{name}")
+    data["description"] = str(release)
+    return data
+
+
 def _too_slow(name: str = "too-slow") -> dict:
     """A solve of seconds on any machine that converges: the fixed-time pendulum swing-up, N = 400, no
     coarse start (about 275 IPOPT iterations), named ``slow-*`` so that the instance's
@@ -443,9 +452,10 @@ def test_a_warm_solve_stops_at_its_deadline_far_short_of_convergence(client):
 
 
 def test_a_cold_build_longer_than_the_deadline_is_answered_timeout_naming_the_deadline(session):
-    """Building this NLP alone takes seconds: the scheduler answers when the budget ends (plus a
-    small slack) while the build goes on in the worker."""
-    kind, body, _ = raw_plan(session, make_request(acrobot(n=1900, name="cold-deadline"), deadline=0.5))
+    """A worker busy outside IPOPT past its budget (the job stalls 60 s before it solves, on any
+    machine, as a long NLP build would: a ``stalled-*`` problem, :mod:`tests.service.slow_iterations`):
+    the scheduler answers when the budget ends (plus a small slack) while the worker is still busy."""
+    kind, body, _ = raw_plan(session, make_request(acrobot(name="stalled-cold-deadline"), deadline=0.5))
     assert kind == "err" and (body["code"], body["field"], body["retryable"]) == ("TIMEOUT", "deadline", False), body
     assert "budget" in body["message"] and "build counts" in body["message"]
 
@@ -512,14 +522,15 @@ def test_four_client_processes_times_ten_queries_all_answered_once(service, sess
     assert after["in_flight"] == 0
 
 
-def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, client):
-    slow = make_request(_too_slow("slow"), request_id="slow-kill", deadline=120)
+def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, client, tmp_path):
+    held = _held(tmp_path / "never", "kill")  # never released: busy until it is killed, on any machine
+    slow = make_request(held, request_id="slow-kill", deadline=120)
     result: dict = {}
     thread = threading.Thread(target=lambda: result.update(r=raw_plan(session, slow, timeout=120)))
     thread.start()
     busy = wait_for(lambda: [w for w in _health(session, "svc-a")["worker_processes"]
                           if w["request_id"] == "slow-kill" and w["state"] == "busy"], 30, "the slow solve to start")
-    os.kill(busy[0]["pid"], signal.SIGKILL)  # the slow-* solve lasts >= 5.5 s on any machine
+    os.kill(busy[0]["pid"], signal.SIGKILL)
     other = client.plan(POINT_MASS, 30)  # the other worker keeps answering meanwhile
     assert other.ok
     thread.join(60)
@@ -536,9 +547,14 @@ def test_a_worker_killed_mid_solve_errors_that_query_only(service, session, clie
 
 # --- admission and shutdown -----------------------------------------------------------------------
 
-def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything():
+def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything(tmp_path):
+    """The overrunning job stalls past its budget and the running one is held until the test has
+    shut the instance down (:mod:`tests.service.slow_iterations`), so every step below sees the
+    state it names on any machine: no solve can end early and change the queue under it."""
     svc = ServiceProcess("svc-busy", workers=1, max_queue=2,
-                         extra=("--drain-timeout", "90", "--hard-timeout-grace", "0.5")).wait_ready()
+                         extra=("--drain-timeout", "90", "--hard-timeout-grace", "0.5",
+                                "--plugin", "tests.service.slow_iterations")).wait_ready()
+    release = tmp_path / "release-running"
     s = zenoh.open(zenoh_config(role="client", connect=[svc.endpoint]))
     results: dict = {}
     threads = []
@@ -551,16 +567,16 @@ def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything():
 
     try:
         wait_for(lambda: get_all(s, f"{PREFIX}/health", timeout=1.0), 10, "health")
-        # a solve that overruns its deadline (building this NLP alone takes seconds) is answered when
-        # its budget ends; its worker is killed 0.5 s later (the grace) and replaced
-        kind, body, _ = raw_plan(s, make_request(acrobot(n=1500), request_id="overrun", deadline=1.0))
+        # a job that overruns its deadline outside IPOPT (it stalls 60 s, as a long build would) is
+        # answered when its budget ends; its worker is killed 0.5 s later (the grace) and replaced
+        kind, body, _ = raw_plan(s, make_request(acrobot(name="stalled-overrun"), request_id="overrun", deadline=1.0))
         assert kind == "err" and (body["code"], body["field"]) == ("TIMEOUT", "deadline"), body
         assert "budget" in body["message"] and body["request_id"] == "overrun"
         first = _health(s, "svc-busy")["worker_processes"][0]["pid"]
         wait_for(lambda: (lambda h: h["workers_ready"] == 1 and h["worker_processes"][0]["pid"] != first)(
             _health(s, "svc-busy")), 60, "the worker to be killed and replaced")
         # one running, one queued; a queued request whose deadline passes is answered TIMEOUT
-        send("running", make_request(_too_slow("running"), request_id="running"))
+        send("running", make_request(_held(release, "running"), request_id="running"))
         wait_for(lambda: _health(s, "svc-busy")["busy_workers"] == 1, 30, "the first solve to start")
         send("queued", make_request(acrobot(name="queued"), request_id="queued"))
         wait_for(lambda: _health(s, "svc-busy")["queue_depth"] == 1, 30, "the second request to queue")
@@ -574,6 +590,8 @@ def test_deadlines_busy_and_a_clean_shutdown_that_answers_everything():
         assert "in flight" in body["message"]
         assert results.get("running") is None  # still solving: the BUSY above was about capacity
         svc.proc.send_signal(signal.SIGTERM)  # the running solve may finish; the queued ones are sent away
+        wait_for(lambda: all(name in results for name in ("queued", "queued2")), 60, "the queued ones to be sent away")
+        release.touch()  # only now may the running solve go on (and finish within the drain)
         for t in threads:
             t.join(120)
         for name in ("queued", "queued2"):

@@ -21,7 +21,8 @@ pytestmark = pytest.mark.timeout(180)
 @pytest.fixture(scope="module")
 def strict_service():
     svc = ServiceProcess("svc-h", workers=2, extra=("--max-solve-time", "2", "--hard-timeout-grace", "1",
-                                                    "--max-horizon", "10", "--max-samples", "5000"))
+                                                    "--max-horizon", "10", "--max-samples", "5000",
+                                                    "--plugin", "tests.service.slow_iterations"))
     svc.wait_ready()
     yield svc
     assert svc.stop() == 0, svc.log()
@@ -52,10 +53,12 @@ def test_a_request_that_leaves_the_wall_time_out_gets_the_servers_max_solve_time
 
 def test_the_servers_max_solve_time_bounds_a_solve_whose_deadline_is_longer(session):
     """A deadline of 8 s does not buy more than --max-solve-time (2 s): the answer names the
-    server's budget, and the worker, still building, is killed 1 s (the grace) after it."""
+    server's budget, and the worker, still busy outside IPOPT, is killed 1 s (the grace) after it.
+    The job stalls 60 s before it solves on any machine (a ``stalled-*`` problem,
+    :mod:`tests.service.slow_iterations`), as a long NLP build would."""
     before = {w["pid"] for w in wait_for(lambda: (lambda h: h if h["workers_ready"] == 2 else None)(
         _health(session)), 60, "two workers")["worker_processes"]}
-    data = acrobot(n=1900, name="long-deadline")
+    data = acrobot(name="stalled-long-deadline")
     data["solver"].pop("max_wall_time")  # left out: the server's cap applies
     kind, body, _ = raw_plan(session, make_request(data, deadline=8))
     assert kind == "err" and (body["code"], body["field"]) == ("TIMEOUT", "solver.max_wall_time"), body

@@ -35,7 +35,7 @@ def stand_in_job(task):
         hoard = []
         while _address_space() < 0.95 * limit:
             hoard.append(bytearray(32 * 1024 * 1024))  # untouched pages: address space, not RSS
-        time.sleep(1.0)  # let the scheduler sample it
+        time.sleep(60.0)  # the test kills this worker once the scheduler has sampled it
         os.kill(os.getpid(), signal.SIGKILL)
     if task.get("hog"):
         hoard = []
@@ -204,6 +204,12 @@ def test_a_worker_that_dies_near_its_memory_limit_is_answered_too_large_not_retr
         data = {**POINT_MASS, "name": "reserve-then-die", "description": str(limit)}
         assert scheduler.admit(answer, json.dumps(data).encode()) is None
         deadline = time.monotonic() + 60
+        # the worker holds its memory until it is killed: killed here only once the scheduler's
+        # sample has seen it near the limit, on any machine (no race with the sampling period)
+        while not any(w.memory >= 0.95 * limit for w in pool.workers()):
+            assert time.monotonic() < deadline, "the scheduler never sampled the worker near its limit"
+            time.sleep(0.05)
+        os.kill(pool.workers()[0].pid, signal.SIGKILL)
         while not answer.done:
             assert time.monotonic() < deadline, "no answer"
             time.sleep(0.05)

@@ -4,6 +4,7 @@ client mode connected to it; one instance is killed mid-run and every request is
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -21,23 +22,30 @@ from tests.service.support import with_changes
 
 pytestmark = pytest.mark.timeout(240)
 
-CLIENTS, PER_CLIENT, KILL_AFTER = 4, 25, 30
+# each client's requests from GATED_FROM on are sent only once the test has killed an instance
+# (after KILL_AFTER answers, which the 4 x GATED_FROM ungated requests always reach)
+CLIENTS, PER_CLIENT, KILL_AFTER, GATED_FROM = 4, 25, 30, 10
 
 
 def _routed_client_main() -> None:
-    """A client process: ``router tag count``; two requests at a time, one JSON line per answer."""
-    router, tag, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    """A client process: ``router tag count gate``; two requests at a time, one JSON line per
+    answer; request ``i >= GATED_FROM`` is sent only once the file ``gate`` exists."""
+    router, tag, count, gate = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
     with PlannerClient(router, mode="client") as client:
         client.wait_for_instances(3, 30)
 
         def one(i: int) -> dict:
             target = 0.3 + 0.01 * i
             name = f"{tag}-{i}"
+            if i >= GATED_FROM:
+                end = time.monotonic() + 150
+                while not os.path.exists(gate) and time.monotonic() < end:
+                    time.sleep(0.01)
             try:
                 r = client.plan_detailed(with_changes(name=name, final__q=[target]), 120, request_id=name)
             except Exception as exc:  # noqa: BLE001 - reported to the test
                 return {"name": name, "error": f"{type(exc).__name__}: {exc}"}
-            return {"name": name, "problem": r.solution.problem, "status": r.solution.status.value,
+            return {"name": name, "gated": i >= GATED_FROM, "problem": r.solution.problem, "status": r.solution.status.value,
                     "instance": r.instance, "attempts": r.attempts, "round_trip_s": r.round_trip_s,
                     "q_end": float(r.solution.trajectory.q[-1][0]), "target": target}
 
@@ -72,10 +80,11 @@ def test_independent_clients_do_not_all_start_on_the_same_instance(deployment):
     assert len(set(first)) >= 2, first  # all 12 on one of 3 instances: probability 3 x 3^-12
 
 
-def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_killed(deployment):
+def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_killed(deployment, tmp_path):
     router, instances = deployment
+    gate = tmp_path / "killed"
     code = "from tests.service.test_routed import _routed_client_main; _routed_client_main()"
-    procs = [subprocess.Popen([sys.executable, "-c", code, router, f"rc{p}", str(PER_CLIENT)], cwd=ROOT,
+    procs = [subprocess.Popen([sys.executable, "-c", code, router, f"rc{p}", str(PER_CLIENT), str(gate)], cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for p in range(CLIENTS)]
     rows: list[dict] = []
     lock = threading.Lock()
@@ -89,6 +98,7 @@ def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_kil
                     if len(rows) >= KILL_AFTER and not killed_at:
                         instances[1].proc.send_signal(signal.SIGKILL)
                         killed_at.append(time.monotonic())
+                        gate.touch()  # the gated requests are sent after the kill
 
     readers = [threading.Thread(target=read, args=(p,), daemon=True) for p in procs]
     for t in readers:
@@ -113,12 +123,11 @@ def test_four_clients_through_a_router_get_every_answer_while_an_instance_is_kil
         assert abs(r["q_end"] - r["target"]) < 1e-6
     served = {r["instance"] for r in rows}
     assert served == {"routed-0", "routed-1", "routed-2"}  # spread over all three before the kill
-    # answers read 0.5 s after the kill (an answer received just before it may be printed a little
-    # later): none from the killed instance.  With cached NLPs the 70 answers after the kill all come
-    # within a few seconds of it, so a larger margin leaves nothing to check.
-    late = [r for r in rows if r["at"] > killed_at[0] + 0.5]
-    print(f"routed: {len(late)} answers read more than 0.5 s after the kill")
-    assert late and all(r["instance"] != "routed-1" for r in late)
+    # the requests sent after the kill (each client's from GATED_FROM on: 60, on any machine): none
+    # answered by the killed instance
+    late = [r for r in rows if r["gated"]]
+    assert len(late) == CLIENTS * (PER_CLIENT - GATED_FROM)
+    assert all(r["instance"] != "routed-1" for r in late)
     wait_for(lambda: instances[1].proc.poll() is not None, 10, "the killed instance to exit")
     retried = [r for r in rows if r["attempts"] > 1]
     print(f"routed: {len(rows)} answered, {len(retried)} after a retry, slowest round trip "

@@ -76,7 +76,7 @@ def sequential():
 
 @pytest.fixture(scope="module")
 def service():
-    pool = WorkerPool(2)
+    pool = WorkerPool(2, plugins=("tests.service.slow_iterations",))  # held-* and slow-* problems
     pool.start(timeout=120)
     scheduler = Scheduler(ServiceConfig(instance="starts", workers=2, max_queue=8), "starts", pool)
     scheduler.start()
@@ -116,9 +116,13 @@ def test_starts_fanned_out_over_two_workers_give_the_sequential_answer(service, 
     assert sum(parts.values()) == 4 and min(parts.values()) >= 1
 
 
-def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequential):
+def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequential, tmp_path):
+    """Every start waits for the test's release (a ``held-*`` problem,
+    :mod:`tests.service.slow_iterations`), so start 1 is still running when it is killed on any
+    machine; the others are released after the kill."""
     scheduler, pool = service
-    answer = _ask(scheduler, "killed", SWING)
+    release = tmp_path / "release"
+    answer = _ask(scheduler, "killed", dict(SWING, name="held-killed", description=str(release)))
     deadline = time.monotonic() + 60
     victim = None
     while victim is None:
@@ -127,6 +131,7 @@ def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequenti
                        and w.request_id == "killed"), None)
         time.sleep(0.005)
     os.kill(victim, signal.SIGKILL)
+    release.touch()
     sol = answer.solution()
     lost, *others = [sol.stats.starts[1], sol.stats.starts[0], sol.stats.starts[2]]
     assert lost.status == "error" and lost.objective is None and f"worker process {victim}" in lost.label
@@ -137,10 +142,15 @@ def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequenti
 
 
 def test_another_client_is_answered_while_a_starts_query_runs(service):
-    scheduler, _ = service
+    scheduler, pool = service
     Recorder.order.clear()
-    many = _ask(scheduler, "many", dict(SWING, solver={"starts": 8}))
-    time.sleep(0.2)  # the fan-out has both workers
+    # each of its 8 starts lasts tens of 20 ms iterations on any machine (a ``slow-*`` problem,
+    # :mod:`tests.service.slow_iterations`): 4 rounds on 2 workers, far more than the tiny query
+    many = _ask(scheduler, "many", dict(SWING, name="slow-many", solver={"starts": 8}))
+    deadline = time.monotonic() + 120
+    while not all(w.request_id == "many" for w in pool.workers()):  # the fan-out has both workers
+        assert time.monotonic() < deadline, "the fan-out never took both workers"
+        time.sleep(0.005)
     tiny = _ask(scheduler, "tiny", POINT_MASS)
     assert tiny.solution().ok
     assert many.solution().ok and len(many.solution().stats.starts) == 8

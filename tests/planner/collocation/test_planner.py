@@ -15,6 +15,7 @@ from planner.errors import CollocateError, ProblemError
 from planner.nlp.compiled import CACHE
 from planner.results.solution import Solution, Status
 from planner.verify.saved import check_saved
+from tests.planner.support import slow_iterations
 
 PROBLEMS = Path(__file__).resolve().parents[3] / "problems"
 
@@ -290,10 +291,13 @@ def test_infeasible_problem_is_reported_as_infeasible():
     assert isinstance(Solution.from_json(sol.to_json()), Solution)
 
 
-def test_max_wall_time_is_honoured():
-    """~600 iterations on N = 400 take seconds; a 0.6 s budget ends the solve as a timeout (not as
-    max_iterations or an error) and its answer does not pass.  No timing is asserted: the load
-    on the machine decides how far 0.6 s gets (on a busy one, not past the build)."""
+def test_max_wall_time_is_honoured(monkeypatch):
+    """The swing-up at N = 400 needs hundreds of IPOPT iterations, each made to last 20 ms here
+    (:func:`tests.planner.support.slow_iterations`): at least seconds on any machine, so a 0.6 s
+    budget ends the solve as a timeout (not as max_iterations or an error) and its answer does
+    not pass.  No timing is asserted: the load on the machine decides how far 0.6 s gets (on a
+    busy one, not past the build)."""
+    slow_iterations(monkeypatch)
     pr = planner.load_problem(PROBLEMS / "pendulum_swingup.toml")
     pr.transcription.N = 400
     pr.transcription.coarse_start = "off"

@@ -14,7 +14,7 @@ import pytest
 
 import planner
 from planner.problem import bind
-from planner.retiming.common import OutOfTime
+from planner.retiming.common import Budget, OutOfTime
 from planner.retiming.path import problem_path
 from planner.retiming.timing import CHECK_EVERY, retime
 from planner.results.solution import Status
@@ -81,7 +81,21 @@ def test_toppra_torque_setup_and_self_check_are_chunked():
     assert free.seen.count("toppra's check between grid points") >= 10   # ~100,000 points, 4000 per chunk
 
 
-def test_a_deadline_shorter_than_a_large_toppra_grid_needs_ends_as_a_timeout():
+def _slow_looks(monkeypatch, seconds: float = 0.005) -> None:
+    """Every look at the clock of a retiming budget first sleeps ``seconds``: toppra on 20000
+    grid points looks at it hundreds of times (once every CHECK_EVERY stage problems), so it lasts
+    at least about a second on any machine, and a 0.2 s budget always ends it."""
+    original = Budget.check
+
+    def check_slowly(self, during):
+        time.sleep(seconds)
+        return original(self, during)
+
+    monkeypatch.setattr(Budget, "check", check_slowly)
+
+
+def test_a_deadline_shorter_than_a_large_toppra_grid_needs_ends_as_a_timeout(monkeypatch):
+    _slow_looks(monkeypatch)
     data = planner.load_problem(REPO / "problems" / "arm2_toppra.toml").model_dump(mode="json", exclude_none=True)
     data["path"]["grid_points"] = 20000
     sol = planner.solve(data, deadline_at=time.monotonic() + 0.2)
@@ -89,7 +103,8 @@ def test_a_deadline_shorter_than_a_large_toppra_grid_needs_ends_as_a_timeout():
     assert "deadline" in sol.message and sol.extra["toppra"]["passes"] <= 1
 
 
-def test_solver_max_wall_time_bounds_toppra_too():
+def test_solver_max_wall_time_bounds_toppra_too(monkeypatch):
+    _slow_looks(monkeypatch)
     data = planner.load_problem(REPO / "problems" / "arm2_toppra.toml").model_dump(mode="json", exclude_none=True)
     data["path"]["grid_points"] = 20000
     data["solver"] = {"max_wall_time": 0.2}
