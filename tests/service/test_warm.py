@@ -55,6 +55,28 @@ def test_the_store_keeps_its_bytes_within_the_budget_and_refuses_an_entry_larger
     assert store.get("a") is None and store.snapshot()["bytes"] == 10
 
 
+def test_replacing_an_entry_subtracts_its_old_size_from_the_others_total():
+    """a (4 bytes), b (3), then a replaced by 2 bytes: 5 bytes held, whatever the sizes.  Rules
+    out a count reset to the old entry's size (4 + 2 = 6) instead of reduced by it."""
+    store = WarmStore(entries=10, max_bytes=100)
+    store.put("a", b"aaaa")
+    store.put("b", b"bbb")
+    store.put("a", b"zz")
+    assert store.snapshot()["bytes"] == 5
+    store.put("b", b"")  # an empty blob is an entry too
+    assert store.snapshot() == {"entries": 2, "bytes": 2, "max_entries": 10, "max_bytes": 100}
+
+
+def test_an_entry_of_exactly_the_whole_budget_is_kept_alone():
+    """The byte bound is inclusive: a blob of max_bytes is kept (the others go), one byte more is not."""
+    store = WarmStore(entries=10, max_bytes=8)
+    store.put("small", b"s")
+    assert store.put("exact", b"e" * 8)
+    assert store.get("exact") == b"e" * 8 and store.get("small") is None
+    assert store.snapshot()["bytes"] == 8
+    assert not store.put("over", b"o" * 9) and store.get("exact") == b"e" * 8
+
+
 def test_a_store_of_no_entries_keeps_nothing():
     """``--warm-starts 0`` turns re-plans off.  Rules out a disabled store that still fills."""
     store = WarmStore(entries=0, max_bytes=1000)
