@@ -3,11 +3,13 @@ sample and generated configuration are what docs/testing.md says (``make mutate`
 so a renamed test file or module would otherwise go unnoticed until the next run)."""
 
 import glob
+import subprocess
+import sys
 import tomllib
 
 import pytest
 
-from tests.mutation.run import ROOT, function_of, load_targets, mutmut_section, replace_mutmut_section, sample
+from tests.mutation.run import BOOKKEEPING, EXCLUDED, ROOT, function_of, load_targets, mutmut_section, replace_mutmut_section, sample
 
 SHARED, TARGETS = load_targets()
 
@@ -44,3 +46,24 @@ def test_a_targets_scratch_configuration_replaces_only_the_mutmut_section(tmp_pa
     assert out["tool"]["mutmut"]["source_paths"] == SHARED["source_paths"]
     assert "collocate" not in out["tool"] and out["tool"]["pytest"] == tomllib.loads(text)["tool"]["pytest"]
     assert out["project"] == tomllib.loads(text)["project"]
+
+
+@pytest.mark.parametrize("name", sorted(TARGETS))
+def test_no_targets_run_can_select_the_planted_fault_bookkeeping_test(name):
+    """Issue 30 item 4: a kill counts only when a behaviour test fails.  Every target's mutmut
+    arguments exclude the bookkeeping test, and a selection naming it loses it."""
+    named = dict(TARGETS[name], tests=[*TARGETS[name]["tests"], BOOKKEEPING])
+    settings = tomllib.loads(mutmut_section(SHARED, named, ROOT))["tool"]["mutmut"]
+    assert set(EXCLUDED) <= set(settings["pytest_add_cli_args"])
+    assert BOOKKEEPING not in settings["pytest_add_cli_args_test_selection"]
+
+
+def test_the_exclusion_drops_the_bookkeeping_test_even_where_a_node_id_names_it():
+    """pytest collects a file named on its command line despite ``--ignore``: ``--deselect`` is
+    what keeps mutmut's per-test runs (node ids from its stats run) from reaching it."""
+    node = f"{BOOKKEEPING}::test_every_planted_fault_has_a_unique_id"
+    out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+                          *EXCLUDED, node, "tests/test_mutation_config.py"], cwd=ROOT, capture_output=True, text=True)
+    collected = [line for line in out.stdout.splitlines() if "::" in line]
+    assert out.returncode == 0 and collected, out.stdout + out.stderr
+    assert not any(line.startswith(BOOKKEEPING) for line in collected)

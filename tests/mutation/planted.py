@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from tests.mutation.run import copy_tree
+from tests.mutation.run import EXCLUDED, copy_tree
 
 
 @dataclass(frozen=True)
@@ -249,7 +249,7 @@ def _run(tree: Path, tests: tuple[str, ...], timeout: float) -> tuple[int, str, 
     env.update(PYTHONPATH=str(tree), CI="true")
     started = time.monotonic()
     try:
-        out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests],
+        out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *EXCLUDED, *tests],
                              cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return -1, "timeout", time.monotonic() - started

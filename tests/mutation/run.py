@@ -42,6 +42,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 MUTANT_NUMBER = re.compile(r"__mutmut_(\d+)$")
+# The planted-fault bookkeeping test (each planted fault matches the code once) checks the tooling,
+# not a behaviour: it must never be what kills a mutant.  ``--ignore`` keeps it out of a directory's
+# collection; ``--deselect`` drops it even where a file or node id names it (pytest collects a file
+# named on its command line despite ``--ignore``).  Every mutmut run and every planted fault's run
+# gets both, whatever a target's tests select.
+BOOKKEEPING = "tests/test_mutation_planted.py"
+EXCLUDED = [f"--ignore={BOOKKEEPING}", f"--deselect={BOOKKEEPING}"]
 
 
 def load_targets(pyproject: Path = ROOT / "pyproject.toml") -> tuple[dict, dict]:
@@ -70,7 +77,9 @@ def mutmut_section(shared: dict, target: dict, tree: Path) -> str:
     settings["only_mutate"] = list(target["files"])
     # a test file that does not exist (yet: a "before" run of tests added later) is left out
     tests = [t for t in target["tests"] if not t.startswith("tests/") or (tree / t.split("::")[0]).exists()]
-    settings["pytest_add_cli_args_test_selection"] = tests
+    settings["pytest_add_cli_args_test_selection"] = [t for t in tests if t.split("::")[0] != BOOKKEEPING]
+    args = list(settings.get("pytest_add_cli_args", []))
+    settings["pytest_add_cli_args"] = args + [a for a in EXCLUDED if a not in args]
     return "[tool.mutmut]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in settings.items())
 
 
