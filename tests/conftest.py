@@ -36,13 +36,20 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
 
     @pytest.fixture(autouse=True)
     def _cold_caches():
+        from planner.collocation import estimate
         from planner.verify import integrators as verify_integrators
-        from planner.dynamics import models
+        from planner.dynamics import kinematics, models, urdf
         from planner.nlp.compiled import CACHE
+        from planner.terms.task_space import obstacles
         from planner.transcription import HERMITE_SIMPSON, TRAPEZOIDAL, radau
 
         CACHE.clear()
         models._compile.cache_clear()
+        with urdf._CACHE_LOCK:  # parsed URDF robots and their compiled chains, by text
+            urdf._CACHE.clear()
+        for cached in (kinematics._pose_function, kinematics._stick_function, obstacles._ends_function,
+                       obstacles._obstacle_function, estimate._gauss):
+            cached.cache_clear()
         radau.cache_clear()
         for cached in (verify_integrators._interval_rhs, verify_integrators._rk4_step, verify_integrators._interval_integrator, verify_integrators._mapped):
             cached.cache_clear()
