@@ -277,7 +277,8 @@ def _fake_entries(directory: Path, sizes: dict[str, int]) -> dict[str, Path]:
 
 @pytest.mark.parametrize("text, expected", [(None, nlp_store.DEFAULT_MAX_BYTES), ("2G", 2 * 1024 ** 3),
                                             ("1.5M", int(1.5 * 1024 ** 2)), ("4096", 4096), ("none", None),
-                                            ("0", None), ("lots", nlp_store.DEFAULT_MAX_BYTES)])
+                                            ("0", None), ("lots", nlp_store.DEFAULT_MAX_BYTES), ("off", None),
+                                            (" OFF ", None), ("Unbounded", None), ("None", None), ("800k", 800 * 1024)])
 def test_the_bound_reads_sizes_and_none(text, expected, monkeypatch):
     if text is None:
         monkeypatch.delenv("COLLOCATE_CACHE_MAX", raising=False)
@@ -297,6 +298,16 @@ def test_the_least_recently_used_entries_go_first_and_the_new_one_stays(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["nlp-a.json", "nlp-a.so", "nlp-b.json", "nlp-b.so"]
     monkeypatch.setenv("COLLOCATE_CACHE_MAX", "none")
     assert nlp_store.evict(tmp_path) == []
+
+
+def test_entries_that_fill_the_bound_exactly_all_stay(tmp_path, monkeypatch):
+    """The bound is what may be used: 4 x 300 bytes under a bound of 1200 is within it; one byte
+    less evicts the oldest entry alone."""
+    files = _fake_entries(tmp_path, {"a": 300, "b": 300, "c": 300, "d": 300})
+    monkeypatch.setenv("COLLOCATE_CACHE_MAX", "1200")
+    assert nlp_store.evict(tmp_path) == []
+    monkeypatch.setenv("COLLOCATE_CACHE_MAX", "1199")
+    assert nlp_store.evict(tmp_path) == [files["a"]]
 
 
 def test_a_compile_evicts_the_older_entries_down_to_the_bound(cache_dir, monkeypatch):

@@ -16,7 +16,7 @@ import casadi as ca
 import pytest
 
 from planner.nlp import builder as nlp_builder, store as nlp_store
-from planner.nlp.key import StructureKey, scheme_of, structure_key
+from planner.nlp.key import StructureKey, scheme_of, structure_key, uniform_only
 from planner.problem import bind
 
 BASE = {"name": "key_base", "model": {"name": "arm2"},
@@ -55,6 +55,7 @@ PARTS = [
     ("model", {"model.name": "acrobot", "limits.tau_max": [50.0]}),   # acrobot: one actuator
     ("scheme", {"transcription.method": "trapezoidal"}),
     ("scheme", {"transcription.method": "radau", "transcription.degree": 3}),
+    ("scheme", {"transcription.method": "radau", "transcription.degree": 5}),  # not get_scheme's default degree
     ("N", {"transcription.N": 11}),
     ("dynamics", {"transcription.dynamics": "explicit"}),  # arm2's default is implicit
     ("q_limited", {"limits.q_max": [3.0, 3.0]}),
@@ -93,6 +94,22 @@ def test_each_key_part_changes_the_key_its_digest_and_the_disk_entry(part, chang
     assert base.digest() != other.digest()
     assert (nlp_builder.entry_of(base, base_bound.model, base_scheme, tmp_path)
             != nlp_builder.entry_of(other, bound.model, scheme, tmp_path))
+
+
+def test_a_radau_problems_scheme_has_its_own_degree():
+    for degree in (1, 3, 5, 9):
+        _, bound, scheme = _key(_with({"transcription.method": "radau", "transcription.degree": degree}))
+        assert scheme.name == f"radau{degree}" and scheme.n_points == degree
+
+
+def test_a_via_point_at_a_fixed_time_keeps_the_uniform_meshs_structure():
+    """Its rows are placed in the uniform mesh's intervals: a refined round of it raises N
+    uniformly, so ``mesh=True`` must not make another structure (a free-time via-point may)."""
+    fixed = _with({"waypoints": [{"t": 0.43, "q": [0.2, -0.1]}]})
+    assert "fixed time" in uniform_only(bind(fixed)) and uniform_only(bind(BASE)) is None
+    assert _key(fixed, mesh=True)[0] == _key(fixed)[0] and not _key(fixed, mesh=True)[0].mesh
+    free = _with({"waypoints": [{"t": "free", "q": [0.2, -0.1]}]})
+    assert uniform_only(bind(free)) is None and _key(free, mesh=True)[0].mesh
 
 
 def test_mesh_is_a_key_part():
