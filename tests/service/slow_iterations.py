@@ -8,7 +8,8 @@
   and grace, so the scheduler must answer for it and kill it.
 - ``held-*``: the job waits until the file named by the problem's ``description`` exists (at most
   ``HOLD`` s), then solves: a solve (or one start of a fan-out) that is still running at whatever
-  instant the test looks, until the test releases it.
+  instant the test looks, until the test releases it.  Start ``k`` of a fan-out is also released
+  alone by the file ``<description>.<k>`` (the others stay held).
 
 Problems with other names are not touched, so the instance's other tests are unaffected.  The
 hook is the worker's job (``service.worker.solve_job``, resolved after the plugins are imported),
@@ -42,9 +43,10 @@ def _eval_slowly(self, arg):
     return _eval(self, arg)
 
 
-def _wait_for_release(path: str) -> None:
+def _wait_for_release(*paths: str) -> None:
+    """Until any of ``paths`` exists (at most HOLD s)."""
     end = time.monotonic() + HOLD
-    while not os.path.exists(path) and time.monotonic() < end:
+    while not any(os.path.exists(p) for p in paths) and time.monotonic() < end:
         time.sleep(0.01)
 
 
@@ -57,7 +59,8 @@ def _job_marked(job):
         if name.startswith(STALLED):
             time.sleep(STALL)
         elif name.startswith(HELD):
-            _wait_for_release(str(problem.description))
+            release, start = str(problem.description), getattr(job, "start", None)
+            _wait_for_release(release, *([] if start is None else [f"{release}.{start}"]))
         return _solve_job(job)
     finally:
         _slow = False

@@ -141,18 +141,25 @@ def test_a_worker_killed_during_a_fan_out_loses_only_its_start(service, sequenti
     assert best.chosen and sol.objective == pytest.approx(best.objective, rel=1e-12)
 
 
-def test_another_client_is_answered_while_a_starts_query_runs(service):
+def test_another_client_is_answered_while_a_starts_query_runs(service, tmp_path):
+    """Every one of the 8 starts waits for the test's release (a ``held-*`` problem,
+    :mod:`tests.service.slow_iterations`).  Once both workers hold a start, the tiny query arrives
+    and one running start is released alone: the worker it frees must answer the tiny query before
+    it takes another start, and the other starts are still held then, so the fan-out cannot finish
+    first on any machine."""
     scheduler, pool = service
     Recorder.order.clear()
-    # each of its 8 starts lasts tens of 20 ms iterations on any machine (a ``slow-*`` problem,
-    # :mod:`tests.service.slow_iterations`): 4 rounds on 2 workers, far more than the tiny query
-    many = _ask(scheduler, "many", dict(SWING, name="slow-many", solver={"starts": 8}))
+    release = tmp_path / "release"
+    many = _ask(scheduler, "many", dict(SWING, name="held-many", description=str(release), solver={"starts": 8}))
     deadline = time.monotonic() + 120
-    while not all(w.request_id == "many" for w in pool.workers()):  # the fan-out has both workers
+    while not all(w.request_id == "many" and isinstance(w.job_id, tuple) for w in pool.workers()):
         assert time.monotonic() < deadline, "the fan-out never took both workers"
         time.sleep(0.005)
     tiny = _ask(scheduler, "tiny", POINT_MASS)
-    assert tiny.solution().ok
+    (tmp_path / f"release.{pool.workers()[0].job_id[1]}").touch()
+    assert tiny.solution(timeout=60).ok  # (a scheduler that gave the worker another start: no answer)
+    assert not many.done  # six starts (at least) are still held
+    release.touch()
     assert many.solution().ok and len(many.solution().stats.starts) == 8
     assert Recorder.order == ["tiny", "many"]
 
