@@ -5,6 +5,7 @@ rotation has them, and one compiled structure per robot (text, base and tip)."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import xml.etree.ElementTree as ET
 
@@ -162,3 +163,16 @@ def test_an_unreadable_urdf_file_is_an_error_of_model_urdf(tmp_path):
     with pytest.raises(CollocateError) as info:
         bind(data)
     assert info.value.field == "model.urdf" and "cannot read" in info.value.reason
+
+
+def test_without_example_robot_data_a_shipped_robot_says_how_to_add_it_and_that_a_file_needs_neither(monkeypatch):
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    with pytest.raises(ModelError) as info:
+        robots_dir()
+    reason = info.value.reason
+    assert info.value.field == "model.robot" and "example-robot-data" in reason and "make robots" in reason
+    assert "pip install example-robot-data" in reason and "model.urdf" in reason  # the way that needs no package
+    assert all(not entry["robot"]["installed"] and "joint_names" not in entry for entry in robot_catalog().values())
