@@ -249,6 +249,7 @@ def test_a_box_in_the_way_is_measured_exactly_on_the_dense_grid(ur5_reach):
     assert abs(reported - least) < 1e-4 * max(1.0, abs(least))  # the note has 4 significant digits
 
 
+@pytest.mark.module_nlp
 def test_a_moved_ball_and_goal_are_honoured_by_the_same_compiled_nlp(ur5_reach):
     """The fixed blocks carry the new numbers: no stale target or centre from the cached solve."""
     problem, first = ur5_reach
