@@ -120,3 +120,15 @@ def test_a_solution_without_a_trajectory_says_so_and_names_its_status():
     one = Solution(status=Status.OPTIMAL, trajectory=Trajectory(t=[0.0], q=[[0.0]], qd=[[0.0]], qdd=[[0.0]], tau=[[0.0]]))
     with pytest.raises(ValueError, match="no trajectory"):
         one.at(0.0)
+
+
+def test_at_a_mesh_point_a_jumping_effort_takes_the_interval_that_starts_there():
+    """Efforts piecewise constant 1, 2, 3 on three intervals (a Radau effort may jump at a mesh
+    point): at each inner mesh point the value is the next interval's; at T, the last one's."""
+    breaks = np.array([0.0, 0.4, 0.5, 1.3])
+    cube = _cube_pieces(breaks)
+    steps = Pieces(breaks=breaks, q=cube.q, qd=cube.qd, qdd=cube.qdd, tau=np.array([[[1.0]], [[2.0]], [[3.0]]]))
+    zeros = np.zeros((4, 1))
+    sol = _solution(steps, t=breaks, q=zeros, qd=zeros, qdd=zeros, tau=zeros)
+    assert sol.at(breaks).tau[:, 0] == pytest.approx([1.0, 2.0, 3.0, 3.0], abs=0)
+    assert sol.at(np.array([0.3999999, 0.4999999])).tau[:, 0] == pytest.approx([1.0, 2.0], abs=0)
