@@ -132,3 +132,15 @@ def test_at_a_mesh_point_a_jumping_effort_takes_the_interval_that_starts_there()
     sol = _solution(steps, t=breaks, q=zeros, qd=zeros, qdd=zeros, tau=zeros)
     assert sol.at(breaks).tau[:, 0] == pytest.approx([1.0, 2.0, 3.0, 3.0], abs=0)
     assert sol.at(np.array([0.3999999, 0.4999999])).tau[:, 0] == pytest.approx([1.0, 2.0], abs=0)
+
+
+def test_a_piecewise_constant_is_its_constants_everywhere_and_its_derivative_zero():
+    """Degree 0 (one coefficient a piece): ``local`` and the call give the constants, and a first
+    derivative is zero, not the constants."""
+    breaks = np.array([0.0, 0.4, 0.5, 1.3])
+    pp = PiecewisePolynomial(breaks, np.array([[[1.0, -2.0]], [[2.0, 0.5]], [[3.0, 7.0]]]))
+    s = np.array([0.0, 0.3, 1.0])
+    assert pp.local(s) == pytest.approx(np.array([[[1.0, -2.0]] * 3, [[2.0, 0.5]] * 3, [[3.0, 7.0]] * 3]), abs=0)
+    assert pp.local(s, derivative=1) == pytest.approx(np.zeros((3, 3, 2)), abs=0)
+    assert pp(np.array([0.1, 0.45, 1.0])) == pytest.approx(np.array([[1.0, -2.0], [2.0, 0.5], [3.0, 7.0]]), abs=0)
+    assert pp(np.array([0.1, 1.0]), derivative=1) == pytest.approx(np.zeros((2, 2)), abs=0)
