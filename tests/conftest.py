@@ -35,7 +35,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
     import pytest
 
     @pytest.fixture(autouse=True)
-    def _cold_caches(request):
+    def _cold_caches():
         from planner.collocation import estimate
         from planner.verify import integrators as verify_integrators
         from planner.dynamics import kinematics, models, urdf
@@ -43,8 +43,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         from planner.terms.task_space import obstacles
         from planner.transcription import HERMITE_SIMPSON, TRAPEZOIDAL, radau
 
-        if request.node.get_closest_marker("module_nlp") is None:  # (that NLP was built in this process too)
-            CACHE.clear()
+        CACHE.clear()
         models._compile.cache_clear()
         with urdf._CACHE_LOCK:  # parsed URDF robots and their compiled chains, by text
             urdf._CACHE.clear()
@@ -58,8 +57,3 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         HERMITE_SIMPSON._cache.clear()
         TRAPEZOIDAL._cache.clear()
         yield
-
-
-def pytest_configure(config):
-    config.addinivalue_line("markers", "module_nlp: the test reuses the compiled NLP its module's fixture built "
-                                       "(COLLOCATE_COLD_CACHES leaves the NLP cache alone for it)")

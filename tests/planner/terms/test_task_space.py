@@ -10,6 +10,7 @@ import pytest
 
 import planner
 from planner.verify.saved import rebuilt_time_function
+from planner.nlp.builder import obtain
 from planner.nlp.key import scheme_of, structure_key
 from planner.terms.constraints import dense_checks
 from planner.terms.costs import cost_terms
@@ -249,10 +250,10 @@ def test_a_box_in_the_way_is_measured_exactly_on_the_dense_grid(ur5_reach):
     assert abs(reported - least) < 1e-4 * max(1.0, abs(least))  # the note has 4 significant digits
 
 
-@pytest.mark.module_nlp
 def test_a_moved_ball_and_goal_are_honoured_by_the_same_compiled_nlp(ur5_reach):
     """The fixed blocks carry the new numbers: no stale target or centre from the cached solve."""
     problem, first = ur5_reach
+    obtain(bind(problem))  # the fixture's NLP, built again if a test since cleared the cache (cold caches)
     data = problem.to_data()
     data["goals"][0]["position"] = [0.43, -0.08, 0.27]
     data["obstacles"]["spheres"][0]["center"] = [0.35, 0.18, 0.30]
