@@ -112,6 +112,12 @@ def test_growth_is_capped_per_round_and_by_max_intervals_and_min_intervals_raise
     assert len(next_mesh(br, _defect_for(np.diff(br), 1.0), TOL, 2, N0=10, min_intervals=21)) == 30
 
 
+def test_without_max_intervals_a_mesh_stops_at_5000_intervals():
+    """N = 2000 asking for 8 times as many: MAX_GROWTH N = 8000, capped at the default 5000."""
+    br = np.linspace(0.0, 1.0, 2001)
+    assert len(next_mesh(br, _defect_for(np.diff(br), 8.0), TOL, 2, N0=2000)) == 5000
+
+
 def test_the_objectives_lengths_take_the_shorter_of_its_and_the_defects():
     """``required`` lengths (from the objective's estimate) shorter than the defect's win, but no
     interval is cut into more than MAX_SPLIT parts by them."""
