@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from planner.collocation import refine
+from planner.collocation.estimate import _runs
 from planner.collocation.refine import (JUNCTION_SPLIT, MAX_COARSE, MAX_MERGE, MAX_SPLIT, N_STEP, SAFETY,
                                         SWITCH_SHRINK, _change, _merged, _required_lengths, defect_rate, next_mesh,
                                         objective_lengths, objective_rate, unresolved)
@@ -238,3 +239,27 @@ def test_the_objectives_lengths_share_the_budget_in_proportion_to_length():
     expected = [(budget / (1e-6 / h ** 3)) ** 0.5, (budget / (2e-6 / h ** (1 + refine.LIMIT_RATE))) ** 0.5,
                 (budget / (4e-6 / h ** 3)) ** 0.5, MAX_COARSE / 4]
     assert out == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_limits_activity_is_bracketed_where_it_begins_and_ends():
+    """``estimate._runs`` on a grid t = 0, 0.1, ..., 1: an arc on the upper limit over points 3..5
+    gives the brackets (t2, t4) and (t4, t6); a touch at point 8 alone one bracket (t7, t9); an arc
+    that reaches the horizon's end begins in (t8, t10) and does not end; one from the start ends
+    in (t0, t2); a lower limit counts the same; slack is relative to max(1, |limit|)."""
+    t = np.linspace(0.0, 1.0, 11)
+    v = np.zeros(11)
+    v[3:6] = 2.0
+    v[8] = 2.0
+    assert np.allclose(_runs(t, v, -np.inf, 2.0, 1e-6), [(0.2, 0.4), (0.4, 0.6), (0.7, 0.9)], rtol=0, atol=1e-15)
+    end = np.zeros(11)
+    end[9:] = 2.0
+    assert np.allclose(_runs(t, end, -np.inf, 2.0, 1e-6), [(0.8, 1.0)], rtol=0, atol=1e-15)
+    last = np.zeros(11)
+    last[10] = -3.0
+    assert np.allclose(_runs(t, last, -3.0, np.inf, 1e-6), [(0.9, 1.0)], rtol=0, atol=1e-15)
+    first = np.zeros(11)
+    first[:2] = 2.0
+    assert np.allclose(_runs(t, first, -np.inf, 2.0, 1e-6), [(0.0, 0.2)], rtol=0, atol=1e-15)
+    near = np.full(11, 2.0 - 1.5e-6)  # within 1e-6 * 2 of the limit: active everywhere, no junction
+    assert _runs(t, near, -np.inf, 2.0, 1e-6) == []  # an arc over the whole grid: no junction inside
+    assert len(_runs(t, near, -np.inf, 2.0, 1e-7)) == 0  # and with a tighter slack none is active
