@@ -262,3 +262,15 @@ def test_the_method_name_check_sees_each_kind_of_branch():
            'method = "collocation"\n'
            'x = get_method(p.method).transcribes\n')
     assert _method_name_branches(src, names) == [1, 2, 3, 4]
+
+
+def test_no_test_imports_the_benchmarks():
+    """Benchmarks may read the tests' reference solutions, never the other way round: a test's
+    truth must not move when a benchmark is edited (and tests must run without bench/)."""
+    offenders = []
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            offenders += [f"{path.relative_to(ROOT)}: {n}" for n in names if n == "bench" or n.startswith("bench.")]
+    assert offenders == []

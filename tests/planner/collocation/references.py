@@ -32,6 +32,17 @@ def double_integrator(method: str, N: int, tol: float | None) -> dict:
                 solver={"tol": 1e-10}, output={"dt": 0.01})
 
 
+def drake_acrobot(N: int) -> dict:
+    """The Drake-benchmark acrobot as problem data (Drake's AcrobotPlant: Spong's parameters with
+    b1 = b2 = 0.1; swing-up from hanging, T free in [2, 6] s, |u| <= 8 N m, cost int u^2 + T) on a
+    fixed Hermite–Simpson mesh of ``N`` intervals (the same problem as bench/bench_drake.py's)."""
+    return dict(name="acrobot", model={"name": "acrobot", "params": {"b1": 0.1, "b2": 0.1}},
+                initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]}, final={"q": [PI / 2, 0.0], "qd": [0.0, 0.0]},
+                horizon={"T_min": 2.0, "T_max": 6.0, "T_guess": 4.0}, limits={"tau_max": [8.0]},
+                cost={"effort": 1.0, "time": 1.0}, transcription={"method": "hermite_simpson", "N": N, "tol": "off"},
+                solver={"tol": 1e-8}, output={"dt": 0.01})
+
+
 def arm_bang_bang(method: str, N: int, tol: float | None) -> dict:
     """The bang-bang minimum-time arm motion as problem data."""
     return dict(name="arm_bang_bang", model={"name": "arm2"}, initial={"q": [-PI / 2, 0.0], "qd": [0.0, 0.0]},

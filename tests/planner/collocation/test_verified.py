@@ -19,7 +19,7 @@ from planner.problem import bind, load_problem, parse_problem
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.solution import Status
 from planner.results.trajectory import CollocationTrajectory
-from tests.planner.collocation.references import arm_bang_bang, shooting_minimum_time
+from tests.planner.collocation.references import arm_bang_bang, drake_acrobot, shooting_minimum_time
 from tests.support import REPO
 
 PROBLEMS = REPO / "problems"
@@ -149,9 +149,7 @@ def test_the_dynamics_estimate_predicts_the_objectives_change_under_refinement()
     """The dual-weighted dynamics estimate of the Drake-benchmark acrobot on a uniform mesh of 400
     intervals against the objective's actual change from N = 400 to N = 800 (independent: a second
     solve): within a factor 3."""
-    from bench.bench_drake import problems
-    data = problems(400)["acrobot"]
-    data["transcription"]["tol"] = "off"
+    data = drake_acrobot(400)
     coarse = planner.solve(data)
     fine = planner.solve(dict(data, transcription=dict(data["transcription"], N=800)), warm_start=coarse)
     assert coarse.ok and fine.ok
@@ -175,9 +173,7 @@ def test_the_interval_cap_scales_with_the_problem_and_a_capped_run_names_it():
 
 
 def test_a_failed_fixed_mesh_names_transcription_tol_in_its_hint():
-    from bench.bench_drake import problems
-    data = problems(100)["acrobot"]
-    data["transcription"]["tol"] = "off"
+    data = drake_acrobot(100)
     sol = planner.solve(data)
     assert not sol.verification.passed
     assert any("transcription.tol" in n for n in sol.verification.notes), sol.verification.notes
