@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from planner.dynamics import Model, build_model
 from planner.dynamics.urdf import read_urdf_file, robot_model, shipped_model
 from planner.errors import ModelError, ProblemError
+from planner.problem.feedback import FeedbackBound, bind_feedback
 from planner.problem.methods import get_method, require_feature
 from planner.problem.reading import _from_validation, parse_problem
 from planner.problem.schema import FREE, ModelSpec, Problem
@@ -37,6 +38,7 @@ class Bound:
         tau_min, tau_max: actuator bounds, shape (nu,), +-inf = unbounded.
         q_min, q_max, qd_max, qdd_max, jerk_max: shape (nq,), +-inf = unbounded; ``qd_max`` and
             ``qdd_max`` already scaled by ``max_velocity_scaling_factor`` / ``max_acceleration_scaling_factor``.
+        feedback: ``[feedback]`` as arrays (:mod:`planner.problem.feedback`), ``None`` without one.
     """
 
     problem: Problem
@@ -51,6 +53,7 @@ class Bound:
     qdd_max: np.ndarray
     jerk_max: np.ndarray
     xf_tol: np.ndarray | None = None
+    feedback: FeedbackBound | None = None
 
     @property
     def final_tolerance(self) -> np.ndarray:
@@ -98,6 +101,7 @@ def _check_features(problem: Problem) -> None:
                            else "final.qd_tolerance" if fin.qd_tolerance is not None else None),
         "goals": "goals" if problem.goals else None,
         "obstacles": "obstacles" if obs is not None and (obs.spheres or obs.boxes) else None,
+        "feedback": "feedback" if problem.feedback is not None else None,
     }
     for feature, field in used.items():
         if field is not None:
@@ -266,7 +270,8 @@ def bind(problem: Problem | Mapping, allow_files: bool = True) -> Bound:
     check_boundary_acceleration(problem, model)
     check_blocks(problem, model)  # the blocks' own checks: task-space goals, obstacles
     return Bound(problem=problem, model=model, x0=x0, xf=xf, tau_min=tau_min, tau_max=tau_max,
-                 q_min=q_min, q_max=q_max, xf_tol=_goal_tolerance(problem, model, joints, nqd), **rates)
+                 q_min=q_min, q_max=q_max, xf_tol=_goal_tolerance(problem, model, joints, nqd),
+                 feedback=bind_feedback(problem.feedback, model), **rates)
 
 
 def validate(problem: Problem | Mapping) -> Bound:

@@ -28,6 +28,7 @@ FEATURES = {
     "goal_tolerance": "goal tolerances (final.q_tolerance, final.qd_tolerance)",
     "goals": "task-space goals (goals)",
     "obstacles": "obstacle avoidance (obstacles)",
+    "feedback": "time-varying LQR gains and a closed-loop check (feedback)",
 }
 
 

@@ -2,7 +2,7 @@
 
 The sections of a problem (``model``, ``initial``/``final``, ``horizon``, ``limits``, ``cost``,
 ``transcription``, ``solver``, ``initial_guess``, ``path``, ``waypoints``, ``goals``, ``obstacles``,
-``output``) check their own types and ranges here; :mod:`planner.problem` reads files, names every
+``output``, ``feedback``) check their own types and ranges here; :mod:`planner.problem` reads files, names every
 error's field and binds a problem to its model.
 """
 
@@ -308,6 +308,68 @@ class Output(_Strict):
                                                              "an output.dt that gives more is refused")
 
 
+Weight = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PositiveWeight = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Factor = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+DEFAULT_Q_POSITION = 10.0   # feedback.Q on a position (and on every state of an ODE model: 1)
+DEFAULT_Q_VELOCITY = 1.0
+DEFAULT_R = 0.1
+DEFAULT_PERTURBATION = 0.05
+DEFAULT_FEEDBACK_TOL = 0.05  # as the default perturbation: the closed loop ends no farther off than it started
+
+
+class Feedback(_Strict):
+    """Time-varying LQR gains along the answer, and a closed-loop check of them (docs/feedback.md).
+
+    With ``[feedback]`` the answer carries the gains ``K(t)`` (``Solution.gains``) of the
+    finite-horizon LQR of the dynamics linearized along the returned trajectory, for the feedback
+    ``u = tau(t) - K(t) (x - x(t))`` with ``x = [q, qd]`` (an ODE model: its state), and
+    verification simulates that feedback, saturated at the effort limits, from the nominal and
+    from perturbed initial states (and with a model mismatch when one is given): ``passed`` then
+    also needs every closed-loop run to end within ``tol`` of the final state.
+    """
+
+    Q: Weight | list[Weight] | None = Field(
+        default=None, description=f"state weight of the LQR cost: one number for every state, or one per state "
+                                  f"(nx: positions then velocities); null: {DEFAULT_Q_POSITION:g} per position and "
+                                  f"{DEFAULT_Q_VELOCITY:g} per velocity (an ODE model: {DEFAULT_Q_VELOCITY:g} per "
+                                  "state), in 1/(state unit)^2")
+    R: PositiveWeight | list[PositiveWeight] = Field(
+        default=DEFAULT_R, description="effort weight of the LQR cost, > 0: one number for every actuator, or one "
+                                       "per actuator (nu), in 1/(N m)^2 or 1/N^2")
+    Qf: Literal["auto", "lqr", "Q"] | Weight | list[Weight] = Field(
+        default="auto", description="final-state weight (the cost-to-go at T): \"lqr\": the infinite-horizon LQR "
+                                    "cost-to-go of the linearization at the final state (an algebraic Riccati "
+                                    "solve), so the trajectory hands over to a stabilizer at T; \"Q\": the state "
+                                    "weight; \"auto\": \"lqr\" when the answer ends at an equilibrium that LQR "
+                                    "stabilizes, else \"Q\"; or weights as for Q")
+    perturbation: Weight | list[Weight] = Field(
+        default=DEFAULT_PERTURBATION, description="size of the initial-state perturbations the closed loop is "
+                                                  "simulated from: one number for every state, or one per state (nx), "
+                                                  "state units (rad, m, rad/s, m/s); 0 leaves a state unperturbed")
+    starts: Literal["each", "positions", "nominal"] = Field(
+        default="each", description="which perturbed starts: \"each\": every state moved by +perturbation and by "
+                                    "-perturbation in turn (2 nx runs), plus all positions moved by +perturbation "
+                                    "together; \"positions\": all positions moved together, by +perturbation and "
+                                    "by -perturbation (2 runs); \"nominal\": none. The nominal start always runs")
+    mismatch: dict[str, Factor] = Field(
+        default_factory=dict, description="model parameters the closed loop is also simulated with, as factors of "
+                                          "the planned values, e.g. {m2 = 1.05} (5 % more mass); the gains are "
+                                          "those of the planned model")
+    mismatch_link_mass: dict[str, Factor] = Field(
+        default_factory=dict, description="mechanical models: links whose mass and inertia the mismatched model "
+                                          "scales by a factor, e.g. {wrist_3_link = 1.05} (a payload error on the "
+                                          "last link of a UR5); a URDF link riding on the chain (its rigid body: "
+                                          "every link fixed to it), or the joint that moves a link; the centre of "
+                                          "mass stays")
+    tol: PositiveWeight = Field(
+        default=DEFAULT_FEEDBACK_TOL, description="the largest final-state error |x(T) - x_ref(T)| (max over "
+                                                  "states, state units) a closed-loop run may end with for "
+                                                  "verification to pass")
+    check: bool = Field(default=True, description="simulate the closed loop during verification (false: return "
+                                                  "the gains unchecked; passed then ignores them)")
+
+
 class Problem(_Strict):
     """An optimal-control or retiming problem, as in ``problems/*.toml``."""
 
@@ -335,6 +397,9 @@ class Problem(_Strict):
         default=None, description="spheres and boxes the link capsules keep a margin away from "
                                   "(URDF robots, collocation; planner.terms.task_space)")
     output: Output = Field(default_factory=Output, description="how the returned trajectory is sampled")
+    feedback: Feedback | None = Field(
+        default=None, description="time-varying LQR gains with the answer and a closed-loop check (collocation; "
+                                  "docs/feedback.md)")
     sweep: dict[str, list[Any]] | None = Field(default=None, description="dotted field -> values, one solve each")
     # MoveIt's MotionPlanRequest names and meanings (docs/interfaces.md)
     max_velocity_scaling_factor: Number = Field(
