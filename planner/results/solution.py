@@ -167,13 +167,79 @@ class Multipliers(_Arrays):
     lam_g: Array
 
 
+class ClosedLoopRun(BaseModel):
+    """One closed-loop simulation of verification (``[feedback]``).
+
+    Attributes:
+        label: which start and model: ``nominal``, ``+q_<joint>``, ``-qd_<joint>``, ``+positions``...,
+            with `` (mismatch)`` for the mismatched model.
+        start: the initial-state perturbation, state units, length nx.
+        mismatched: simulated with the mismatched model (``feedback.mismatch``, ``feedback.mismatch_link_mass``).
+        final_state_error: ``|x_sim(T) - x(T)|_inf`` with the feedback, state units (``None``: diverged).
+        max_state_deviation: the largest ``|x_sim(t) - x(t)|_inf`` along the run.
+        open_loop_final_state_error: the same start and model with the returned efforts alone (no
+            feedback), for comparison (``None``: diverged).
+        max_effort: the largest ``|u|`` per actuator the feedback applied (after saturation), N m or N.
+        saturated: the fraction of the run's points where some effort was at its limit.
+    """
+
+    label: str
+    start: list[float] = Field(default_factory=list)
+    mismatched: bool = False
+    final_state_error: float | None = None
+    max_state_deviation: float | None = None
+    open_loop_final_state_error: float | None = None
+    max_effort: list[float] = Field(default_factory=list)
+    saturated: float = 0.0
+
+
+class ClosedLoop(BaseModel):
+    """Verification of the returned gains (``[feedback]``): the feedback ``u = tau(t) - K(t) (x - x(t))``,
+    saturated at the effort limits, simulated from the nominal and from perturbed initial states.
+
+    Attributes:
+        passed: every run ended within ``tol`` of the final state (``worst_final_state_error <= tol``).
+        tol: ``feedback.tol``, state units.
+        worst_final_state_error: the largest ``final_state_error`` over the runs (``None``: a run diverged).
+        worst_run: the label of that run.
+        open_loop_worst_final_state_error: the largest open-loop final-state error over the same starts.
+        max_effort: the largest ``|u|`` per actuator over every run, N m or N.
+        mismatch: the mismatched model, e.g. ``{"m2": 1.05}`` or ``{"link wrist_3_joint mass": 1.05}`` (factors).
+        runs: every run.
+        method: how the runs were integrated.
+        notes: anything a user should know.
+    """
+
+    passed: bool = False
+    tol: float | None = None
+    worst_final_state_error: float | None = None
+    worst_run: str = ""
+    open_loop_worst_final_state_error: float | None = None
+    max_effort: list[float] = Field(default_factory=list)
+    mismatch: dict[str, float] = Field(default_factory=dict)
+    runs: list[ClosedLoopRun] = Field(default_factory=list)
+    method: str = ""
+    notes: list[str] = Field(default_factory=list)
+
+    def summary(self) -> str:
+        """One clause: ``closed loop: worst final-state error 1.8e-04 (<= tol 1e-02) over 10 runs (open loop 9.98)``."""
+        if self.worst_final_state_error is None:
+            return f"closed loop FAILED: a run diverged ({self.worst_run})" if self.runs else "closed loop not simulated"
+        text = (f"closed loop: worst final-state error {self.worst_final_state_error:.2e} "
+                f"({'<=' if self.passed else '>'} tol {self.tol:.0e}) over {len(self.runs)} runs")
+        if self.open_loop_worst_final_state_error is not None:
+            text += f" (open loop {self.open_loop_worst_final_state_error:.3g})"
+        return text
+
+
 class Verification(BaseModel):
     """Independent checks of what is returned (see :mod:`planner.verify`).
 
     Attributes:
         passed: the solve converged, every limit holds on the dense grid (within tolerance) and
-            the largest relative dynamics defect is at most ``defect_tol``.  The open-loop drift
-            (``final_state_error``) never decides it.
+            the largest relative dynamics defect is at most ``defect_tol``; with ``[feedback]`` (and
+            ``feedback.check``), every closed-loop run also ends within ``feedback.tol``
+            (``closed_loop.passed``).  The open-loop drift (``final_state_error``) never decides it.
         max_relative_defect: max over the dense grid of ``|M qdd + c + g + D qd - B tau|`` per joint
             divided by that joint's ``effort_scale``: 0.01 means the returned efforts miss the
             dynamics by 1 % of the actuator's range somewhere between collocation points.
@@ -196,6 +262,7 @@ class Verification(BaseModel):
         max_limit_violation: the largest amount by which any limit is exceeded (0 when all hold).
         limit_violations: the largest violation per limit name (``tau_max``, ``q_min``...).
         dense_points: how many points the dense grid had.
+        closed_loop: the closed-loop runs of the returned gains (``[feedback]``), else ``None``.
         notes: anything a user should know (e.g. why a check could not run).
     """
 
@@ -213,6 +280,7 @@ class Verification(BaseModel):
     max_limit_violation: float | None = None
     limit_violations: dict[str, float] = Field(default_factory=dict)
     dense_points: int = 0
+    closed_loop: ClosedLoop | None = None
     notes: list[str] = Field(default_factory=list)
 
     def worst_intervals(self, k: int = 3) -> list[tuple[int, float, float, float]]:
@@ -244,7 +312,67 @@ class Verification(BaseModel):
             parts.append(f"local state error {self.max_local_state_error:.2e}")
         if self.final_state_error is not None:
             parts.append(f"open-loop drift {self.final_state_error:.2e} (reported, not judged)")
+        if self.closed_loop is not None:
+            parts.append(self.closed_loop.summary())
         return "; ".join(parts)
+
+
+class Gains(_Arrays):
+    """Time-varying LQR gains along the trajectory (``[feedback]``; docs/feedback.md).
+
+    A controller tracking the trajectory applies ``u = tau(t) - K(t) (x - x(t))``, saturated at the
+    effort limits, where ``x = [q, qd]`` (an explicit-ODE model: its state ``q``) and ``x(t)``,
+    ``tau(t)`` are the returned trajectory.  ``K(t) = R^-1 B(t)^T S(t)`` minimizes
+    ``dx(T)^T Qf dx(T) + integral of dx^T Q dx + du^T R du`` for the dynamics linearized along the
+    trajectory (``d/dt dx = A(t) dx + B(t) du``), with ``S`` the backward Riccati solution.
+
+    Attributes:
+        t: sample times, s, shape (m,) (the trajectory's).
+        K: the gains at those times, shape (m, nu, nx), effort units per state unit (N m/rad, N m s/rad...).
+        breaks: the interval boundaries of ``coeffs`` (the trajectory's mesh), s, shape (N + 1,).
+        coeffs: ``K`` on each interval as a polynomial in the local time ``s = (t - breaks[k]) / h_k``
+            (monomials, lowest power first), shape (N, degree + 1, nu * nx), ``K`` row-major;
+            evaluate with :meth:`Solution.gain`.
+        S0: the cost-to-go matrix at t = 0, shape (nx, nx).
+        Qf: the final cost-to-go matrix used, shape (nx, nx).
+        Q, R: the state and effort weights used (diagonals), lengths nx and nu.
+        qf: how ``Qf`` was chosen: ``lqr`` (the infinite-horizon LQR cost-to-go at the final state, an
+            algebraic Riccati solve), ``Q`` (the state weight) or ``given`` (``feedback.Qf`` weights).
+        tail_K: the infinite-horizon LQR gain at the final state (the stabilizer to hand over to at T),
+            shape (nu, nx), when ``qf`` is ``lqr``; else empty.
+        state_names: the state each column of ``K`` multiplies (``q_<joint>``..., ``qd_<joint>``...).
+        input_names: the actuator of each row of ``K``.
+        fit_error: the largest difference between ``coeffs`` and the Riccati solution's gains at
+            points between the fitted ones, relative to max |K|.
+        method: how the Riccati equation was integrated and the polynomials fitted.
+        notes: anything a user should know (e.g. why ``Qf`` fell back to ``Q``).
+    """
+
+    t: Array
+    K: Array
+    breaks: Array
+    coeffs: Array
+    S0: Array
+    Qf: Array
+    Q: list[float] = Field(default_factory=list)
+    R: list[float] = Field(default_factory=list)
+    qf: str = ""
+    tail_K: Array = Field(default_factory=lambda: np.zeros((0, 0)))
+    state_names: list[str] = Field(default_factory=list)
+    input_names: list[str] = Field(default_factory=list)
+    fit_error: float | None = None
+    method: str = ""
+    notes: list[str] = Field(default_factory=list)
+
+    def at(self, t: float | np.ndarray) -> np.ndarray:
+        """``K`` at any time(s) in ``[0, T]`` (clipped outside): shape (nu, nx), or (m, nu, nx) for an array."""
+        breaks = np.asarray(self.breaks, dtype=float)
+        coeffs = np.asarray(self.coeffs, dtype=float)
+        nu = len(self.input_names) if self.input_names else np.asarray(self.K).shape[1]
+        scalar = np.ndim(t) == 0
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), breaks[0], breaks[-1])
+        K = PiecewisePolynomial(breaks, coeffs)(tt).reshape(len(tt), nu, -1)
+        return K[0] if scalar else K
 
 
 class Round(BaseModel):
@@ -303,6 +431,7 @@ class Stats(BaseModel):
     build_time: float = 0.0
     solve_time: float = 0.0
     verify_time: float = 0.0
+    feedback_time: float = 0.0
     total_time: float = 0.0
     cache_hit: bool = False
     return_status: str = ""
@@ -329,6 +458,7 @@ class Solution(_Arrays):
         knots: raw decision values.
         multipliers: the solver's primal-dual point (collocation), for ``warm_start=``.
         verification: independent checks.
+        gains: the time-varying LQR gains along the trajectory (``[feedback]``), else ``None``.
         stats: timings and solver statistics.
         extra: method-specific details (e.g. toppra's and collocation's durations in a cross-check).
         spec: the problem as JSON data, so a saved solution can be re-checked and plotted alone.
@@ -347,6 +477,7 @@ class Solution(_Arrays):
     knots: Knots | None = None
     multipliers: Multipliers | None = None
     verification: Verification = Field(default_factory=Verification)
+    gains: Gains | None = None
     stats: Stats = Field(default_factory=Stats)
     extra: dict[str, Any] = Field(default_factory=dict)
     spec: dict[str, Any] | None = None
@@ -392,6 +523,25 @@ class Solution(_Arrays):
             return State(q[0], qd[0], qdd[0], tau[0])
         return State(q, qd, qdd, tau)
 
+    def gain(self, t: float | np.ndarray) -> np.ndarray:
+        """The feedback gain ``K(t)`` at any time(s) in ``[0, final_time]`` (clipped outside).
+
+        ``u = tau(t) - K(t) (x - x(t))`` with ``x = [q, qd]`` (see :class:`Gains`).
+
+        Args:
+            t: a time in s, or an array of times, shape (m,).
+
+        Returns:
+            Shape (nu, nx) for a scalar ``t``, (m, nu, nx) for an array.
+
+        Raises:
+            ValueError: the solution has no gains (the problem had no ``[feedback]``, or the solve failed).
+        """
+        if self.gains is None:
+            raise ValueError("the solution has no gains: give the problem a [feedback] section "
+                             f"(status {self.status.value})")
+        return self.gains.at(t)
+
     def warm_point(self) -> "Solution | None":
         """What a later ``warm_start=`` of this solution reads, without the rest.
 
@@ -403,6 +553,7 @@ class Solution(_Arrays):
         if not self.ok or self.knots is None:
             return None
         return self.model_copy(update={"trajectory": None, "verification": Verification(), "spec": None, "extra": {},
+                                       "gains": None,
                                        "stats": Stats(rounds=self.stats.rounds)})
 
     def to_json(self, **kwargs) -> str:
