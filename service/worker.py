@@ -27,6 +27,7 @@ from planner.problem import bind, load_problem
 from planner.problem.methods import get_method
 from planner.registry import import_plugin
 from planner.solve import solve
+from planner.verify.closed_loop import with_feedback
 from service.jobs import GatherJob, JobDone, JobOrder, StartJob, WorkerFatal, WorkerJob, WorkerReady, WorkerResult
 from service.protocol import ErrorCode, ServiceError, encode_solution
 from service.warm import pack, unpack
@@ -58,7 +59,7 @@ def solve_job(job: WorkerJob) -> WorkerResult:
         if isinstance(job, GatherJob):
             started = time.perf_counter() - job.elapsed
             runs = [pickle.loads(r) if isinstance(r, bytes) else r for r in job.runs]
-            solution = combine_starts(runs)  # each start part refined its own mesh
+            solution = with_feedback(bind(job.problem), combine_starts(runs))  # each start part refined its own mesh
             solution.stats.total_time = time.perf_counter() - started
         else:
             solution = solve(job.problem, warm_start=warm, deadline_at=job.deadline_at)

@@ -13,6 +13,7 @@ from planner.nlp.compiled import CACHE
 from planner.nlp.store import forced_mode
 from planner.problem import Bound
 from planner.verify import prepare
+from planner.verify.closed_loop import with_feedback
 from planner.results.solution import Solution
 
 
@@ -30,7 +31,9 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
     ``solver.starts = K > 1`` solves from K diverse starts, each refined, and keeps the best
     verified answer (:func:`planner.collocation.starts.best_of_starts`); with a converged warm
     start it solves from that answer alone (its starts chose it).  The answer's ``spec`` is
-    the problem as posed; its knots hold the mesh and degree it was refined to.
+    the problem as posed; its knots hold the mesh and degree it was refined to.  With
+    ``[feedback]`` the answer carries the LQR gains along it and their closed-loop verification
+    (:func:`planner.verify.closed_loop.with_feedback`).
 
     Returns:
         A :class:`Solution`; a failed solve carries its status and message.
@@ -65,7 +68,7 @@ def solve_collocation(bound: Bound, warm_start: Solution | None = None, deadline
             sol.message += f"; solver.starts = {pr.solver.starts} not re-run: started from the warm start's answer"
     if sol.spec is not None:
         sol.spec = posed  # the problem as posed: the knots hold the refined mesh and degree
-    return sol
+    return with_feedback(bound, sol)  # [feedback]: the gains along the refined answer, and its closed loop
 
 
 

@@ -28,25 +28,39 @@ RK4_MAX_SUBSTEPS = 16
 
 
 @lru_cache(maxsize=32)
-def _interval_rhs(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
+def _interval_rhs(ode: ca.Function, nx: int, nu: int, degree: int, loop: tuple[int, int] | None = None) -> ca.Function:
     """One interval's dynamics in local time s in [0, 1]: ``(x (nx), s, p) -> dx/ds = h f(x, u(s))``.
 
     ``p = [vec(c) (nu * (degree + 1)), h, model parameters]``: the effort is the interval's
     polynomial ``u(s) = sum_k c_k s^k`` and the interval lasts ``h`` seconds, so a simulation
     applies exactly the returned torque profile.
+
+    ``loop = (dx, dk)``: the closed loop of a feedback instead (:mod:`planner.verify.closed_loop`),
+    ``u = min(max(u(s) - K(s) (x - x_ref(s)), lo), hi)`` with the state ``x_ref(s)`` and the gain
+    ``K(s)`` (row-major, nu x nx) polynomials of degrees ``dx`` and ``dk``; ``p`` continues with
+    ``vec(Xc) (nx (dx + 1)), vec(Kc) (nu nx (dk + 1)), lo (nu), hi (nu)`` after the open loop's.
     """
     x, s = ca.SX.sym("x", nx), ca.SX.sym("s")
     c = ca.SX.sym("c", nu, degree + 1)
     h = ca.SX.sym("h")
     p_model = ca.SX.sym("p_model", ode.size1_in(2))
     u = sum(c[:, k] * s**k for k in range(degree + 1))
-    return ca.Function("interval_rhs", [x, s, ca.vertcat(ca.vec(c), h, p_model)], [h * ode(x, u, p_model)])
+    p = [ca.vec(c), h, p_model]
+    if loop is not None:
+        dx, dk = loop
+        Xc, Kc = ca.SX.sym("Xc", nx, dx + 1), ca.SX.sym("Kc", nu * nx, dk + 1)
+        lo, hi = ca.SX.sym("lo", nu), ca.SX.sym("hi", nu)
+        x_ref = sum(Xc[:, k] * s**k for k in range(dx + 1))
+        K = ca.reshape(sum(Kc[:, k] * s**k for k in range(dk + 1)), nx, nu).T  # row-major (nu, nx)
+        u = ca.fmin(ca.fmax(u - K @ (x - x_ref), lo), hi)
+        p += [ca.vec(Xc), ca.vec(Kc), lo, hi]
+    return ca.Function("interval_rhs", [x, s, ca.vertcat(*p)], [h * ode(x, u, p_model)])
 
 
 @lru_cache(maxsize=32)
-def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
+def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int, loop: tuple[int, int] | None = None) -> ca.Function:
     """One RK4 step in local time: ``(x (nx), s, ds, p) -> x(s + ds)``, ``p`` as in :func:`_interval_rhs`."""
-    f = _interval_rhs(ode, nx, nu, degree)
+    f = _interval_rhs(ode, nx, nu, degree, loop)
     x, s, ds = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("ds")
     p = ca.SX.sym("p", f.size1_in(2))
     k1 = f(x, s, p)
@@ -57,21 +71,23 @@ def _rk4_step(ode: ca.Function, nx: int, nu: int, degree: int) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: int, substeps: int = 0) -> ca.Function:
+def _interval_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: int, substeps: int = 0,
+                         loop: tuple[int, int] | None = None) -> ca.Function:
     """One interval in local time s in [0, 1]: ``(x0 (nx), p) -> xf (nx, per)``, the state at ``per``
     equally spaced points after the start (the last is the interval's end).
 
     ``substeps = 0``: CVODES at tolerances 1e-11 (``x0``, ``p`` -> ``xf`` as a CasADi integrator);
-    else fixed-step RK4 with ``substeps`` steps per output point.  ``p`` as in :func:`_interval_rhs`.
+    else fixed-step RK4 with ``substeps`` steps per output point.  ``p`` and ``loop`` as in
+    :func:`_interval_rhs`.
     """
     if substeps == 0:
-        f = _interval_rhs(ode, nx, nu, degree)
+        f = _interval_rhs(ode, nx, nu, degree, loop)
         x, s, p = ca.SX.sym("x", nx), ca.SX.sym("s"), ca.SX.sym("p", f.size1_in(2))
         dae = {"x": x, "t": s, "p": p, "ode": f(x, s, p)}
         grid = np.linspace(0.0, 1.0, per + 1)[1:].tolist()
         return ca.integrator("verify_sim", "cvodes", dae, 0.0, grid,
                              {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000})
-    step = _rk4_step(ode, nx, nu, degree)
+    step = _rk4_step(ode, nx, nu, degree, loop)
     m = per * substeps
     x0 = ca.MX.sym("x0", nx)
     p = ca.MX.sym("p", step.size1_in(3))
@@ -135,6 +151,43 @@ def library(model, degree: int, per: int, wait: bool = False) -> dict[str, ca.Fu
     return found
 
 
+_closed_libraries: dict[tuple, tuple] = {}  # (ode, dims, loop) -> (the key parts, the library or None)
+
+
+def closed_loop_integrator(ode: ca.Function, nx: int, nu: int, degree: int, per: int, substeps: int,
+                           loop: tuple[int, int]) -> ca.Function:
+    """The closed-loop interval integrator (:func:`_interval_integrator` with ``loop``): compiled when cached.
+
+    One disk-cache entry per ODE, sizes, effort and loop degrees and output points: the RK4
+    integrators of every substep count the step doubling may use (``closed_rk4_<M>``), compiled
+    in the background like :func:`library`'s (``substeps = 0``, CVODES, is never compiled).
+    """
+    if substeps == 0 or store.mode() == "off":
+        return _interval_integrator(ode, nx, nu, degree, per, substeps, loop)
+    key = (id(ode), nx, nu, degree, per, loop)
+    parts, found = _closed_libraries.get(key, (None, None))
+    subs = tuple(m for m in (RK4_SUBSTEPS * 2**k for k in range(16)) if m <= RK4_MAX_SUBSTEPS)
+    names = tuple(f"closed_rk4_{m}" for m in subs)
+    if found is None:
+        if parts is None:
+            parts = ("verify-closed-loop", str(LIBRARY_FORMAT), ode.serialize(), str((nx, nu, degree, per, loop, subs)))
+
+        def make() -> list[ca.Function]:
+            out = []
+            for m in subs:
+                F = _interval_integrator(ode, nx, nu, degree, per, m, loop)
+                x0, p = ca.MX.sym("x0", nx), ca.MX.sym("p", F.sparsity_in("p").size1())
+                out.append(ca.Function(f"closed_rk4_{m}", [x0, p], [F(x0=x0, p=p)["xf"]], ["x0", "p"], ["xf"]))
+            return out
+
+        found = store.function_library(parts, names, make)
+        _closed_libraries[key] = (parts, found)
+    name = f"closed_rk4_{substeps}"
+    if found is not None and name in found:
+        return found[name]
+    return _interval_integrator(ode, nx, nu, degree, per, substeps, loop)
+
+
 def prepare(model, degree: int, intervals: int) -> bool:
     """Compile (or find) the verification library of a structure now; True when it is there.
 
@@ -172,4 +225,4 @@ def _is_rk4(F: ca.Function) -> bool:
     return F.n_in() == 2
 
 
-__all__ = ["RK4_SUBSTEPS", "RK4_MAX_SUBSTEPS", "LIBRARY_FORMAT", "library", "prepare"]
+__all__ = ["RK4_SUBSTEPS", "RK4_MAX_SUBSTEPS", "LIBRARY_FORMAT", "library", "prepare", "closed_loop_integrator"]

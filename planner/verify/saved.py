@@ -49,11 +49,28 @@ def saved_time_function(bound: Bound, solution: Solution) -> TimeFunction:
 
 
 def check_saved(solution: Solution) -> Verification:
-    """Re-run verification on a saved solution (its ``spec`` and ``trajectory``)."""
+    """Re-run verification on a saved solution (its ``spec`` and ``trajectory``; with ``[feedback]``,
+    the closed loop of its saved gains)."""
     if solution.spec is None or solution.trajectory is None:
         return Verification(passed=False, notes=["the solution has no problem spec or no trajectory to check"])
     bound = bind(solution.spec)
-    return verify(bound, saved_time_function(bound, solution))
+    fn = saved_time_function(bound, solution)
+    ver = verify(bound, fn)
+    if bound.feedback is not None and bound.feedback.check:
+        from planner.verify.closed_loop import recheck
+
+        if solution.gains is None:
+            ver.passed = False
+            ver.notes.append("the problem asks for [feedback] but the solution has no gains to check")
+        else:
+            try:
+                ver.closed_loop = recheck(bound, solution, fn)
+            except ValueError as exc:
+                ver.passed = False
+                ver.notes.append(f"the saved gains cannot be simulated: {exc}")
+            else:
+                ver.passed = bool(ver.passed and ver.closed_loop.passed)
+    return ver
 
 
 __all__ = ["check_saved", "saved_time_function", "rebuilt_time_function", "matches_samples"]
