@@ -10,9 +10,9 @@ interval, its polynomials as parameters).  Only the upper triangle of ``S`` is i
 ``S`` stays exactly symmetric.
 
 The gains ``K = R^-1 B^T S`` are sampled at the :data:`NODES` of each interval (the
-Chebyshev–Lobatto points of degree 16) and fitted by one polynomial per interval, of degree 4 or 8
-(the lowest whose error at the nodes it does not interpolate is within :data:`FIT_RTOL` of max |K|):
-those polynomials are the returned gains, ``K(t)`` at any ``t``.
+Chebyshev–Lobatto points of degree 24) and fitted by one polynomial per interval, of degree 4, 6, 8
+or 12 (the lowest whose error at the nodes it does not interpolate is within :data:`FIT_RTOL` of
+max |K|): those polynomials are the returned gains, ``K(t)`` at any ``t``.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from planner.feedback.linearize import StatePieces, jacobians
 
 RICCATI_RTOL = 1e-12
 RICCATI_ATOL = 1e-14
-NODE_DEGREE = 16
+NODE_DEGREE = 24
 NODES = 0.5 * (1.0 - np.cos(np.pi * np.arange(NODE_DEGREE + 1) / NODE_DEGREE))  # s in [0, 1], nested by halving
-FIT_DEGREES = (4, 8)
+FIT_DEGREES = (4, 6, 8, 12)  # each divides NODE_DEGREE: its nodes are every (24 / degree)-th
 FIT_RTOL = 1e-9
 
 
@@ -56,7 +56,7 @@ def pack(S: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=16)
 def riccati_integrator(ode: ca.Function, nx: int, nu: int, dx: int, du: int) -> ca.Function:
     """CVODES over one interval, backward: ``(x0 = S(s = 1) / c packed, p) -> xf``, the packed ``S / c``
-    at ``s = NODES[15], NODES[14], ..., NODES[0]`` (columns).
+    at ``s = NODES[-2], NODES[-3], ..., NODES[0]`` (columns).
 
     ``p = [vec(Xc) (nx (dx + 1)), vec(Uc) (nu (du + 1)), h, model parameters, vec(Q), vec(R^-1), c]``:
     the interval's state and effort polynomials in local time, its length, the weights and the scale.
@@ -151,7 +151,7 @@ class FittedGains(NamedTuple):
 def fit_gains(K: np.ndarray) -> FittedGains:
     """Fit ``K`` (N, len(NODES), nu, nx) at the :data:`NODES` by one polynomial per interval.
 
-    The lowest degree of :data:`FIT_DEGREES` whose interpolation of every ``16 / degree``-th node
+    The lowest degree of :data:`FIT_DEGREES` whose interpolation of every ``NODE_DEGREE / degree``-th node
     meets the other nodes within :data:`FIT_RTOL` of max |K|; else the highest, with its error.
     """
     N, nodes, nu, nx = K.shape

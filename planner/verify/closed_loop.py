@@ -137,12 +137,24 @@ def _chain(F, X0: np.ndarray, P: np.ndarray) -> np.ndarray:
             blocks.append(xs)
             X = np.ascontiguousarray(xs[:, -1, :].T)
     else:
+        per = F.size2_out(0)
         for k in range(n):
-            xs = np.stack([np.array(F(x0=X[:, r], p=P[:, k])["xf"], dtype=float).T for r in range(R)])
+            xs = np.stack([_cvodes_interval(F, X[:, r], P[:, k], per) for r in range(R)])
             blocks.append(xs)
             X = np.ascontiguousarray(xs[:, -1, :].T)
     with np.errstate(invalid="ignore", over="ignore"):
         return np.concatenate(blocks, axis=1)
+
+
+def _cvodes_interval(F, x0: np.ndarray, p: np.ndarray, per: int) -> np.ndarray:
+    """One CVODES interval of one run, (per, nx); NaN where it cannot go on (a diverged run, or one
+    already NaN), so that run is reported as diverged and the others go on."""
+    if not np.all(np.isfinite(x0)):
+        return np.full((per, len(x0)), np.nan)
+    try:
+        return np.array(F(x0=x0, p=p)["xf"], dtype=float).T
+    except RuntimeError:
+        return np.full((per, len(x0)), np.nan)
 
 
 def _final_errors(sim: np.ndarray, x_T: np.ndarray) -> np.ndarray:
