@@ -327,4 +327,4 @@ def recheck(bound: Bound, solution: Solution, fn: TimeFunction) -> ClosedLoop | 
     return closed_loop_check(bound, fn, solution.gains)
 
 
-__all__ = ["CLOSED_LOOP_PER", "Start", "starts", "closed_loop_check", "with_feedback", "recheck", "mismatch_label"]
+__all__ = ["CLOSED_LOOP_PER", "CLOSED_LOOP_TOL_SHARE", "Start", "starts", "closed_loop_check", "with_feedback", "recheck", "mismatch_label"]
