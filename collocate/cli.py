@@ -171,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", "-o", metavar="FILE",
                    help="image file (default: SOLUTION with .png, or .gif with --animate)")
     p.add_argument("--animate", action="store_true", help="write an animated GIF of the mechanism instead")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="also draw the closed-loop runs of the solution's feedback gains (a solve with "
+                        "[feedback]), re-simulated from its perturbed starts, dotted beside the nominal")
     p.add_argument("--size", type=_size_arg, metavar="WxH",
                    help="image size in pixels (default: 1200x900 for plots, 640x480 for animations)")
     p.add_argument("--fps", type=_positive_float, default=20.0,

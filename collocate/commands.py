@@ -240,11 +240,31 @@ def cmd_plot(args: argparse.Namespace) -> int:
             path = animate_solution(solution, out, fps=args.fps, max_frames=args.max_frames,
                                     size=args.size or DEFAULT_ANIMATION_SIZE)
         else:
-            path = plot_solution(solution, out, size=args.size or DEFAULT_PLOT_SIZE)
+            runs = _closed_loop_runs(solution, source) if getattr(args, "closed_loop", False) else ()
+            path = plot_solution(solution, out, size=args.size or DEFAULT_PLOT_SIZE, runs=runs)
     except CollocateError as exc:
         raise CliError(f"{source}: {exc}", EXIT_FAILED) from None
     render.make_console().print(render.text(f"wrote {path}"))
     return EXIT_OK
+
+
+def _closed_loop_runs(solution: Solution, source: Path) -> list:
+    """The closed-loop runs of a saved solution's gains, re-simulated (``collocate plot --closed-loop``)."""
+    from planner.problem import bind
+    from planner.verify.closed_loop import run_traces
+    from planner.verify.saved import saved_time_function
+
+    if solution.gains is None or solution.spec is None or solution.trajectory is None:
+        raise CliError(f"{source}: --closed-loop needs a solution with feedback gains (solve a problem with a "
+                       "[feedback] section)", EXIT_FAILED)
+    bound = bind(solution.spec)
+    if bound.feedback is None:
+        raise CliError(f"{source}: --closed-loop needs the problem's [feedback] section in the solution's spec",
+                       EXIT_FAILED)
+    try:
+        return run_traces(bound, saved_time_function(bound, solution), solution.gains)
+    except ValueError as exc:
+        raise CliError(f"{source}: the saved gains cannot be simulated: {exc}", EXIT_FAILED) from None
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -15,6 +15,13 @@
   ``joint_names`` (nq,) and ``actuator_names`` (nu,) as unicode arrays, the knots
   as ``knots_t``, ``knots_q``, ... and scalar metadata (``status``, ``objective``, ``final_time``,
   ``iterations``, ...; a missing number is NaN).  It loads with ``numpy.load`` and no pickling.
+  With ``[feedback]`` it also holds the gains (:class:`~planner.results.solution.Gains`):
+  ``gains_K`` (m, nu, nx) at ``t``, their polynomials ``gains_breaks`` (N + 1,) and
+  ``gains_coeffs`` (N, degree + 1, nu * nx), ``gains_S0``, ``gains_Qf`` (nx, nx), ``gains_tail_K``,
+  ``gains_Q``, ``gains_R``, ``gains_qf``, ``gains_state_names`` and ``gains_input_names``, and the
+  closed loop's verdict ``closed_loop_passed`` and ``closed_loop_worst_final_state_error``.
+  The ROS form carries no gains (``JointTrajectory`` has no field for them): they are in the
+  JSON's ``gains``, in these NPZ arrays and in the service's json and binary replies.
 
 A solution without a trajectory (a failed solve) still has a JSON file with its diagnostics;
 its CSV has only the header and its NPZ holds empty arrays next to the metadata.
@@ -267,6 +274,24 @@ def npz_arrays(solution: Solution) -> dict[str, np.ndarray]:
         "spec": np.array(json.dumps(solution.spec) if solution.spec is not None else ""),
     }
     out.update(meta)
+    out.update(_gain_arrays(solution))
+    return out
+
+
+def _gain_arrays(solution: Solution) -> dict[str, np.ndarray]:
+    """The ``gains_*`` and ``closed_loop_*`` entries of the NPZ form (none without gains)."""
+    g = solution.gains
+    if g is None:
+        return {}
+    out = {f"gains_{key}": np.asarray(getattr(g, key), dtype=float)
+           for key in ("t", "K", "breaks", "coeffs", "S0", "Qf", "tail_K")}
+    out.update({"gains_Q": np.asarray(g.Q, dtype=float), "gains_R": np.asarray(g.R, dtype=float),
+                "gains_qf": np.array(g.qf), "gains_state_names": np.array(g.state_names, dtype=str),
+                "gains_input_names": np.array(g.input_names, dtype=str)})
+    cl = solution.verification.closed_loop
+    if cl is not None:
+        out["closed_loop_passed"] = np.array(bool(cl.passed))
+        out["closed_loop_worst_final_state_error"] = np.array(_num(cl.worst_final_state_error))
     return out
 
 

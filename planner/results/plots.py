@@ -109,6 +109,25 @@ _UNKNOWN_UNIT = {"q": "rad | m", "qd": "rad/s | m/s", "tau": "N m | N"}
 
 
 @dataclass(frozen=True)
+class RunTrace:
+    """A simulated run drawn beside the nominal (``collocate plot --closed-loop``): a closed-loop run of
+    the returned gains (:func:`planner.verify.closed_loop.run_traces`).
+
+    Attributes:
+        label: the run (``+positions``, ``nominal (mismatch)``...).
+        t: times, s, shape (m,).
+        q, qd: positions and velocities, shape (m, nq) (an ODE model: its state and no velocities).
+        tau: the applied efforts, shape (m, nu).
+    """
+
+    label: str
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+
+
+@dataclass(frozen=True)
 class Panel:
     """One axes of the plot: columns of one quantity that share a unit."""
 
@@ -145,7 +164,7 @@ def panels(solution: Solution, nq: int, nu: int) -> list[Panel]:
 
 
 def plot_solution(solution: Solution, out: str | Path, *, size: Sequence[int] = DEFAULT_PLOT_SIZE,
-                  title: str | None = None) -> Path:
+                  title: str | None = None, runs: Sequence[RunTrace] = ()) -> Path:
     """Draw q, qd and tau against time, with the limits and the knots, to a PNG file.
 
     Args:
@@ -153,6 +172,8 @@ def plot_solution(solution: Solution, out: str | Path, *, size: Sequence[int] = 
         out: the image file (PNG; another suffix matplotlib knows selects that format).
         size: (width, height) in pixels; the image has exactly this size.
         title: figure title (default: problem name, status, objective and T).
+        runs: simulated runs to draw beside the nominal, each in its column's colour, thin and
+            dotted (the closed-loop runs of the returned gains: ``collocate plot --closed-loop``).
 
     Returns:
         The path written.
@@ -182,6 +203,10 @@ def plot_solution(solution: Solution, out: str | Path, *, size: Sequence[int] = 
         for k, name in zip(panel.columns, panel.names):
             colour = f"C{k % 10}"
             ax.plot(t, values[:, k], color=colour, lw=1.6, label=name)
+            for run in runs:
+                rv = getattr(run, panel.key)
+                if rv.ndim == 2 and rv.shape[1] > k and rv.shape[0] == len(run.t):
+                    ax.plot(run.t, rv[:, k], color=colour, lw=0.8, ls=":", alpha=0.6)
             if knots is not None and kt.size:
                 kv = _as_matrix(getattr(knots, panel.key), kt.shape[0])
                 if kv.shape[0] == kt.shape[0] and kv.shape[1] > k:
@@ -195,10 +220,13 @@ def plot_solution(solution: Solution, out: str | Path, *, size: Sequence[int] = 
         if panel.columns:
             ax.legend(loc="upper right", fontsize="small", ncol=min(len(panel.columns), 6))
     axes[-1].set_xlabel("time  [s]")
-    if knots is not None and kt.size:
-        axes[0].plot([], [], "o", color="0.4", ms=2.5, label="knots")
-        axes[0].plot([], [], "--", color="0.4", lw=1.0, label="limits")
-        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(rows[0].columns) + 2, 6))
+    if (knots is not None and kt.size) or runs:
+        if knots is not None and kt.size:
+            axes[0].plot([], [], "o", color="0.4", ms=2.5, label="knots")
+            axes[0].plot([], [], "--", color="0.4", lw=1.0, label="limits")
+        if runs:
+            axes[0].plot([], [], ":", color="0.4", lw=0.8, label=f"closed loop ({len(runs)} runs)")
+        axes[0].legend(loc="upper right", fontsize="small", ncol=min(len(rows[0].columns) + 3, 6))
     fig.suptitle(title if title is not None else _title(solution))
     fig.tight_layout()
     return _save(fig, out)
@@ -453,5 +481,5 @@ def _animate_3d(solution: Solution, model: Model, t, q, times, q_frames, out: Pa
     return out
 
 
-__all__ = ["PlotError", "stick_figure", "Limits", "limits_from_spec", "Panel", "panels", "plot_solution", "animate_solution", "mechanism_points",
+__all__ = ["PlotError", "stick_figure", "Limits", "limits_from_spec", "Panel", "RunTrace", "panels", "plot_solution", "animate_solution", "mechanism_points",
            "DEFAULT_PLOT_SIZE", "DEFAULT_ANIMATION_SIZE"]

@@ -26,6 +26,7 @@ import numpy as np
 
 from planner.numeric import call
 from planner.problem import Bound
+from planner.results.plots import RunTrace
 from planner.results.solution import ClosedLoop, ClosedLoopRun, Gains, Solution
 from planner.results.trajectory import TimeFunction
 from planner.verify.integrators import (RK4_MAX_SUBSTEPS, RK4_SUBSTEPS, _interval_integrator, _is_rk4, _mapped,
@@ -190,17 +191,41 @@ def _open(bound: Bound, ode, lp: _Loop, X0: np.ndarray, P_open: np.ndarray, subs
     return _chain(F, X0, P_open)
 
 
-def closed_loop_check(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: bool = True) -> ClosedLoop:
-    """Simulate the returned feedback from every start of ``feedback.starts`` and judge it.
+@dataclass
+class Simulated:
+    """The closed-loop runs of :func:`simulate_runs` at :func:`_output_times` ``t`` (N * per + 1,).
+
+    Attributes:
+        starts: the runs' starts (:func:`starts`).
+        t: the output times, s.
+        x_ref, tau_ref: the returned trajectory there, (m, nx) and (m, nu).
+        closed: each run's states with the feedback, (R, m, nx) (NaN after a divergence).
+        efforts: each run's applied, saturated efforts, (R, m, nu).
+        opened: each run's states with the returned efforts alone, (R, m, nx), or ``None``.
+        x_T: the returned final state, (nx,).
+        methods: how the runs were integrated (one entry per model).
+    """
+
+    starts: list[Start]
+    t: np.ndarray
+    x_ref: np.ndarray
+    tau_ref: np.ndarray
+    closed: np.ndarray
+    efforts: np.ndarray
+    opened: np.ndarray | None
+    x_T: np.ndarray
+    methods: list[str]
+
+
+def simulate_runs(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: bool = True) -> Simulated:
+    """Simulate the returned feedback (and, with ``open_loop``, the returned efforts alone) from every
+    start of ``feedback.starts``, with the planned and the mismatched model.
 
     Args:
         bound: the problem bound to its model, with ``[feedback]``.
         fn: the answer's time function (its own polynomials).
         gains: the returned gains (their polynomials are what is simulated).
-        open_loop: also simulate each start without feedback, for comparison.
-
-    Returns:
-        The :class:`~planner.results.solution.ClosedLoop` (``passed``: every run ends within ``feedback.tol``).
+        open_loop: also simulate each start without feedback.
     """
     fb, model = bound.feedback, bound.model
     nx, nu = model.nx, model.nu
@@ -211,9 +236,10 @@ def closed_loop_check(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: b
     x_0 = (np.concatenate([fn.evaluate(t0)[0][0], fn.evaluate(t0)[1][0]]) if model.mechanical
            else fn.evaluate(t0)[0][0])
     runs = starts(bound)
-    out = ClosedLoop(tol=fb.tol, mismatch=mismatch_label(bound))
+    t = _output_times(lp.breaks)
+    closed = np.zeros((len(runs), len(t), nx))
+    opened = np.zeros((len(runs), len(t), nx)) if open_loop else None
     methods = []
-    results: dict[int, tuple] = {}
     for mismatched in (False, True):
         index = [i for i, s in enumerate(runs) if s.mismatched == mismatched]
         if not index:
@@ -229,30 +255,50 @@ def closed_loop_check(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: b
         X0 = np.stack([x_0 + runs[i].dx0 for i in index], axis=1)
         sim, substeps, how = _closed(ode, nx, nu, lp, X0, P, x_T, fb.tol)
         methods.append(how)
-        opened = _open(bound, ode, lp, X0, P_open, substeps) if open_loop else None
-        for j, i in enumerate(index):
-            results[i] = (sim[j], None if opened is None else opened[j])
-    t = _output_times(lp.breaks)
+        closed[index] = sim
+        if opened is not None:
+            opened[index] = _open(bound, ode, lp, X0, P_open, substeps)
     q, qd, _, tau = fn.evaluate(t)
     x_ref = np.hstack([q, qd]) if model.mechanical else q
     K = gains.at(t)
     lo, hi = np.asarray(bound.tau_min, dtype=float), np.asarray(bound.tau_max, dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        efforts = np.clip(tau[None] - np.einsum("mab,rmb->rma", K, closed - x_ref[None]), lo, hi)
+    return Simulated(runs, t, x_ref, tau, closed, efforts, opened, x_T, methods)
+
+
+def closed_loop_check(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: bool = True) -> ClosedLoop:
+    """Simulate the returned feedback from every start of ``feedback.starts`` and judge it.
+
+    Args:
+        bound: the problem bound to its model, with ``[feedback]``.
+        fn: the answer's time function (its own polynomials).
+        gains: the returned gains (their polynomials are what is simulated).
+        open_loop: also simulate each start without feedback, for comparison.
+
+    Returns:
+        The :class:`~planner.results.solution.ClosedLoop` (``passed``: every run ends within ``feedback.tol``).
+    """
+    fb, nu = bound.feedback, bound.model.nu
+    sims = simulate_runs(bound, fn, gains, open_loop)
+    out = ClosedLoop(tol=fb.tol, mismatch=mismatch_label(bound))
+    lo, hi = np.asarray(bound.tau_min, dtype=float), np.asarray(bound.tau_max, dtype=float)
     efforts = np.zeros(nu)
-    for i, start in enumerate(runs):
-        sim, opened = results[i]
+    for i, start in enumerate(sims.starts):
+        sim = sims.closed[i]
         run = ClosedLoopRun(label=start.label, start=[float(v) for v in start.dx0], mismatched=start.mismatched)
         if np.all(np.isfinite(sim)):
-            dev = np.abs(sim - x_ref)
+            dev = np.abs(sim - sims.x_ref)
             run.final_state_error = float(np.max(dev[-1]))
             run.max_state_deviation = float(np.max(dev))
-            u = np.clip(tau - np.einsum("mab,mb->ma", K, sim - x_ref), lo, hi)
+            u = sims.efforts[i]
             run.max_effort = [float(v) for v in np.max(np.abs(u), axis=0)]
             at_limit = (np.isfinite(hi) & (u >= hi - 1e-12 * np.maximum(1, np.abs(hi)))) | (
                 np.isfinite(lo) & (u <= lo + 1e-12 * np.maximum(1, np.abs(lo))))
             run.saturated = float(np.mean(np.any(at_limit, axis=1)))
             efforts = np.maximum(efforts, np.max(np.abs(u), axis=0))
-        if opened is not None:
-            err = _final_errors(opened[None], x_T)[0]
+        if sims.opened is not None:
+            err = _final_errors(sims.opened[i][None], sims.x_T)[0]
             run.open_loop_final_state_error = float(err) if np.isfinite(err) else None
         out.runs.append(run)
     finals = [r.final_state_error for r in out.runs]
@@ -268,11 +314,25 @@ def closed_loop_check(bound: Bound, fn: TimeFunction, gains: Gains, open_loop: b
         if out.open_loop_worst_final_state_error is None:
             out.notes.append("an open-loop run (no feedback) diverged")
     out.max_effort = [float(v) for v in efforts]
-    out.method = "; ".join(dict.fromkeys(methods))
+    out.method = "; ".join(dict.fromkeys(sims.methods))
     out.passed = out.worst_final_state_error is not None and out.worst_final_state_error <= fb.tol
     if not out.passed and out.worst_final_state_error is not None:
         out.notes.append(f"the closed loop from {out.worst_run} ends {out.worst_final_state_error:.3g} from the final "
                          f"state, above feedback.tol = {fb.tol:g}")
+    return out
+
+
+def run_traces(bound: Bound, fn: TimeFunction, gains: Gains) -> list[RunTrace]:
+    """The closed-loop runs as curves for :func:`planner.results.plots.plot_solution` (``collocate plot
+    --closed-loop``): each run's positions, velocities and applied efforts at its output times."""
+    sims = simulate_runs(bound, fn, gains, open_loop=False)
+    model = bound.model
+    nq = model.nq if model.mechanical else model.nx
+    out = []
+    for i, start in enumerate(sims.starts):
+        x = sims.closed[i]
+        qd = x[:, nq:] if model.mechanical else np.zeros((len(sims.t), 0))
+        out.append(RunTrace(start.label, sims.t, x[:, :nq], qd, sims.efforts[i]))
     return out
 
 
@@ -327,4 +387,5 @@ def recheck(bound: Bound, solution: Solution, fn: TimeFunction) -> ClosedLoop | 
     return closed_loop_check(bound, fn, solution.gains)
 
 
-__all__ = ["CLOSED_LOOP_PER", "CLOSED_LOOP_TOL_SHARE", "Start", "starts", "closed_loop_check", "with_feedback", "recheck", "mismatch_label"]
+__all__ = ["CLOSED_LOOP_PER", "CLOSED_LOOP_TOL_SHARE", "Start", "starts", "closed_loop_check", "simulate_runs",
+           "Simulated", "run_traces", "with_feedback", "recheck", "mismatch_label"]
