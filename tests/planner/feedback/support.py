@@ -1,7 +1,6 @@
 """Shared problems and independent references of the feedback tests.
 
-The swing-ups are the shipped ones made small and fixed (Hermite–Simpson, no mesh refinement), so
-every test solves the same answer; the independent references (finite-difference Jacobians of the
+The swing-ups are the shipped ones (the cart-pole on a smaller fixed mesh), each answer verified; the independent references (finite-difference Jacobians of the
 model's forward dynamics, a backward Riccati integration by SciPy) share no code with
 :mod:`planner.feedback`.
 """
@@ -20,11 +19,12 @@ FAR = 1.0            # the open loop from the same start ends farther than this
 
 
 def acrobot_problem(**feedback) -> dict:
-    """The acrobot swing-up, least effort in T = 6 s, HS N = 100 without refinement, [feedback] as given."""
+    """The shipped acrobot swing-up (|tau| <= 10 N m, HS refined to tol 1e-3) from N = 200, least effort
+    in T = 5 s, with the issue's weights Q = diag(10, 10, 1, 1), R = 0.1; [feedback] as given."""
     pr = load_problem(REPO / "problems" / "acrobot_swingup.toml").to_data()
-    pr["horizon"] = {"T": 6.0}
+    pr["horizon"] = {"T": 5.0}
     pr["cost"] = {"effort": 1.0}
-    pr["transcription"] = {"method": "hermite_simpson", "N": 100, "tol": "off"}
+    pr["transcription"]["N"] = 200
     pr["feedback"] = {"Q": [10.0, 10.0, 1.0, 1.0], "R": 0.1, "starts": "positions", **feedback}
     return pr
 

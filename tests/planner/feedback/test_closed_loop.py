@@ -40,6 +40,7 @@ def test_a_five_percent_mass_mismatch_is_tracked_in_closed_loop(name, request):
         assert runs[label].final_state_error < TOL
         assert runs[label].open_loop_final_state_error > FAR
     assert cl.passed and cl.worst_final_state_error <= TOL
+    assert sol.verification.passed  # the answer itself verified, and its closed loop
     assert cl.open_loop_worst_final_state_error > FAR
 
 
@@ -122,7 +123,7 @@ def test_ur5_rest_to_rest_is_tracked_in_closed_loop_with_a_five_percent_payload_
     q1 = [0.8, -1.0, 1.0, -1.2, -1.2, 0.5]
     problem = {"model": {"robot": "ur5"}, "initial": {"q": q0, "qd": [0.0] * 6}, "final": {"q": q1, "qd": [0.0] * 6},
                "horizon": {"T": 2.0}, "cost": {"effort": 1.0},
-               "transcription": {"method": "hermite_simpson", "N": 16, "tol": "off"},
+               "transcription": {"method": "hermite_simpson", "N": 30},  # refined to the default tol 1e-3
                "feedback": {"mismatch_link_mass": {"wrist_3_link": 1.05}, "starts": "positions"}}
     sol = planner.solve(problem)
     assert sol.ok
@@ -132,6 +133,8 @@ def test_ur5_rest_to_rest_is_tracked_in_closed_loop_with_a_five_percent_payload_
     assert len(runs) == 6 and runs["+positions (mismatch)"].mismatched
     for run in runs.values():
         assert run.final_state_error < TOL
-        assert run.open_loop_final_state_error > FAR  # gravity takes the open loop away (5 % payload or not)
-    assert cl.passed
+        if run.label != "nominal":  # its open loop drifts 0.13 rad: the answer's own accuracy, unstable
+            assert run.open_loop_final_state_error > FAR
+    assert cl.passed and sol.verification.passed
+    assert runs["nominal"].final_state_error < 1e-4  # a verified answer tracks itself
     assert np.asarray(sol.gains.K).shape == (len(sol.trajectory.t), 6, 12)
