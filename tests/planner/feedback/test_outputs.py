@@ -105,3 +105,19 @@ def test_plot_solution_accepts_traces_directly(cartpole, tmp_path):
     run = RunTrace("shifted", t, np.asarray(sol.trajectory.q) + 0.1, np.asarray(sol.trajectory.qd),
                    np.asarray(sol.trajectory.tau))
     assert plot_solution(sol, tmp_path / "p.png", runs=[run]).stat().st_size > 0
+
+
+def test_collocate_check_re_simulates_the_saved_gains(cartpole, tmp_path):
+    from planner.verify.saved import check_saved
+
+    _, sol = cartpole
+    back = read_solution(write_solution(sol, tmp_path / "cp.json"))
+    ver = check_saved(back)
+    assert ver.passed and ver.closed_loop is not None and ver.closed_loop.passed
+    mine = {r.label: r.final_state_error for r in ver.closed_loop.runs}
+    theirs = {r.label: r.final_state_error for r in sol.verification.closed_loop.runs}
+    assert mine.keys() == theirs.keys()
+    for label, err in theirs.items():
+        assert mine[label] == pytest.approx(err, rel=1e-9, abs=1e-12)
+    missing = check_saved(back.model_copy(update={"gains": None}))
+    assert not missing.passed and any("no gains" in n for n in missing.notes)
