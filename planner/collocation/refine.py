@@ -311,9 +311,16 @@ def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0
             knots = np.sort(np.concatenate([knots[~inner], own, cuts]))
         for s, a, b in ramps:  # a continuous effort ramps across (a, b): pin its ends, bracket the estimate
             eps = max(min(s - a, b - s, (b - a) / (2 * SWITCH_SHRINK)), 1e-12)
-            inner = (knots > a - 0.25 * (b - a)) & (knots < b + 0.25 * (b - a)) & (knots > 0) & (knots < 1)
+            # the equidistributed points stay (the defect inside and beside the ramp still needs
+            # them: dropping them left the pendulum's saturated arcs at 1.2e-2 for 12 rounds); only
+            # those in the estimate's bracket or crowding a pinned end make way
+            keep = ~((knots > s - 3 * eps) & (knots < s + 3 * eps))
+            for end in (a, b):
+                lower, upper = knots[knots < end], knots[knots > end]
+                if lower.size and upper.size:
+                    keep &= np.abs(knots - end) >= 0.25 * (upper.min() - lower.max())
             pins = [x for x in (a, s - eps, s + eps, b) if 1e-12 < x < 1 - 1e-12]
-            knots = np.sort(np.concatenate([knots[~inner], pins]))
+            knots = np.sort(np.concatenate([knots[keep | (knots <= 0) | (knots >= 1)], pins]))
         for s, k in zip(sw, holder):  # shrink an unresolved switch's bracket, keep a resolved one's
             if _on_knot(br, s) and not continuous:  # an effort that may jump at a mesh point: keep that point
                 knots = np.sort(np.append(knots, s))

@@ -193,3 +193,19 @@ def test_terms_written_per_interval_refine_non_uniformly_to_the_fine_uniform_ans
     assert not any("uniformly" in n for n in sol.verification.notes)
     fine = planner.solve(dict(data, transcription={"N": 400, "tol": "off"}))
     assert sol.objective == pytest.approx(fine.objective, rel=1e-5)
+
+
+def test_a_ramp_between_saturated_arcs_refines_beside_it_to_a_verified_answer():
+    """The pendulum's least-effort swing-up in T = 3 s under |u| <= 3 from N = 12 at the default
+    settings: its effort ramps from -3 to +3 between two saturated arcs.  The ramp's ends are pinned
+    and the mesh beside them is still refined by the defect, so the answer passes within a few
+    rounds.  Rules out a ramp whose bracket swallows the neighbouring intervals (the defect stayed
+    at 1.2e-2 on 12 rounds and 209 intervals, the answer unverified)."""
+    data = {"model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
+            "initial": {"q": [-np.pi / 2], "qd": [0.0]}, "final": {"q": [np.pi / 2], "qd": [0.0]},
+            "horizon": {"T": 3.0}, "limits": {"tau_max": [3.0]}, "cost": {"effort": 1.0},
+            "transcription": {"method": "hermite_simpson", "N": 12}}
+    sol = planner.solve(data)
+    assert sol.ok and sol.verification.passed, sol.message
+    assert sol.stats.stopped_by is None and len(sol.stats.rounds) <= 6, sol.message
+    assert sol.verification.max_relative_defect <= 1e-3

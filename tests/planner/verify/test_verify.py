@@ -451,7 +451,7 @@ def test_the_local_error_of_a_swing_up_matches_an_independent_dop853_integration
     data = {"model": {"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
             "initial": {"q": [-np.pi / 2], "qd": [0.0]}, "final": {"q": [np.pi / 2], "qd": [0.0]},
             "horizon": {"T": 3.0}, "limits": {"tau_max": [3.0]}, "cost": {"effort": 1.0},
-            "transcription": {"method": "hermite_simpson", "N": 12}}
+            "transcription": {"method": "hermite_simpson", "N": 12, "tol": "off"}}  # the coarse mesh itself
     sol = planner.solve(data)
     assert sol.ok
     bound = bind(sol.spec)
