@@ -60,7 +60,7 @@ FAULTS: list[Fault] = [
           "the interval's dynamics in local time not scaled by its length h"),
     Fault("rhs_effort_degree", "verify", VI, "for k in range(degree + 1))", "for k in range(degree))", VT,
           "the effort polynomial's top coefficient dropped"),
-    Fault("rhs_effort_power", "verify", VI, "c[:, k] * s**k", "c[:, k] * s**(k + 1)", VT,
+    Fault("rhs_effort_power", "verify", VI, "u = sum(c[:, k] * s**k", "u = sum(c[:, k] * s**(k + 1)", VT,
           "the effort polynomial evaluated one power too high"),
     Fault("rk4_k2_time", "verify", VI, "k2 = f(x + ds / 2 * k1, s + ds / 2, p)", "k2 = f(x + ds / 2 * k1, s, p)", VT,
           "RK4's second stage takes the effort at the step's start"),
