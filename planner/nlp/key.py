@@ -106,11 +106,13 @@ def uniform_only(bound: Bound) -> str | None:
 
     Every cost term and constraint block takes each interval's length and time from the graph
     (:class:`planner.terms.costs.Totals`), but for the blocks that say their rows assume the uniform
-    mesh (:attr:`planner.terms.constraints.ConstraintBlock.uniform_mesh`: via-points at fixed times,
-    placed inside the uniform mesh's intervals); their problems refine by raising N uniformly.
+    mesh (:attr:`planner.terms.constraints.ConstraintBlock.uniform_mesh`: via-points, at fixed times
+    inside the uniform mesh's intervals or free at its points); their problems refine by raising N
+    uniformly.
     """
     blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
-    return f"the {blocks[0]} constraint block (a via-point at a fixed time) assumes a uniform mesh" if blocks else None
+    return (f"the {blocks[0]} constraint block assumes a uniform mesh (a via-point's time is a fraction of the "
+            "uniform mesh)" if blocks else None)
 
 
 def scheme_of(bound: Bound) -> Scheme:

@@ -422,7 +422,10 @@ for _block in (
                     _jerk_structure, _jerk_rows, _jerk_bounds),
     ConstraintBlock("waypoints", "via-points at fixed times (interpolant) or free times (mesh points)",
                     lambda bound, scheme: waypoint_placement(bound, scheme) or None, _waypoint_rows, _waypoint_bounds,
-                    uniform_mesh=lambda placement: any(any(a) for _k, a, _c in placement)),
+                    # fixed times sit inside the uniform mesh's intervals, and a free via-point's time
+                    # is its mesh point's fraction of T: a non-uniform mesh would move it (refining the
+                    # arm's jerk-limited waypoints non-uniformly lengthened T from 1.45 to 4.60 s)
+                    uniform_mesh=lambda placement: bool(placement)),
     ConstraintBlock("boundary_acceleration", "initial.qdd and final.qdd on the acceleration polynomial",
                     _boundary_acc_structure, _boundary_acc_rows, _boundary_acc_bounds),
     ConstraintBlock("l1_slack", "S >= |tau| for the effort_l1 cost term", _l1_structure, _l1_rows, _l1_bounds,
@@ -446,7 +449,7 @@ def structure_extras(bound, scheme) -> tuple:
 
 
 def mesh_dependent(extras: tuple) -> list[str]:
-    """The blocks of ``structure_extras`` whose rows assume the uniform mesh (fixed-time waypoints)."""
+    """The blocks of ``structure_extras`` whose rows assume the uniform mesh (waypoints)."""
     return [name for name, value in extras
             if _BLOCKS[name].uniform_mesh is not None and _BLOCKS[name].uniform_mesh(value)]
 

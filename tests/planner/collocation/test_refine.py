@@ -507,9 +507,26 @@ def test_cost_terms_take_each_intervals_length_so_no_weighted_term_keeps_the_mes
         data["cost"][term] = 0.1
     assert uniform_only(bind(data)) is None
     fixed_via = dict(_pendulum_swing(N=20), horizon={"T": 5.0}, waypoints=[{"t": 2.6, "q": [0.0]}])  # inside interval 10
-    assert "fixed time" in uniform_only(bind(fixed_via))
+    assert "waypoints" in uniform_only(bind(fixed_via))
     free_via = dict(fixed_via, waypoints=[{"t": "free", "q": [0.0]}])
-    assert uniform_only(bind(free_via)) is None
+    assert "waypoints" in uniform_only(bind(free_via))
+
+
+def test_free_via_points_refine_uniformly_and_keep_the_fixed_meshs_optimum():
+    """The shipped jerk-limited arm through two free via-points (minimum time): a free via-point's
+    time is its mesh point's fraction of T, so a non-uniform mesh moved it and each round's T grew
+    (1.45 s fixed, 4.60 s refined).  At the default settings the answer is verified and its T within
+    0.5 % of the fixed mesh's (a finer uniform mesh may shorten it, never lengthen it by more)."""
+    from planner import load_problem
+    from tests.support import REPO
+
+    data = load_problem(REPO / "problems" / "arm2_jerk_waypoints.toml").model_dump(mode="json", exclude_none=True)
+    fixed = solve(dict(data, transcription=dict(data["transcription"], tol="off")))
+    default = solve(data)
+    assert default.ok and default.verification.passed, default.message
+    assert default.objective <= fixed.objective * 1.005, (default.objective, fixed.objective)
+    widths = np.diff(default.trajectory.pieces.breaks)
+    assert np.ptp(widths) <= 1e-9 * default.final_time
 
 
 def test_one_starts_candidates_are_its_slice_of_the_whole_sequence():

@@ -102,14 +102,16 @@ def test_a_radau_problems_scheme_has_its_own_degree():
         assert scheme.name == f"radau{degree}" and scheme.n_points == degree
 
 
-def test_a_via_point_at_a_fixed_time_keeps_the_uniform_meshs_structure():
-    """Its rows are placed in the uniform mesh's intervals: a refined round of it raises N
-    uniformly, so ``mesh=True`` must not make another structure (a free-time via-point may)."""
+def test_a_via_point_keeps_the_uniform_meshs_structure():
+    """A fixed-time via-point's rows are placed in the uniform mesh's intervals, and a free one's
+    time is its mesh point's fraction of T: a refined round of either raises N uniformly, so
+    ``mesh=True`` must not make another structure."""
     fixed = _with({"waypoints": [{"t": 0.43, "q": [0.2, -0.1]}]})
-    assert "fixed time" in uniform_only(bind(fixed)) and uniform_only(bind(BASE)) is None
+    assert "waypoints" in uniform_only(bind(fixed)) and uniform_only(bind(BASE)) is None
     assert _key(fixed, mesh=True)[0] == _key(fixed)[0] and not _key(fixed, mesh=True)[0].mesh
     free = _with({"waypoints": [{"t": "free", "q": [0.2, -0.1]}]})
-    assert uniform_only(bind(free)) is None and _key(free, mesh=True)[0].mesh
+    assert "waypoints" in uniform_only(bind(free))
+    assert _key(free, mesh=True)[0] == _key(free)[0] and not _key(free, mesh=True)[0].mesh
 
 
 def test_mesh_is_a_key_part():
