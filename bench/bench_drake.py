@@ -229,16 +229,17 @@ def prebuild_child(name: str, N: int | None) -> None:
     prebuild(bind(Problem.model_validate(problems(N)[name])))
 
 
-def collocate_runs(name: str, N: int | None, repeats: int) -> tuple[dict, dict, float]:
-    """The fastest of ``repeats`` empty-cache and cache-warm fresh processes, and the longest
-    compile wait."""
-    empties, warms, waits = [], [], []
-    for _ in range(repeats):
-        cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
-        empties.append(run_child(name, N, cache, "auto"))
-        waits.append(wait_for_compiles(name, N, cache))
-        warms.append(run_child(name, N, cache, "auto"))
-    return fastest(empties), fastest(warms), max(waits)
+def collocate_run(name: str, N: int | None) -> tuple[dict, dict, float]:
+    """One empty-cache fresh process, the compile wait, and one cache-warm fresh process."""
+    cache = tempfile.mkdtemp(prefix="collocate-bench-cache-")
+    empty = run_child(name, N, cache, "auto")
+    waited = wait_for_compiles(name, N, cache)
+    return empty, run_child(name, N, cache, "auto"), waited
+
+
+def best_of(runs: list[tuple[dict, dict, float]]) -> tuple[dict, dict, float]:
+    """The fastest empty-cache and cache-warm runs of ``runs`` and the longest compile wait."""
+    return fastest([r[0] for r in runs]), fastest([r[1] for r in runs]), max(r[2] for r in runs)
 
 
 def fastest(runs: list[dict]) -> dict:
@@ -290,25 +291,20 @@ def main() -> None:
     for name in args.only or list(problems()):
         row = {}
         # Drake and collocate alternate, R times; each column keeps its fastest run
-        dv, d100 = [], []
+        dv, d100, default_runs, fixed_runs = [], [], [], []
         for _ in range(R):
             if have_drake:
                 dv.append(drake_verified(name))
                 d100.append(next(r for r in dv[-1]["tried"] if r["N"] == 100))
-            row["default"] = collocate_runs(name, None, 1)
-            row.setdefault("default_runs", []).append(row["default"])
-            row["fixed"] = collocate_runs(name, 100, 1)
-            row.setdefault("fixed_runs", []).append(row["fixed"])
-        row["default"] = tuple(fastest([r[i] for r in row["default_runs"]]) if i < 2 else max(r[2] for r in row["default_runs"])
-                               for i in range(3))
-        row["fixed"] = tuple(fastest([r[i] for r in row["fixed_runs"]]) if i < 2 else max(r[2] for r in row["fixed_runs"])
-                             for i in range(3))
+            default_runs.append(collocate_run(name, None))
+            fixed_runs.append(collocate_run(name, 100))
+        row["default"], row["fixed"] = best_of(default_runs), best_of(fixed_runs)
         row["drake_verified"] = fastest(dv) if dv else None
         row["drake100"] = fastest(d100) if d100 else None
         row["drake_near"] = solve_drake(name, 100, 0.05) if have_drake else None
         row["naive"] = solve_naive(bind(Problem.model_validate(problems(100)[name])))
         rows[name] = row
-        print(name, json.dumps({k: v for k, v in row.items() if not k.endswith("_runs")}, default=str), flush=True)
+        print(name, json.dumps(row, default=str), flush=True)
 
     load_end = os.getloadavg()[0]
     out = ["# Time to a verified answer: collocate (default settings) against Drake DirectCollocation", "",

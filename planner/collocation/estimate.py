@@ -255,13 +255,18 @@ def junctions(bound: Bound, nlp: CompiledNLP, sol: Solution, fractions: np.ndarr
     if X.shape[1] > 2:
         for i in np.flatnonzero(np.isfinite(lo) | np.isfinite(hi)):
             found += _runs(t_x[1:-1], X[i, 1:-1], lo[i], hi[i], slack)
-    merged: list[list[float]] = []
-    for a, b in sorted(found):
-        if merged and a <= merged[-1][1]:
-            merged[-1][1] = max(merged[-1][1], b)
+    return merged_brackets(found)
+
+
+def merged_brackets(brackets: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Overlapping brackets ``(a, b)`` merged, in order."""
+    out: list[list[float]] = []
+    for a, b in sorted(brackets):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
         else:
-            merged.append([a, b])
-    return [(a, b) for a, b in merged]
+            out.append([a, b])
+    return [(a, b) for a, b in out]
 
 
 DYNAMICS_SUBSTEPS = 16  # RK4 steps across an interval for its local error
@@ -307,4 +312,4 @@ def objective_error(bound: Bound, nlp: CompiledNLP, sol: Solution, fn: Collocati
                           dynamics=dynamics_error(bound, nlp, sol, fn), scale=max(1.0, abs(float(J))))
 
 
-__all__ = ["ObjectiveError", "objective_error", "quadrature_error", "limit_error", "dynamics_error", "junctions", "GAUSS_POINTS", "ACTIVE_SLACK"]
+__all__ = ["ObjectiveError", "objective_error", "quadrature_error", "limit_error", "dynamics_error", "junctions", "merged_brackets", "GAUSS_POINTS", "ACTIVE_SLACK"]

@@ -453,17 +453,6 @@ def _junctions(bound: Bound, sol: Solution, br: np.ndarray, switches: list[tuple
     return found, None
 
 
-def _merged(brackets: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Overlapping brackets merged, in order."""
-    out: list[list[float]] = []
-    for a, b in sorted(brackets):
-        if out and a <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], b)
-        else:
-            out.append([a, b])
-    return [(a, b) for a, b in out]
-
-
 def _radau_degree(bound: Bound) -> int | None:
     """The problem's Radau degree (``None`` for the other schemes)."""
     tr = bound.problem.transcription

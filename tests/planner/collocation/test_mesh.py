@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from planner.collocation import refine
-from planner.collocation.estimate import _runs
+from planner.collocation.estimate import _runs, merged_brackets
 from planner.collocation.refine import (JUNCTION_SPLIT, MAX_COARSE, MAX_MERGE, MAX_SPLIT, N_STEP, SAFETY,
-                                        SWITCH_SHRINK, _change, _merged, _required_lengths, defect_rate, next_mesh,
+                                        SWITCH_SHRINK, _change, _required_lengths, defect_rate, next_mesh,
                                         objective_lengths, objective_rate, unresolved)
 from planner.results.solution import Round
 from planner.transcription import get_scheme
@@ -205,8 +205,8 @@ def test_unresolved_switches_on_knots_and_inside_intervals():
 
 
 def test_overlapping_brackets_merge_in_order():
-    assert _merged([(0.5, 0.7), (0.1, 0.2), (0.15, 0.3), (0.7, 0.8)]) == [(0.1, 0.3), (0.5, 0.8)]
-    assert _merged([]) == []
+    assert merged_brackets([(0.5, 0.7), (0.1, 0.2), (0.15, 0.3), (0.7, 0.8)]) == [(0.1, 0.3), (0.5, 0.8)]
+    assert merged_brackets([]) == []
 
 
 def _round(objective):

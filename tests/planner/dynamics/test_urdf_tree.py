@@ -10,6 +10,7 @@ from planner.dynamics import robot_model
 from planner.dynamics.kinematics import frame_pose_function
 from planner.dynamics.urdf_tree import read_tree, rpy_matrix, serial_chain
 from planner.errors import ModelError
+from tests.planner.dynamics.test_urdf import _pin_q, _rel
 
 RNG = np.random.default_rng(20261224)
 
@@ -63,16 +64,6 @@ def _pin_reduced(text: str, joint_names) -> pin.Model:
     return pm
 
 
-def _pin_q(pm: pin.Model, q) -> np.ndarray:
-    out = []
-    for jm, qk in zip(pm.joints[1:], q):
-        out.extend([np.cos(qk), np.sin(qk)] if jm.nq == 2 else [qk])
-    return np.array(out)
-
-
-def _rel(a, b) -> float:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
 
 def _cases(count: int):
