@@ -41,7 +41,7 @@ from planner.results.solution import Solution
 from planner.results.trajectory import CollocationTrajectory
 from planner.terms.costs import running_integrand, weights
 from planner.transcription.base import bernstein_from_monomial
-from planner.verify.integrators import _interval_integrator
+from planner.verify.integrators import _interval_integrator, _mapped
 
 GAUSS_POINTS = 12  # per interval: exact for polynomials of degree 23 (Radau 9's effort squared is 16)
 EXTREME_POINTS = 41  # local points per interval where a polynomial's extreme is sought (plus its end points)
@@ -112,7 +112,8 @@ def quadrature_error(bound: Bound, nlp: CompiledNLP, fn: CollocationTrajectory) 
     for s, w in ((np.asarray(scheme.points, dtype=float), np.asarray(scheme.quadrature_weights, dtype=float)),
                  _gauss(GAUSS_POINTS)):
         x, u, a = _points(fn, s, mech)
-        L = np.asarray(f.map(x.shape[0])(x.T, u.T, a.T, p_cost), dtype=float).reshape(N, len(s))
+        (L,) = call(_mapped(f, x.shape[0]), x.T, u.T, a.T, p_cost)
+        L = L.reshape(N, len(s))
         out.append(h * (L @ w))
     return np.abs(out[0] - out[1])
 
@@ -299,7 +300,7 @@ def dynamics_error(bound: Bound, nlp: CompiledNLP, sol: Solution, fn: Collocatio
     ends = [fn.q_poly.local(np.array([0.0, 1.0]))] + ([fn.qd_poly.local(np.array([0.0, 1.0]))] if mech else [])
     x = np.concatenate(ends, axis=2)  # (N, 2, nx)
     F = _interval_integrator(model.f_ode, nx, model.nu, coeffs.shape[1] - 1, 1, DYNAMICS_SUBSTEPS)
-    (xf,) = call(F.map(N), np.ascontiguousarray(x[:, 0, :].T), P)  # (nx, N)
+    (xf,) = call(_mapped(F, N), np.ascontiguousarray(x[:, 0, :].T), P)  # (nx, N)
     e = np.asarray(xf, dtype=float).T - x[:, 1, :]
     out = -np.sum(nu_end * e, axis=1)  # signed: J(true dynamics) - J, to first order
     return np.where(np.isfinite(out), out, 0.0)

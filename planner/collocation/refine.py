@@ -492,6 +492,22 @@ def _degree_cap(bound: Bound) -> int:
     return tr.max_degree if tr.max_degree is not None else MAX_DEGREE
 
 
+# what a problem's data says besides the continuous optimal-control problem: its discretization,
+# the solver, the start, the output and feedback, and names
+NOT_THE_PROBLEM = frozenset({"name", "description", "transcription", "solver", "initial_guess", "output",
+                             "feedback", "allowed_planning_time"})
+
+
+def _same_problem(spec: dict | None, data: dict) -> bool:
+    """Whether a warm start's ``spec`` posed the same continuous problem as ``data``: then the
+    change from its objective measures this answer's error; a neighbouring query's optimum
+    differs by the change of the problem itself."""
+    if spec is None:
+        return False
+    keys = (set(spec) | set(data)) - NOT_THE_PROBLEM
+    return all(spec.get(k) == data.get(k) for k in keys)
+
+
 def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: float | None,
            started: float, on_mesh: bool = False, previous: Solution | None = None) -> Solution:
     """Refine the mesh of a first solve until the defect is within ``transcription.tol`` and the
@@ -510,7 +526,8 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         on_mesh: the first solve was on a given mesh (a refined warm start's), so its structure
             takes the interval fractions as parameters; else it is the uniform mesh's.
         previous: the answer whose final mesh the first solve is on (a refined warm start): the
-            first round's change is measured against its objective, and its refinement's limits
+            first round's change is measured against its objective when it posed the same problem
+            (``Solution.spec``; a neighbouring query's change is the problem's), and its refinement's limits
             carry over (one that stopped at the objective's budget is at it), so a re-plan that
             lands where that refinement ended needs no further round.
 
@@ -533,6 +550,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     totals = [sol.stats.iterations or 0, sol.stats.build_time, sol.stats.solve_time, sol.stats.verify_time]
     why = stopped = note = n_defect = None  # n_defect: the intervals of the first round within tol
     bracketed = False  # the last round cut switches or junctions: its objective change is an error estimate
+    same_problem = previous is not None and _same_problem(previous.spec, bound.problem.to_data())
     while True:
         v = sol.verification
         if not sol.ok or fn is None:
@@ -547,7 +565,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         junc, note = _junctions(bound, sol, br, brackets, width, on_mesh) if uniform is None else ([], None)
         est = sol._estimate
         change = _change(rounds) if bracketed else None
-        if change is None and len(rounds) == 1 and previous is not None and previous.objective is not None \
+        if change is None and len(rounds) == 1 and same_problem and previous.objective is not None \
                 and sol.objective is not None:
             change = abs(sol.objective - previous.objective) / max(1.0, abs(sol.objective))
         objective_error = max(est.relative if est is not None else 0.0, change or 0.0)

@@ -452,7 +452,15 @@ def running_integrand(model: Model, names: tuple[str, ...]) -> ca.Function | Non
 
     Shapes: x (nx,), u (nu,), qdd (nq,) for a mechanical model (empty for an ODE model), p_cost
     as :func:`weights`.  The collocation's objective error estimate integrates it exactly.
+    Built once per model and term names (the build costs more than an evaluation).
     """
+    cached = f"running_integrand{names!r}"
+    if cached not in model.functions:
+        model.functions[cached] = _running_integrand(model, names)
+    return model.functions[cached]
+
+
+def _running_integrand(model: Model, names: tuple[str, ...]) -> ca.Function | None:
     mech = model.mechanical
     nq = model.nq
     x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu)
