@@ -264,9 +264,11 @@ def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0
         tol: the target (``transcription.tol``).
         rate: :func:`defect_rate` of the scheme.
         N0: the problem's ``transcription.N`` (the coarsest interval is ``MAX_COARSE / N0``).
-        switches: switching times as fractions of T, each bracketed by two mesh points: an
-            unresolved one (its interval longer than ``tol``) ``SWITCH_SHRINK`` times closer than
-            its interval (no closer than ``tol / 2``), a resolved one as close as now.
+        switches: switching times as fractions of T, each bracketed by two mesh points ``s -
+            eps`` and ``s + eps``: an unresolved one (its interval longer than the bracket width
+            ``switch_tol``) with ``eps`` the shorter of its interval and the new mesh's shortest
+            interval over ``SWITCH_SHRINK``, at least ``switch_tol / 4``; a resolved one as close
+            as now (``eps`` half its interval).
         max_intervals: the most intervals the mesh may have.
         required: further interval lengths each interval needs (fractions, shape (N,)), from the
             objective's error estimate; the shorter of these and the defect's wins.
