@@ -40,7 +40,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         from planner.verify import integrators as verify_integrators
         from planner.dynamics import kinematics, models, urdf
         from planner.nlp.compiled import CACHE
-        from planner.terms.task_space import obstacles
+        from planner.terms.task_space import obstacles, spec
         from planner.transcription import HERMITE_SIMPSON, TRAPEZOIDAL, radau
 
         CACHE.clear()
@@ -48,7 +48,7 @@ if os.environ.get("COLLOCATE_COLD_CACHES"):
         with urdf._CACHE_LOCK:  # parsed URDF robots and their compiled chains, by text
             urdf._CACHE.clear()
         for cached in (kinematics._pose_function, kinematics._stick_function, obstacles._ends_function,
-                       obstacles._obstacle_function, estimate._gauss):
+                       obstacles._obstacle_function, estimate._gauss, spec.code_digest):
             cached.cache_clear()
         radau.cache_clear()
         for cached in (verify_integrators._interval_rhs, verify_integrators._rk4_step, verify_integrators._interval_integrator, verify_integrators._mapped):

@@ -10,7 +10,7 @@ import numpy as np
 from planner.terms.constraints import ConstraintBlock, DenseCheck, register_block
 from planner.terms.costs import Totals
 from planner.dynamics.kinematics import frame_pose_function
-from planner.terms.task_space.spec import CHECK_ATOL, CODE_DIGEST, PoseTarget, _final_q, robot_of
+from planner.terms.task_space.spec import CHECK_ATOL, code_digest, PoseTarget, _final_q, robot_of
 
 def _check_goals(problem, model) -> None:
     if not problem.goals:
@@ -26,7 +26,7 @@ def _goal_structure(bound, scheme):
         return None
     rows = tuple((g.frame, g.position is not None, g.position_tol == 0, g.orientation() is not None,
                   g.orientation_tol == 0) for g in goals)
-    return (CODE_DIGEST, rows)
+    return (code_digest(), rows)
 
 
 def _goal_variables(layout, value, model, Mf) -> list[str]:

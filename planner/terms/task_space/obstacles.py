@@ -13,7 +13,7 @@ from planner.terms.costs import Totals
 from planner.dynamics.geometry import (box_point_distance, segment_box_distance, segment_point_distance,
                                        segment_point_distance_np)
 from planner.errors import ProblemError, listing
-from planner.terms.task_space.spec import CHECK_ATOL, CODE_DIGEST, Box, robot_of, rpy_matrix
+from planner.terms.task_space.spec import CHECK_ATOL, code_digest, Box, robot_of, rpy_matrix
 
 def _obstacle_names(obs) -> list[str]:
     return ([s.name or f"obstacles.spheres[{j}]" for j, s in enumerate(obs.spheres)]
@@ -132,7 +132,7 @@ def _obstacle_structure(bound, scheme):
     robot = bound.model.robot
     indices = _checked(robot, obs)
     samples = tuple(_samples(robot.capsules[k], _radius(robot.capsules[k], obs)) for k in indices)
-    return (CODE_DIGEST, indices, len(obs.spheres), len(obs.boxes), samples)
+    return (code_digest(), indices, len(obs.spheres), len(obs.boxes), samples)
 
 
 def _obstacle_variables(layout, value, model, Mf) -> list[str]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Annotated
 
@@ -18,17 +19,27 @@ Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
 CHECK_ATOL = 1e-6  # m and rad: a goal or a clearance counts as held within this on the dense grid
 
 
-def _code_digest() -> str:
-    """A hash of the code that writes these rows (the NLP's disk cache key must change with it)."""
+def _code_files() -> list[Path]:
+    """The code that writes the task-space rows: this package's modules, then the kinematics and
+    geometry they are built from."""
     here = Path(__file__).resolve().parent
     dynamics = here.parent.parent / "dynamics"
+    return [*sorted(here.glob("*.py")), dynamics / "kinematics.py", dynamics / "geometry.py"]
+
+
+def _code_digest(files: list[Path]) -> str:
+    """The first 16 hex digits of the SHA-256 of the files' bytes, concatenated in order."""
     h = hashlib.sha256()
-    for f in (*sorted(here.glob("*.py")), dynamics / "kinematics.py", dynamics / "geometry.py"):
+    for f in files:
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
-CODE_DIGEST = _code_digest()
+@lru_cache(maxsize=1)
+def code_digest() -> str:
+    """A hash of the code that writes these rows (the NLP's disk cache key must change with it),
+    read on first use (not at import)."""
+    return _code_digest(_code_files())
 
 
 # --- schema -------------------------------------------------------------------------------------
