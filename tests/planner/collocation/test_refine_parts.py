@@ -186,7 +186,9 @@ def test_a_rounds_multipliers_move_as_densities_times_the_new_local_length_and_c
     old_bound, new_bound = _point_mass(2, tau_min=[-1.0], tau_max=[1.0]), _point_mass(4, tau_min=[-1.0], tau_max=[1.0])
     old_nlp, _ = obtain(old_bound, mesh=True)
     new_nlp, _ = obtain(new_bound, mesh=True)
-    rho = lambda t: 1.0 + 2.0 * t  # noqa: E731
+
+    def rho(t):
+        return 1.0 + 2.0 * t
 
     old_pts = np.linspace(0.0, 1.0, 5)  # the grid points of 2 Hermite-Simpson intervals: ends and midpoints
     lam_x = old_nlp.layout.pack(X=np.vstack([rho(old_pts), -rho(old_pts)]) * 0.5, U=rho(old_pts)[None] * 0.5,
