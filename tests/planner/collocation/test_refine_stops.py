@@ -1,0 +1,91 @@
+"""Where ``refine()`` stops, and what the answer says of it, on a small minimum-time solve.
+
+The double integrator's minimum time (rest to rest over 1 m, |u| <= 1: T = 2) on a coarse
+trapezoidal mesh with a tight ``transcription.tol``, so that its first round never ends the
+refinement.  The stops are made by construction, never by the machine's speed: an iteration cap
+that the first solve cannot converge within, and a clock (the refinement's own ``time``) that
+reads past the deadline once the first round is done.  Also: an objective_tol out of the
+trapezoid's reach stops at the budget the defect sets, and the width switches are bracketed at.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from types import SimpleNamespace
+
+import pytest
+
+import planner
+from planner.collocation import refine as refine_module
+
+
+def _di(**transcription) -> dict:
+    return dict(name="di_stops", model={"name": "point_mass"}, initial={"q": [0.0], "qd": [0.0]},
+                final={"q": [1.0], "qd": [0.0]}, horizon={"T_min": 0.5, "T_max": 10.0, "T_guess": 2.0},
+                limits={"tau_max": [1.0]}, cost={"time": 1.0},
+                transcription=dict({"method": "trapezoidal", "N": 10, "tol": 1e-6}, **transcription))
+
+
+def test_a_first_solve_that_does_not_converge_is_answered_unrefined_and_says_so():
+    """Three IPOPT iterations cannot reach the optimum: the answer is that first solve's, one
+    round, stopped by its status, and its message says the mesh was not refined."""
+    sol = planner.solve(dict(_di(), solver={"max_iter": 3}))
+    assert not sol.ok
+    assert sol.stats.stopped_by == "status" and len(sol.stats.rounds) == 1
+    assert "(the first solve did not converge, so its mesh was not refined)" in sol.message, sol.message
+
+
+def test_a_deadline_that_passes_after_the_first_round_stops_the_refinement_with_that_answer(monkeypatch):
+    """The first round converges (its deadline is far off), then the refinement's clock reads past
+    it: the answer is that round's (optimal, one round, T near 2), stopped by the wall time, and
+    its message says so."""
+    monkeypatch.setattr(refine_module, "time", SimpleNamespace(perf_counter=time.perf_counter,
+                                                               monotonic=lambda: math.inf))
+    sol = planner.solve(_di(), deadline_at=time.monotonic() + 1e6)
+    assert sol.ok, sol.message
+    assert sol.stats.stopped_by == "solver.max_wall_time" and len(sol.stats.rounds) == 1
+    assert "(solver.max_wall_time ran out)" in sol.message, sol.message
+    assert abs(sol.final_time - 2.0) < 0.1
+
+
+def test_an_objective_tol_out_of_reach_stops_at_objective_growth_times_the_intervals_the_defect_needed():
+    """The least-effort move (T = 2 s fixed) on 10 trapezoidal intervals: the effort is linear in
+    time, the states cubic, so the first round's defect is round-off, within tol; the trapezoid's
+    objective estimate cannot reach objective_tol = 1e-12 within OBJECTIVE_GROWTH x those 10
+    intervals, so the refinement stops there, at 40 intervals, and says why."""
+    data = dict(_di(tol=1e-3, objective_tol=1e-12), horizon={"T": 2.0}, cost={"effort": 1.0}, limits={})
+    sol = planner.solve(data)
+    assert sol.ok, sol.message
+    rounds = [r.intervals for r in sol.stats.rounds]
+    assert rounds[0] == 10 and sol.stats.rounds[0].max_defect <= 1e-3
+    assert sol.stats.stopped_by == "transcription.objective_tol"
+    assert rounds[-1] == refine_module.OBJECTIVE_GROWTH * 10, rounds
+    assert f"more than {refine_module.OBJECTIVE_GROWTH:g}x the 10 intervals the defect needed" in sol.message, sol.message
+
+
+@pytest.mark.parametrize("objective_tol, width", [(1e-6, refine_module.EVENT_WIDTH), (3e-4, 3e-4), ("off", 1e-3)])
+def test_switches_are_bracketed_at_the_width_they_are_judged_resolved_at(monkeypatch, objective_tol, width):
+    """Radau (efforts may jump at mesh points) on N = 11, where the double integrator's switch at
+    T / 2 is inside an interval, tol = 1e-3: every round's new mesh brackets the switches at the
+    width they are judged resolved at, the smaller of tol and objective_tol, never below
+    EVENT_WIDTH of T (the spy records both; the answer is the minimum time 2)."""
+    seen = {"unresolved": [], "next_mesh": []}
+    real_unresolved, real_next_mesh = refine_module.unresolved, refine_module.next_mesh
+
+    def unresolved(br, switches, tol, continuous=False):
+        seen["unresolved"].append(tol)
+        return real_unresolved(br, switches, tol, continuous)
+
+    def next_mesh(*args, **kwargs):
+        seen["next_mesh"].append(kwargs["switch_tol"])
+        return real_next_mesh(*args, **kwargs)
+
+    monkeypatch.setattr(refine_module, "unresolved", unresolved)
+    monkeypatch.setattr(refine_module, "next_mesh", next_mesh)
+    sol = planner.solve(_di(method="radau", degree=3, N=11, tol=1e-3, objective_tol=objective_tol))
+    assert sol.ok, sol.message
+    assert seen["next_mesh"], "no round was refined"
+    assert seen["next_mesh"] == pytest.approx([width] * len(seen["next_mesh"]), rel=1e-15)
+    assert seen["unresolved"] == pytest.approx([width] * len(seen["unresolved"]), rel=1e-15)
+    assert abs(sol.final_time - 2.0) < 1e-3
