@@ -66,6 +66,37 @@ def _pin_reduced(text: str, joint_names) -> pin.Model:
 
 
 
+def agrees_with_pin(text: str, name: str, rng, samples: int, span: float, damping: float = 0.0,
+                    base: str | None = None, tip: str | None = None, mass: bool = False):
+    """``robot_model(text)`` against pin reading the same text, at ``samples`` random states
+    (q, qd, qdd uniform in [-span, span]): where pin's base is the root link (``base`` None), the
+    inverse dynamics against pin's RNEA plus ``damping`` times pin's joint damping times qd (and,
+    with ``mass``, the mass matrix against pin's CRBA); every frame's placement relative to the
+    base against pin's frame placements.  Returns ``(model, robot, pin's reduced model)``."""
+    model, robot = robot_model(text, name, {"damping_scale": damping}, base, tip)
+    pm = _pin_reduced(text, robot.joint_names)
+    assert tuple(pm.names[1:]) == robot.joint_names
+    data = pm.createData()
+    pin_damping = np.array([pm.damping[jm.idx_v] for jm in pm.joints[1:]])
+    for _ in range(samples):
+        q, qd, qdd = rng.uniform(-span, span, size=(3, robot.n))
+        qp = _pin_q(pm, q)
+        if base is None:  # pin's base is the root link: the same gravity frame
+            tau = pin.rnea(pm, data, qp, qd, qdd) + damping * pin_damping * qd
+            assert _rel(model.inverse_dynamics(q, qd, qdd), tau) < 1e-10
+            if mass:
+                M = pin.crba(pm, data, qp)
+                assert _rel(model.mass_matrix(q), np.triu(M) + np.triu(M, 1).T) < 1e-10
+        pin.framesForwardKinematics(pm, data, qp)
+        root = data.oMf[pm.getFrameId(robot.base)]
+        for frame in robot.frames:
+            rot, pos = (np.array(v, dtype=float) for v in frame_pose_function(robot, frame)(q))
+            expected = root.inverse() * data.oMf[pm.getFrameId(frame)]
+            assert _rel(pos.ravel(), expected.translation) < 1e-10, frame
+            assert _rel(rot, expected.rotation) < 1e-10, frame
+    return model, robot, pm
+
+
 def _cases(count: int):
     rng = np.random.default_rng(7)
     out = []
@@ -94,24 +125,8 @@ def test_a_random_tree_gives_pins_dynamics_limits_and_frames(text, base, tip):
     """Rules out a wrong composition of fixed or locked placements, a wrong inertia sum (parallel
     axes), an axis not normalized, a limit read from the wrong attribute and a frame carried by
     the wrong link."""
-    model, robot = robot_model(text, "random", {"damping_scale": 1.0}, base, tip)
+    model, robot, pm = agrees_with_pin(text, "random", RNG, samples=3, span=2.0, damping=1.0, base=base, tip=tip)
     full = pin.buildModelFromXML(text)
-    pm = _pin_reduced(text, robot.joint_names)
-    assert tuple(pm.names[1:]) == robot.joint_names
-    data = pm.createData()
-    damping = np.array([pm.damping[jm.idx_v] for jm in pm.joints[1:]])
-    for _ in range(3):
-        q, qd, qdd = RNG.uniform(-2, 2, size=(3, robot.n))
-        qp = _pin_q(pm, q)
-        if base is None:  # pin's base is the root: the same frame
-            tau = pin.rnea(pm, data, qp, qd, qdd) + damping * qd
-            assert _rel(model.inverse_dynamics(q, qd, qdd), tau) < 1e-10
-        pin.framesForwardKinematics(pm, data, qp)
-        root = data.oMf[pm.getFrameId(robot.base)]
-        for name in robot.frames:
-            rot, pos = (np.array(v, dtype=float) for v in frame_pose_function(robot, name)(q))
-            expected = root.inverse() * data.oMf[pm.getFrameId(name)]
-            assert _rel(pos.ravel(), expected.translation) < 1e-10 and _rel(rot, expected.rotation) < 1e-10
     for k, jm in enumerate(pm.joints[1:]):
         effort, velocity = pm.effortLimit[jm.idx_v], pm.velocityLimit[jm.idx_v]
         assert robot.tau_max[k] == (effort if np.isfinite(effort) and effort > 0 else np.inf)

@@ -12,14 +12,12 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
 from planner.dynamics import robot_model
-from planner.dynamics.kinematics import frame_pose_function
 from planner.dynamics.urdf_tree import read_tree
-from tests.planner.dynamics.test_urdf_tree import _inertia, _pin_q, _pin_reduced, _rel
+from tests.planner.dynamics.test_urdf_tree import _inertia, agrees_with_pin
 
 RNG = np.random.default_rng(20261230)
 
@@ -57,27 +55,8 @@ def chain_urdf(joints, rng, damping: bool = False) -> str:
 
 
 def _compare(text: str, base: str | None = None, tip: str | None = None, damping: float = 0.0):
-    model, robot = robot_model(text, "every_type", {"damping_scale": damping}, base, tip)
-    pm = _pin_reduced(text, robot.joint_names)
-    assert tuple(pm.names[1:]) == robot.joint_names
-    data = pm.createData()
-    pin_damping = np.array([pm.damping[jm.idx_v] for jm in pm.joints[1:]])
-    for _ in range(4):
-        q, qd, qdd = RNG.uniform(-1.5, 1.5, size=(3, robot.n))
-        qp = _pin_q(pm, q)
-        if base is None:  # pin's base is the root link: the same gravity frame
-            tau = pin.rnea(pm, data, qp, qd, qdd) + damping * pin_damping * qd
-            assert _rel(model.inverse_dynamics(q, qd, qdd), tau) < 1e-10
-            mass = pin.crba(pm, data, qp)
-            assert _rel(model.mass_matrix(q), np.triu(mass) + np.triu(mass, 1).T) < 1e-10
-        pin.framesForwardKinematics(pm, data, qp)
-        root = data.oMf[pm.getFrameId(robot.base)]
-        for name in robot.frames:
-            rot, pos = (np.array(v, dtype=float) for v in frame_pose_function(robot, name)(q))
-            expected = root.inverse() * data.oMf[pm.getFrameId(name)]
-            assert _rel(pos.ravel(), expected.translation) < 1e-10, name
-            assert _rel(rot, expected.rotation) < 1e-10, name
-    return model, robot, pm
+    return agrees_with_pin(text, "every_type", RNG, samples=4, span=1.5, damping=damping, base=base, tip=tip,
+                           mass=True)
 
 
 def test_a_chain_of_every_joint_type_gives_pins_rnea_mass_matrix_and_every_frame():
