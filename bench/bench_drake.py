@@ -53,16 +53,19 @@ PI = math.pi
 DRAKE_N = (100, 200, 300, 400)
 
 
-def problems(N: int | None = 100) -> dict[str, dict]:
+def problems(N: int | None = 100, solver: str = "ipopt") -> dict[str, dict]:
     """The three problems as collocate problem data (angles: collocate's q = Drake's theta - pi/2).
 
     Args:
         N: a fixed Hermite–Simpson mesh of N intervals (``transcription.tol = "off"``); ``None``:
             the problem as a user writes it, every transcription and solver setting its default.
+        solver: ``solver.name`` (bench/bench_fatrop.py runs both).
     """
     common = {"output": {"dt": 0.01}}
     if N is not None:
         common.update(transcription={"method": "hermite_simpson", "N": N, "tol": "off"}, solver={"tol": 1e-8})
+    if solver != "ipopt":
+        common["solver"] = dict(common.get("solver", {}), name=solver)
     return {
         "pendulum": dict(common, name="pendulum", model={"name": "pendulum", "params": {"m": 1.0, "l": 0.5, "b": 0.1}},
                          initial={"q": [-PI / 2], "qd": [0.0]}, final={"q": [PI / 2], "qd": [0.0]},
@@ -173,10 +176,10 @@ def _timed(fn):
     return out, time.perf_counter() - t
 
 
-def child(name: str, N: int | None) -> None:
+def child(name: str, N: int | None, solver: str = "ipopt") -> None:
     """Solve one problem in this (fresh) process and print the timings and checks as JSON."""
     import planner
-    data = problems(N)[name]
+    data = problems(N, solver)[name]
     first, t_first = _timed(lambda: planner.solve(data))
     again, t_again = _timed(lambda: planner.solve(data, warm_start=first))
     near, t_near = _timed(lambda: planner.solve(neighbour(data), warm_start=first))
@@ -198,9 +201,10 @@ def _n_arg(N: int | None) -> str:
     return "default" if N is None else str(N)
 
 
-def run_child(name: str, N: int | None, cache: str, compile_mode: str) -> dict:
+def run_child(name: str, N: int | None, cache: str, compile_mode: str, solver: str = "ipopt") -> dict:
     env = dict(os.environ, COLLOCATE_CACHE_DIR=cache, COLLOCATE_COMPILE=compile_mode, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-m", "bench.bench_drake", "--child", name, "--N", _n_arg(N)], env=env,
+    out = subprocess.run([sys.executable, "-m", "bench.bench_drake", "--child", name, "--N", _n_arg(N),
+                          "--solver", solver], env=env,
                          capture_output=True, text=True, check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -267,10 +271,11 @@ def main() -> None:
     ap.add_argument("--N", default="100", help=argparse.SUPPRESS)
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--prebuild", help=argparse.SUPPRESS)
+    ap.add_argument("--solver", default="ipopt", help=argparse.SUPPRESS)
     args = ap.parse_args()
     n_arg = None if args.N == "default" else int(args.N)
     if args.child:
-        child(args.child, n_arg)
+        child(args.child, n_arg, args.solver)
         return
     if args.prebuild:
         prebuild_child(args.prebuild, n_arg)

@@ -16,6 +16,8 @@ from planner.dynamics import Model
 from planner.nlp.graph import Graph, graph_of
 from planner.nlp.key import StructureKey
 from planner.nlp.layout import Grid, Layout, Shape
+from planner.nlp.stagewise import NotStagewise, StagewiseSolver
+from planner.errors import ProblemError
 from planner.transcription import Scheme
 
 
@@ -101,6 +103,8 @@ class CompiledNLP:
         Hessian), which CasADi would otherwise derive again: 0.3 s instead of 0.9 s for the
         acrobot at N = 100 (only the multiplier read-out ``nlp_grad`` is still derived).
         """
+        if self.key.solver == "fatrop":  # no warm-start options: the same solver, from the given point
+            return self.solver
         if self._warm is None:
             opts = dict(self.solver_options, **warm_options, iteration_callback=self.deadline)
             recipe = self.recipe
@@ -142,9 +146,24 @@ def build_nlp(key: StructureKey, model: Model, scheme: Scheme, solver_options: d
 
 
 def in_memory(key: StructureKey, gr: Graph, solver_options: dict):
-    """``(solver, x_full, deadline callback)`` of a graph, evaluated by CasADi's virtual machine."""
+    """``(solver, x_full, deadline callback)`` of a graph, evaluated by CasADi's virtual machine
+    (fatrop: :class:`planner.nlp.stagewise.StagewiseSolver`, which takes no callback).
+
+    Raises:
+        ProblemError: ``solver.name`` is fatrop and the graph is not stage-wise.
+    """
     w, p = gr.nlp["x"], gr.nlp["p"]
     deadline = DeadlineCallback(gr.layout.size, int(gr.nlp["g"].numel()), int(p.numel()))
+    if key.solver == "fatrop":
+        if not ca.has_nlpsol("fatrop"):
+            raise ProblemError("solver.name", f"this CasADi ({ca.__version__}) has no fatrop plugin; use "
+                                              "solver.name = \"ipopt\"")
+        try:
+            solver = StagewiseSolver(gr, solver_options)
+        except NotStagewise as exc:
+            raise ProblemError("solver.name", f"fatrop solves stage-wise NLPs only, and this problem's is not "
+                                              f"({exc}); use solver.name = \"ipopt\"") from exc
+        return solver, ca.Function("x_full", [w, p], [gr.X]), deadline
     solver = ca.nlpsol("collocation", key.solver, gr.nlp, dict(solver_options, iteration_callback=deadline))
     return solver, ca.Function("x_full", [w, p], [gr.X]), deadline
 

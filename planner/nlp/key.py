@@ -68,6 +68,9 @@ class StructureKey:
 def solver_options(problem) -> tuple[str, dict, tuple]:
     """``(solver name, nlpsol options, the options as a hashable key)``."""
     s = problem.solver
+    if s.name == "fatrop":  # planner.nlp.stagewise: fatrop's own options
+        opts = {"tol": s.tol, "max_iter": s.max_iter, "print_level": s.print_level}
+        return s.name, opts, tuple(sorted(opts.items()))
     opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
             "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
             "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}

@@ -258,7 +258,12 @@ SCREEN_MAX_ITER = 300  # iterations a candidate of solver.screen may take on the
 class Solver(_Strict):
     """NLP solver settings."""
 
-    name: Literal["ipopt"] = Field(default="ipopt", description="the NLP solver (IPOPT with MUMPS)")
+    name: Literal["ipopt", "fatrop"] = Field(
+        default="ipopt",
+        description="the NLP solver: ipopt (IPOPT with MUMPS), or fatrop (a Riccati-based interior point "
+                    "on the NLP's stage-wise form, planner.nlp.stagewise; built in memory, never compiled "
+                    "to the disk cache; solver.max_wall_time and solver.screen's iteration cap are checked "
+                    "between its solves, not inside one: solver.max_iter bounds each)")
     tol: Number = Field(default=1e-8, gt=0, lt=1, description="IPOPT's convergence tolerance (its tol option)")
     max_iter: int = Field(default=3000, ge=1, le=100000, description="IPOPT's iteration limit per solve")
     max_wall_time: Number | None = Field(default=60.0, gt=0, description="seconds; the solve stops with 'timeout'")

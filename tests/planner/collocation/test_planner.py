@@ -497,11 +497,11 @@ def test_toml_syntax_error_is_a_problem_error(tmp_path):
 
 
 def test_an_unoffered_solver_is_refused_by_the_schema_naming_the_choices():
-    """fatrop is not offered until a structure-exploiting layout exists (the schema lists only ipopt)."""
+    """The schema offers ipopt and fatrop (planner.nlp.stagewise), and names both when refusing another."""
     with pytest.raises(ProblemError) as err:
-        planner.solve(block_move(solver={"name": "fatrop"}))
-    assert err.value.field == "solver.name" and "ipopt" in str(err.value)
-    assert planner.problem_json_schema()["$defs"]["Solver"]["properties"]["name"]["const"] == "ipopt"
+        planner.solve(block_move(solver={"name": "snopt"}))
+    assert err.value.field == "solver.name" and "ipopt" in str(err.value) and "fatrop" in str(err.value)
+    assert planner.problem_json_schema()["$defs"]["Solver"]["properties"]["name"]["enum"] == ["ipopt", "fatrop"]
 
 
 def test_a_warm_start_from_another_model_is_an_error_naming_warm_start():
