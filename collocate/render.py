@@ -100,7 +100,8 @@ def solution_summary(result: Result, console: "Console", outputs: Sequence[str] 
                        if sol.stats.objective_error is not None else "")
     grid.add_row("objective", num(sol.objective, ".8g") + objective_error)
     grid.add_row("T", num(sol.final_time, ".6g", " s"))
-    grid.add_row("iterations", num(sol.stats.iterations, "d"))
+    solver = sol.stats.solver or "-"
+    grid.add_row("iterations", num(sol.stats.iterations, "d") + ("" if solver in ("ipopt", "-") else f" ({solver})"))
     grid.add_row("build / solve", f"{sol.stats.build_time:.3f} s / {sol.stats.solve_time:.3f} s"
                  + (" (cached NLP)" if sol.stats.cache_hit else ""))
     for i, r in enumerate(sol.stats.rounds):

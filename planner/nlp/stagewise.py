@@ -323,6 +323,9 @@ class StagewiseSolver:
         x[homed] = vx[lf.home[homed]]
         lam_x = np.zeros(n_w)
         lam_x[homed] = np.asarray(res["lam_x"]).ravel()[lf.home[homed]]
+        lam_p = np.asarray(res["lam_p"]).ravel()
+        if lf.fixed_T:  # a fixed final time's bound multiplier is the parameter's: -dL/dT either way
+            lam_x[lf.T_index] = lam_p[-1]
         lam_g = np.zeros(len(lbg))
         g = np.zeros(len(lbg))
         own = ~gap
@@ -334,7 +337,7 @@ class StagewiseSolver:
         st["t_wall_solver"] = time.perf_counter() - started
         self._stats = st
         return {"x": ca.DM(x), "f": res["f"], "g": ca.DM(g), "lam_x": ca.DM(lam_x), "lam_g": ca.DM(lam_g),
-                "lam_p": ca.DM.zeros(len(p))}
+                "lam_p": ca.DM(lam_p[:len(p)])}
 
     def stats(self) -> dict:
         """The last solve's statistics (``return_status`` in IPOPT's words where one fits)."""

@@ -227,6 +227,15 @@ def test_a_plugin_model_is_solved_by_the_workers(client):
     assert abs(sol.trajectory.q[-1][0] - 1.0) < 1e-6
 
 
+def test_a_fatrop_query_is_solved_by_fatrop_and_agrees_with_ipopt(client):
+    ipopt = client.plan(with_changes(), 60)
+    fatrop = client.plan(with_changes(solver__name="fatrop"), 60)
+    assert ipopt.status is Status.OPTIMAL and fatrop.status is Status.OPTIMAL
+    assert ipopt.stats.solver == "ipopt" and fatrop.stats.solver == "fatrop"
+    assert abs(fatrop.objective - ipopt.objective) <= 1e-6 * max(1.0, abs(ipopt.objective))
+    assert fatrop.verification.passed == ipopt.verification.passed
+
+
 def test_an_infeasible_problem_is_an_answer(client):
     data = with_changes(limits__tau_max=[1e-3], horizon__T=0.1)  # 1 m in 0.1 s with 1 mN: impossible
     sol = client.plan(data, 60)

@@ -160,6 +160,11 @@ def test_fatrop_finds_ipopts_optimum_and_verdict(data):
     assert sol.verification.passed == ref.verification.passed  # the same answer: the same verdict
     assert sol.verification.max_relative_defect == pytest.approx(ref.verification.max_relative_defect, rel=1e-3)
     assert np.max(np.abs(sol.trajectory.q - ref.trajectory.q)) < 1e-4
+    # the graph's multipliers (the refinement's error estimate and warm starts read them), a fixed
+    # final time's from fatrop's parameter multiplier
+    for name in ("lam_g", "lam_x"):
+        a, b = (np.asarray(getattr(s.multipliers, name)) for s in (ref, sol))
+        assert np.max(np.abs(a - b)) <= 1e-5 * np.max(np.abs(a)), name
 
 
 def test_fatrop_refines_to_the_same_verified_answer():
@@ -174,3 +179,12 @@ def test_fatrop_refines_to_the_same_verified_answer():
 def test_fatrops_iteration_cap_is_a_max_iterations_answer():
     sol = solve(_with(PENDULUM, solver={"name": "fatrop", "max_iter": 3}, transcription={"coarse_start": "off"}))
     assert not sol.ok and sol.status.value == "max_iterations", sol.message
+
+
+def test_an_infeasible_problem_is_an_infeasible_answer_from_fatrop():
+    data = {"name": "sw_infeasible", "model": {"name": "point_mass"}, "initial": {"q": [0.0], "qd": [0.0]},
+            "final": {"q": [1.0], "qd": [0.0]}, "horizon": {"T": 0.1}, "limits": {"tau_max": [1e-3]},
+            "cost": {"effort": 1.0}, "solver": {"name": "fatrop"},
+            "transcription": {"method": "trapezoidal", "N": 10, "tol": "off"}}
+    sol = solve(data)
+    assert sol.status.value == "infeasible" and "infeasible" in sol.message, sol.message
