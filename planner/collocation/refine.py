@@ -33,7 +33,9 @@ mesh interval.  A round ends the refinement when every interval is within ``tol`
 4. Each round starts from the previous round's trajectory evaluated on the new mesh (and degree).
 
 A problem whose constraint blocks or cost terms assume a uniform mesh
-(:func:`planner.nlp.key.uniform_only`) refines by raising N uniformly.
+(:func:`planner.nlp.key.uniform_only`) refines by raising N uniformly.  Via-points pin mesh
+points (:func:`planner.nlp.key.mesh_pins`): each round holds them and equidistributes the
+defect between them (:func:`pinned_mesh`), without switch or junction brackets.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from numpy.polynomial import polynomial as P
 
 from planner.collocation.estimate import junctions
 from planner.nlp.builder import obtain
-from planner.nlp.key import scheme_of, uniform_only
+from planner.nlp.key import mesh_pins, scheme_of, uniform_only
 from planner.collocation.one_mesh import solve_once
 from planner.collocation.guess import guess_from_warm_start
 from planner.collocation.transfer import transferred_duals
@@ -349,6 +351,51 @@ def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0
     return np.diff(knots)
 
 
+def pinned_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0: int, pins_for,
+                max_intervals: int, min_intervals: int = 0, required: np.ndarray | None = None) -> np.ndarray | None:
+    """The next mesh (interval fractions) when mesh points are pinned: ``pins_for(N, N0)`` gives
+    the ``(knot, fraction)`` pairs a mesh of N intervals must hold (:func:`planner.nlp.key.mesh_pins`).
+
+    Between two pins the knots equidistribute the intervals' required lengths (the defect's error
+    model of :func:`next_mesh`); N is this mesh's while every stretch between pins has the
+    intervals it needs, else grown by ``N_STEP`` (at most ``MAX_GROWTH`` N and ``max_intervals``)
+    until each has.  ``required``: further interval lengths from the objective's error estimate, as
+    in :func:`next_mesh`.  ``None`` when no N has consistent pins (the caller raises N uniformly).
+    """
+    br = np.asarray(breaks, dtype=float)
+    h = np.diff(br)
+    N = len(h)
+    req = _required_lengths(h, np.asarray(defects, dtype=float), tol, rate, MAX_COARSE / N0, np.zeros(N, dtype=bool))
+    if required is not None:
+        req = np.minimum(req, np.maximum(np.asarray(required, dtype=float), h / MAX_SPLIT))
+    cum = np.concatenate([[0.0], np.cumsum(h / req)])  # the intervals needed from 0 to each mesh point
+
+    def need(f: float) -> float:
+        return float(np.interp(f, br, cum))
+
+    target = N if cum[-1] <= N else int(math.ceil(min(cum[-1], MAX_GROWTH * N) / N_STEP) * N_STEP)
+    target = max(target, int(math.ceil(min_intervals / N_STEP) * N_STEP))
+    limit = max(1, min(max_intervals, int(math.ceil(MAX_GROWTH * N / N_STEP) * N_STEP)))
+    target = min(target, limit)
+    chosen = None
+    for n in range(target, limit + 1, N_STEP) if target < limit else [target]:
+        pins = pins_for(n, N0)
+        if pins is None:
+            continue
+        chosen = (n, pins)
+        if all(kb - ka >= need(fb) - need(fa) - 1e-9 for (ka, fa), (kb, fb) in zip(pins[:-1], pins[1:])):
+            break
+    if chosen is None:
+        return None
+    n, pins = chosen
+    knots = []
+    for (ka, fa), (kb, fb) in zip(pins[:-1], pins[1:]):
+        part = np.interp(np.linspace(need(fa), need(fb), kb - ka + 1), cum, br)
+        part[0], part[-1] = fa, fb
+        knots.append(part[:-1])
+    return np.diff(np.concatenate(knots + [[1.0]]))
+
+
 def _holders(br: np.ndarray, switches) -> np.ndarray:
     """The interval of a mesh (points ``br``, fractions) that holds each switch."""
     return np.clip(np.searchsorted(br, np.asarray(switches, dtype=float)) - 1, 0, len(br) - 2).astype(int)
@@ -470,6 +517,7 @@ def warm_mesh(bound: Bound, warm_start: Solution | None) -> np.ndarray | None:
     """
     if (warm_start is None or not warm_start.ok or warm_start.knots is None or len(warm_start.stats.rounds) < 2
             or warm_start.model != bound.model.name or uniform_only(bound) is not None
+            or mesh_pins(bound) is not None  # its pins are the warm start's problem's
             or warm_start.knots.scheme != scheme_of(bound).name):
         return None
     t = np.asarray(warm_start.knots.t, dtype=float)
@@ -543,9 +591,11 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
     tol = float(tr.refine_tol)
     otol = tr.objective_tolerance
     uniform = uniform_only(bound)
+    pins = mesh_pins(bound) if uniform is None else None
+    free_mesh = uniform is None and pins is None  # switches, junctions and degrees move the mesh freely
     continuous = scheme_of(bound).includes_start
     degree = _radau_degree(bound)
-    cap = _degree_cap(bound) if degree is not None and uniform is None else degree
+    cap = _degree_cap(bound) if degree is not None and free_mesh else degree
     max_n = interval_cap(bound)
     rounds = [_round_of(sol, time.perf_counter() - started, [], degree)]
     attempts = sol.message[sol.message.find(" (attempts: "):] if " (attempts: " in sol.message else ""
@@ -561,10 +611,10 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
             break
         T = fn.final_time
         br = np.asarray(fn.breakpoints, dtype=float) / T
-        brackets = [(x / T, a / T, b / T) for x, a, b in switch_brackets(bound, fn)] if uniform is None else []
+        brackets = [(x / T, a / T, b / T) for x, a, b in switch_brackets(bound, fn)] if free_mesh else []
         switches = [x for x, _, _ in brackets]
         width = max(tol if otol is None else min(tol, otol), EVENT_WIDTH)  # a bracket the objective cannot see
-        junc, note = _junctions(bound, sol, br, brackets, width, on_mesh) if uniform is None else ([], None)
+        junc, note = _junctions(bound, sol, br, brackets, width, on_mesh) if free_mesh else ([], None)
         est = sol._estimate
         change = _change(rounds) if bracketed else None
         if change is None and len(rounds) == 1 and same_problem and previous.objective is not None \
@@ -617,7 +667,12 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
         if degree is not None and cap > degree and float(np.max(d)) > tol and not switches:
             p, d = choose_degree(br, d, degree_decay(fn), tol, degree, cap, tr.N, switches)
             rate = p
-        if uniform is None:
+        mesh = None
+        if pins is not None:  # via-points hold their mesh points; the defect is equidistributed between them
+            required = (objective_lengths(br, est, otol, tr.N, objective_rate(scheme_of(bound)))
+                        if not objective_ok and defect_ok else None)
+            mesh = pinned_mesh(br, d, tol, rate, tr.N, pins, budget if defect_ok else max_n, required=required)
+        if free_mesh:
             # the objective's estimate steers the mesh once the defect is within tol: before, it is
             # the defect's error it mostly measures (the acrobot at N = 100: 1.9 estimated, 0.48 true)
             required = (objective_lengths(br, est, otol, tr.N, objective_rate(scheme_of(bound)))
@@ -637,7 +692,7 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
                              junctions=junc, continuous=continuous, switch_tol=width, ramps=ramps,
                              min_intervals=int(math.ceil(STALL_GROWTH * N)) if stalled else 0)
             bracketed = bool(open_events)
-        else:
+        elif mesh is None:
             worst = max(float(np.max(d)) / (SAFETY * tol), 1.0)
             if otol is not None and est is not None and est.relative > otol:
                 worst = max(worst, (est.relative / (SAFETY * otol)) ** (rate / objective_rate(scheme_of(bound))))

@@ -133,7 +133,7 @@ def make_setup(bound: Bound, deadline_at: float | None = None, mesh: np.ndarray 
         if mesh.shape != (N,) or np.any(mesh <= 0) or abs(mesh.sum() - 1.0) > 1e-9:
             raise ValueError(f"a mesh of {N} intervals needs {N} positive fractions summing to 1")
     elif mesh is not None and not np.allclose(mesh, 1.0 / N, rtol=1e-12, atol=1e-15):
-        raise ValueError("this structure has a uniform mesh (transcription.tol is off, or via-points)")
+        raise ValueError("this structure has a uniform mesh (transcription.tol is off)")
     else:
         mesh = None
     return Setup(bound=bound, scheme=nlp.scheme, nlp=nlp, cache_hit=hit, T_bounds=T_bounds,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.problem import Bound
-from planner.terms.constraints import mesh_dependent, structure_extras
+from planner.terms.constraints import mesh_dependent, pinning_blocks, structure_extras
 from planner.terms.costs import compiled_terms
 from planner.transcription import Scheme, get_scheme
 
@@ -109,13 +109,36 @@ def uniform_only(bound: Bound) -> str | None:
 
     Every cost term and constraint block takes each interval's length and time from the graph
     (:class:`planner.terms.costs.Totals`), but for the blocks that say their rows assume the uniform
-    mesh (:attr:`planner.terms.constraints.ConstraintBlock.uniform_mesh`: via-points, at fixed times
-    inside the uniform mesh's intervals or free at its points); their problems refine by raising N
+    mesh (:attr:`planner.terms.constraints.ConstraintBlock.uniform_mesh`; none of the shipped ones:
+    via-points pin mesh points instead, :func:`mesh_pins`); their problems refine by raising N
     uniformly.
     """
     blocks = mesh_dependent(structure_extras(bound, scheme_of(bound)))
-    return (f"the {blocks[0]} constraint block assumes a uniform mesh (a via-point's time is a fraction of the "
-            "uniform mesh)" if blocks else None)
+    return f"the {blocks[0]} constraint block assumes a uniform mesh" if blocks else None
+
+
+def mesh_pins(bound: Bound):
+    """The mesh points a refined mesh of a problem must hold, as a rule ``(N, N0) -> [(knot,
+    fraction)] | None`` (:attr:`planner.terms.constraints.ConstraintBlock.mesh_pins`, merged over
+    the blocks; ``None`` from the rule: they disagree), or ``None`` when no block pins any."""
+    scheme = scheme_of(bound)
+    blocks = pinning_blocks(structure_extras(bound, scheme))
+    if not blocks:
+        return None
+
+    def rule(N: int, N0: int):
+        merged: dict[int, float] = {}
+        for block in blocks:
+            pins = block.mesh_pins(bound, scheme, N, N0)
+            if pins is None:
+                return None
+            for knot, frac in pins:
+                if knot in merged and abs(merged[knot] - frac) > 1e-12:
+                    return None
+                merged[knot] = frac
+        return sorted(merged.items())
+
+    return rule
 
 
 def scheme_of(bound: Bound) -> Scheme:
@@ -124,4 +147,5 @@ def scheme_of(bound: Bound) -> Scheme:
     return get_scheme(tr.method, tr.degree)
 
 
-__all__ = ["GRAPH_STAGES", "SOURCE_DIGEST", "StructureKey", "solver_options", "structure_key", "uniform_only", "scheme_of"]
+__all__ = ["GRAPH_STAGES", "SOURCE_DIGEST", "StructureKey", "solver_options", "structure_key", "uniform_only", "mesh_pins",
+           "scheme_of"]

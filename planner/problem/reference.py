@@ -303,12 +303,14 @@ def _blocks() -> list[str]:
     lines = ["## Constraint blocks", "",
              "What the collocation NLP adds for the fields that ask for more than bounds "
              "(planner/terms/constraints.py, planner/terms/task_space/). Every block takes each interval's "
-             "own length, but via-points at fixed times, placed inside the uniform mesh's intervals: with "
-             "them, mesh refinement raises N uniformly.", "",
-             "| block | refines on any mesh | what it imposes |", "|---|---|---|"]
+             "own length; via-points hold their mesh points (a free one at the fraction of T the problem's "
+             "own mesh gives it, a fixed-time one's interval at its uniform ends), and mesh refinement "
+             "equidistributes the defect between them.", "",
+             "| block | refines non-uniformly | what it imposes |", "|---|---|---|"]
     for block in constraint_blocks():
-        lines.append(f"| `{block.name}` | {'not with fixed-time entries' if block.uniform_mesh else 'yes'} "
-                     f"| {_cell(_text(block.doc))} |")
+        how = ("no: raises N uniformly" if block.uniform_mesh else
+               "between its pinned mesh points" if block.mesh_pins else "yes")
+        lines.append(f"| `{block.name}` | {how} | {_cell(_text(block.doc))} |")
     return lines
 
 

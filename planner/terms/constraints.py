@@ -91,6 +91,11 @@ class ConstraintBlock:
             the uniform mesh, so a refined problem keeps its mesh uniform (raises N); ``None``: the
             rows take each interval's length and time from :class:`~planner.terms.costs.Totals`
             (``h_row``, ``t_f``) and refine like everything else.
+        mesh_pins: ``mesh_pins(bound, scheme, N, N0) -> [(knot, fraction)] | None``: the mesh points a
+            non-uniform mesh of N intervals must place at the given fractions of T for the rows of
+            N's structure to hold (the problem's own mesh has ``N0`` intervals); ``None`` from the
+            call: no such mesh (the round raises N uniformly).  A block with pins refines
+            non-uniformly between them.
     """
 
     name: str
@@ -103,6 +108,7 @@ class ConstraintBlock:
     check: Callable | None = None
     dense_check: Callable | None = None
     uniform_mesh: Callable[[Any], bool] | None = None
+    mesh_pins: Callable | None = None
 
 
 @dataclass(frozen=True)
@@ -243,8 +249,9 @@ def _free_knots(anchors: list[tuple[float, list[int]]], N: int, field_of) -> dic
     return out
 
 
-def waypoint_placement(bound, scheme) -> tuple:
-    """Where each waypoint's rows sit: ``((interval k, a_j(s) per point, state indices), ...)``.
+def waypoint_placement(bound, scheme, N: int | None = None) -> tuple:
+    """Where each waypoint's rows sit: ``((interval k, a_j(s) per point, state indices), ...)``,
+    on the uniform mesh of ``N`` intervals (default ``transcription.N``).
 
     A free waypoint's ``a_j`` are all 0 (it is the mesh point at the start of interval k).
     """
@@ -252,7 +259,7 @@ def waypoint_placement(bound, scheme) -> tuple:
     wps = pr.waypoints
     if not wps:
         return ()
-    N = pr.transcription.N
+    N = pr.transcription.N if N is None else int(N)
     hz = pr.horizon
     anchors: list[tuple[float, list[int]]] = [(0.0, [])]
     run: list[int] = []
@@ -276,6 +283,30 @@ def waypoint_placement(bound, scheme) -> tuple:
         a = tuple(float(P.polyval(s, row)) if s > 1e-12 else 0.0 for row in scheme.integrated_basis)
         out.append((k, a, comps))
     return tuple(out)
+
+
+def waypoint_pins(bound, scheme, N: int, N0: int) -> list[tuple[int, float]] | None:
+    """The mesh points a non-uniform mesh of ``N`` intervals must hold for the waypoint rows of
+    ``N``'s placement: ``[(knot, fraction of T)]``, from ``(0, 0)`` to ``(N, 1)``, or ``None``.
+
+    A free via-point is its placement's mesh point, held at the fraction of T the problem's own
+    uniform mesh of ``N0`` intervals gives it (so refining does not move it: a free via-point's
+    time is its mesh point's, and moving the point lengthened the arm's T from 1.45 to 4.60 s).  A
+    fixed-time one's rows read its interval's polynomial at the uniform mesh's local time: that
+    interval keeps its uniform ends.  ``None`` when two pins disagree (the round stays uniform).
+    """
+    placement, own = waypoint_placement(bound, scheme, N), waypoint_placement(bound, scheme, N0)
+    pins = {0: 0.0, N: 1.0}
+    for wp, (k, a, _c), (k0, _a0, _c0) in zip(bound.problem.waypoints, placement, own):
+        wanted = [(k, k0 / N0)] if wp.t == "free" else [(k, k / N)] + ([(k + 1, (k + 1) / N)] if any(a) else [])
+        for knot, frac in wanted:
+            if knot in pins and abs(pins[knot] - frac) > 1e-12:
+                return None
+            pins[knot] = frac
+    out = sorted(pins.items())
+    if any(f1 <= f0 or k1 <= k0 for (k0, f0), (k1, f1) in zip(out[:-1], out[1:])):
+        return None
+    return out
 
 
 def _waypoint_rows(tot: Totals, placement) -> ca.SX:
@@ -423,9 +454,8 @@ for _block in (
     ConstraintBlock("waypoints", "via-points at fixed times (interpolant) or free times (mesh points)",
                     lambda bound, scheme: waypoint_placement(bound, scheme) or None, _waypoint_rows, _waypoint_bounds,
                     # fixed times sit inside the uniform mesh's intervals, and a free via-point's time
-                    # is its mesh point's fraction of T: a non-uniform mesh would move it (refining the
-                    # arm's jerk-limited waypoints non-uniformly lengthened T from 1.45 to 4.60 s)
-                    uniform_mesh=lambda placement: bool(placement)),
+                    # is its mesh point's fraction of T: a refined mesh holds those points (waypoint_pins)
+                    mesh_pins=waypoint_pins),
     ConstraintBlock("boundary_acceleration", "initial.qdd and final.qdd on the acceleration polynomial",
                     _boundary_acc_structure, _boundary_acc_rows, _boundary_acc_bounds),
     ConstraintBlock("l1_slack", "S >= |tau| for the effort_l1 cost term", _l1_structure, _l1_rows, _l1_bounds,
@@ -449,9 +479,14 @@ def structure_extras(bound, scheme) -> tuple:
 
 
 def mesh_dependent(extras: tuple) -> list[str]:
-    """The blocks of ``structure_extras`` whose rows assume the uniform mesh (waypoints)."""
+    """The blocks of ``structure_extras`` whose rows assume the uniform mesh."""
     return [name for name, value in extras
             if _BLOCKS[name].uniform_mesh is not None and _BLOCKS[name].uniform_mesh(value)]
+
+
+def pinning_blocks(extras: tuple) -> list[ConstraintBlock]:
+    """The blocks of ``structure_extras`` that hold mesh points of a refined mesh (via-points)."""
+    return [_BLOCKS[name] for name, _value in extras if _BLOCKS[name].mesh_pins is not None]
 
 
 def add_variables(layout, extras: tuple, model, Mf: int) -> list[str]:
@@ -508,5 +543,5 @@ def dense_checks(bound, t: np.ndarray, q: np.ndarray) -> list[DenseCheck]:
 
 
 __all__ = ["ConstraintBlock", "DenseCheck", "constraint_blocks", "check_blocks", "dense_checks", "Waypoint", "PathConstraint",
-           "register_block", "register_path_constraint", "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement",
+           "register_block", "register_path_constraint", "path_constraints", "path_function", "check_waypoints", "check_boundary_acceleration", "waypoint_placement", "waypoint_pins", "pinning_blocks",
            "waypoint_times", "jerk_bernstein", "structure_extras", "add_variables", "constraint_rows", "fill_bounds"]

@@ -263,3 +263,45 @@ def test_a_limits_activity_is_bracketed_where_it_begins_and_ends():
     near = np.full(11, 2.0 - 1.5e-6)  # within 1e-6 * 2 of the limit: active everywhere, no junction
     assert _runs(t, near, -np.inf, 2.0, 1e-6) == []  # an arc over the whole grid: no junction inside
     assert len(_runs(t, near, -np.inf, 2.0, 1e-7)) == 0  # and with a tighter slack none is active
+
+
+def _pins(*pairs):
+    """A pin rule with the same fractions at every N: knot = round(fraction N)."""
+    def rule(N, N0):
+        return [(0, 0.0)] + [(int(round(f * N)), f) for f in pairs] + [(N, 1.0)]
+    return rule
+
+
+def test_a_pinned_mesh_holds_its_pins_and_equidistributes_the_need_between_them():
+    """20 equal intervals, the defect asking for 4 parts in each of the first five and one in the
+    rest (c h^2 with a 16x ratio): the need is 5 * 4 + 15 = 35 intervals, but the stretch [0, 1/4]
+    alone needs 20, and the uniform rule gives it a quarter of N: N = 80.  The pins at 1/4 and 1/2
+    sit at knots 20 and 40 exactly, and each stretch's need is uniform, so are its knots."""
+    h = np.full(20, 1 / 20)
+    d = np.where(np.arange(20) < 5, 16.0, 1.0) * _defect_for(h, 1.0)
+    mesh = refine.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25, 0.5), 5000)
+    k = _knots(mesh)
+    assert len(mesh) == 80
+    assert k[20] == 0.25 and k[40] == 0.5
+    assert np.allclose(mesh, 1 / 80)
+
+
+def test_a_pinned_stretch_that_needs_more_intervals_grows_n_until_it_has_them():
+    """Defect ratio 64 (8 parts, the MAX_SPLIT clip) in the first 5 of 20: stretch [0, 1/4] needs
+    40 intervals, which the uniform rule gives it at N = 160, but a round grows N at most MAX_GROWTH
+    times: N = 80.  Inside the rest the need grows towards the end, and so the intervals shrink."""
+    h = np.full(20, 1 / 20)
+    d = np.where(np.arange(20) < 5, 64.0, 1.0) * _defect_for(h, 1.0)
+    d[5:] = np.linspace(1.0, 2.0, 15) ** 2 * _defect_for(h, 1.0)[5:]  # asks for h / 1 ... h / 2
+    mesh = refine.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25), 5000)
+    k = _knots(mesh)
+    assert len(mesh) == refine.MAX_GROWTH * 20 == 80
+    assert k[20] == 0.25 and np.allclose(mesh[:20], 1 / 80)
+    rest = mesh[20:]
+    assert np.all(np.diff(rest) <= 1e-15) and rest[-1] < 0.75 * rest[0]
+    assert abs(k[-1] - 1.0) < 1e-15
+
+
+def test_pins_that_disagree_leave_the_round_to_the_uniform_rule():
+    h = np.full(20, 1 / 20)
+    assert refine.pinned_mesh(_knots(h), _defect_for(h, 4.0), TOL, 2, 20, lambda N, N0: None, 5000) is None

@@ -495,8 +495,8 @@ def test_a_screening_solve_stops_at_its_iteration_cap_with_status_max_iterations
 def test_cost_terms_take_each_intervals_length_so_no_weighted_term_keeps_the_mesh_uniform(term):
     """The torque-rate, jerk and custom terms are written with each interval's length and time
     (Totals.h_row, Totals.t_f): weighted, they leave the mesh free to refine non-uniformly
-    (tests/planner/collocation/test_verified.py solves two on such a mesh); only a via-point at a
-    fixed time, placed inside the uniform mesh's intervals, keeps it uniform."""
+    (tests/planner/collocation/test_verified.py solves two on such a mesh); via-points pin mesh
+    points instead of keeping the mesh uniform."""
     from planner.nlp.key import uniform_only
     from planner.problem import bind
 
@@ -507,26 +507,35 @@ def test_cost_terms_take_each_intervals_length_so_no_weighted_term_keeps_the_mes
         data["cost"][term] = 0.1
     assert uniform_only(bind(data)) is None
     fixed_via = dict(_pendulum_swing(N=20), horizon={"T": 5.0}, waypoints=[{"t": 2.6, "q": [0.0]}])  # inside interval 10
-    assert "waypoints" in uniform_only(bind(fixed_via))
+    assert uniform_only(bind(fixed_via)) is None
     free_via = dict(fixed_via, waypoints=[{"t": "free", "q": [0.0]}])
-    assert "waypoints" in uniform_only(bind(free_via))
+    assert uniform_only(bind(free_via)) is None
 
 
-def test_free_via_points_refine_uniformly_and_keep_the_fixed_meshs_optimum():
+def test_free_via_points_hold_their_mesh_points_while_the_mesh_refines_non_uniformly():
     """The shipped jerk-limited arm through two free via-points (minimum time): a free via-point's
-    time is its mesh point's fraction of T, so a non-uniform mesh moved it and each round's T grew
-    (1.45 s fixed, 4.60 s refined).  At the default settings the answer is verified and its T within
-    0.5 % of the fixed mesh's (a finer uniform mesh may shorten it, never lengthen it by more)."""
+    time is its mesh point's fraction of T, so a mesh that moved it lengthened each round's T (1.45 s
+    fixed, 4.60 s refined).  Refined, each via-point stays at the fraction of T the problem's own
+    mesh gives it (1/3 and 2/3 of N = 30) while the intervals between them are not uniform; the answer is
+    verified and its T within 0.5 % of the fixed mesh's, and of a uniform mesh of 600 intervals."""
     from planner import load_problem
+    from planner.problem import bind
+    from planner.terms.constraints import waypoint_times
     from tests.support import REPO
 
     data = load_problem(REPO / "problems" / "arm2_jerk_waypoints.toml").model_dump(mode="json", exclude_none=True)
     fixed = solve(dict(data, transcription=dict(data["transcription"], tol="off")))
     default = solve(data)
     assert default.ok and default.verification.passed, default.message
+    assert len(default.stats.rounds) >= 2
     assert default.objective <= fixed.objective * 1.005, (default.objective, fixed.objective)
-    widths = np.diff(default.trajectory.pieces.breaks)
-    assert np.ptp(widths) <= 1e-9 * default.final_time
+    assert abs(default.final_time - 1.43967) <= 0.005 * 1.43967  # N = 600 uniform: 1.439667 s
+    breaks = np.asarray(default.trajectory.pieces.breaks)
+    widths = np.diff(breaks)
+    assert widths.max() > 1.5 * widths.min()  # refined non-uniformly
+    times = waypoint_times(bind(data), default.final_time, breaks)
+    assert np.allclose(np.array(times) / default.final_time, [1 / 3, 2 / 3], atol=1e-12)
+    assert all(np.min(np.abs(breaks - t)) < 1e-9 for t in times)  # each is a mesh point
 
 
 def test_one_starts_candidates_are_its_slice_of_the_whole_sequence():
@@ -609,3 +618,32 @@ def test_a_diverse_start_whose_deadline_passed_is_missing_under_its_first_candid
     run = starts_mod.solve_start(bound, 2, deadline_at=time_mod.monotonic() - 1.0)
     assert run.solution is None and run.label == pool[1][0]
     assert run.reason == "the deadline passed before it began"
+
+
+@pytest.mark.parametrize("t", [1.3, 1.27])
+def test_a_fixed_time_via_point_keeps_its_interval_while_the_mesh_refines_non_uniformly(t):
+    """The pendulum's swing over T = 3 s through q = 0 at a fixed time, from N = 20: each round's
+    rows read the via-point's interval at the uniform mesh's local time, so a refined mesh keeps that
+    interval's uniform ends (or, on a knot, that knot) and is free elsewhere.  The answer is
+    verified, passes through the point at t on its own polynomials, and matches N = 400 uniform."""
+    from planner.collocation import rebuild_collocation
+    from planner.problem import bind
+
+    data = dict(_pendulum_swing(N=20, method="hermite_simpson"), horizon={"T": 3.0}, cost={"effort": 1.0},
+                waypoints=[{"t": t, "q": [0.0]}])
+    sol = solve(data)
+    assert sol.ok and sol.verification.passed and len(sol.stats.rounds) >= 2, sol.message
+    breaks = np.asarray(sol.trajectory.pieces.breaks)
+    widths = np.diff(breaks)
+    assert widths.max() > 1.5 * widths.min()
+    N = len(widths)
+    pos = t / 3.0 * N
+    k = int(math.floor(pos + 1e-12))
+    if pos - k > 1e-9:
+        assert breaks[k] == pytest.approx(k * 3.0 / N, abs=1e-12) and breaks[k + 1] == pytest.approx((k + 1) * 3.0 / N, abs=1e-12)
+    else:
+        assert breaks[k] == pytest.approx(t, abs=1e-12)
+    q_t = rebuild_collocation(bind(data), sol).evaluate(np.array([t]))[0]
+    assert abs(float(np.ravel(q_t)[0])) <= 1e-6
+    fine = solve(dict(data, transcription={"method": "hermite_simpson", "N": 400, "tol": "off"}))
+    assert abs(sol.objective - fine.objective) <= 1e-5 * abs(fine.objective)

@@ -102,16 +102,20 @@ def test_a_radau_problems_scheme_has_its_own_degree():
         assert scheme.name == f"radau{degree}" and scheme.n_points == degree
 
 
-def test_a_via_point_keeps_the_uniform_meshs_structure():
-    """A fixed-time via-point's rows are placed in the uniform mesh's intervals, and a free one's
-    time is its mesh point's fraction of T: a refined round of either raises N uniformly, so
-    ``mesh=True`` must not make another structure."""
-    fixed = _with({"waypoints": [{"t": 0.43, "q": [0.2, -0.1]}]})
-    assert "waypoints" in uniform_only(bind(fixed)) and uniform_only(bind(BASE)) is None
-    assert _key(fixed, mesh=True)[0] == _key(fixed)[0] and not _key(fixed, mesh=True)[0].mesh
-    free = _with({"waypoints": [{"t": "free", "q": [0.2, -0.1]}]})
-    assert "waypoints" in uniform_only(bind(free))
-    assert _key(free, mesh=True)[0] == _key(free)[0] and not _key(free, mesh=True)[0].mesh
+def test_a_via_point_pins_mesh_points_and_refines_on_the_mesh_structure():
+    """Via-points hold mesh points of a refined mesh (planner.nlp.key.mesh_pins) instead of keeping
+    it uniform, so ``mesh=True`` is a structure of its own; the pins are where N's rows need them."""
+    from planner.nlp.key import mesh_pins
+    fixed = _with({"waypoints": [{"t": 0.43, "q": [0.2, -0.1]}]})  # position 4.3 of N = 10: interval 4
+    free = _with({"waypoints": [{"t": "free", "q": [0.2, -0.1]}]})  # the middle mesh point
+    for data in (fixed, free):
+        assert uniform_only(bind(data)) is None
+        assert _key(data, mesh=True)[0].mesh and _key(data, mesh=True)[0] != _key(data)[0]
+    assert mesh_pins(bind(BASE)) is None
+    assert mesh_pins(bind(fixed))(20, 10) == [(0, 0.0), (8, 0.4), (9, 0.45), (20, 1.0)]  # 0.43 s: interval 8 of 20
+    assert mesh_pins(bind(free))(20, 10) == [(0, 0.0), (10, 0.5), (20, 1.0)]
+    odd = _with({"transcription.N": 11, "waypoints": [{"t": "free", "q": [0.2, -0.1]}]})
+    assert mesh_pins(bind(odd))(30, 11) == [(0, 0.0), (15, 5 / 11), (30, 1.0)]  # knot 5 of the own 11 intervals
 
 
 def test_mesh_is_a_key_part():
