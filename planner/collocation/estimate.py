@@ -39,6 +39,7 @@ from planner.numeric import call
 from planner.problem import Bound
 from planner.results.solution import Solution
 from planner.results.trajectory import CollocationTrajectory
+from planner.terms.constraints import jerk_bernstein
 from planner.terms.costs import running_integrand, weights
 from planner.transcription.base import bernstein_from_monomial
 from planner.verify.integrators import _interval_integrator, _mapped
@@ -198,6 +199,10 @@ def limit_error(bound: Bound, nlp: CompiledNLP, sol: Solution, fn: CollocationTr
 
 ACTIVE_SLACK = 1e-7  # a bound is active at a point within this of it (relative to max(1, |limit|)) ...
 ACTIVE_TOL_FACTOR = 10.0  # ... or within this many times solver.tol, when that is looser
+# accelerations and jerks are limited through rows, not variable bounds, and IPOPT leaves them
+# farther from an active limit: the arm's qdd = 10 arc at 4e-6 to 9e-6 below it, the ramp's next
+# point 0.25 below
+ACTIVE_SLACK_RATES = 1e-5
 
 
 def _runs(t: np.ndarray, v: np.ndarray, lo: float, hi: float, slack: float) -> list[tuple[float, float]]:
@@ -226,8 +231,12 @@ def junctions(bound: Bound, nlp: CompiledNLP, sol: Solution, fractions: np.ndarr
     points, fractions of T, merged where they overlap.
 
     A point is on a limit where the NLP's own answer is within the solver's precision of it
-    (:func:`_runs`): the efforts at their collocation points and the limited states at the grid
-    points (the first and last states, fixed by the boundary conditions, are left out).  The
+    (:func:`_runs`): the efforts at their collocation points, the limited states at the grid
+    points (the first and last states, fixed by the boundary conditions, are left out), and, with
+    implicit dynamics, the limited accelerations at their collocation points and the jerk's
+    Bernstein coefficients at their abscissae (a jerk-limited motion switches its jerk between the
+    limits inside intervals: the arm's rest-to-rest minimum time ended 1.3e-3 above ruckig's with
+    an estimated error of 6e-7 before these were bracketed).  The
     solver's multipliers would say more than the slack does, but an interior-point method leaves
     small ones on every nearly active point (Bryson–Denham: 1e-3 at points 1e-6 below the limit,
     2.2 at the one that touches it).  A junction inside an interval costs the objective far more
@@ -256,7 +265,35 @@ def junctions(bound: Bound, nlp: CompiledNLP, sol: Solution, fractions: np.ndarr
     if X.shape[1] > 2:
         for i in np.flatnonzero(np.isfinite(lo) | np.isfinite(hi)):
             found += _runs(t_x[1:-1], X[i, 1:-1], lo[i], hi[i], slack)
+    if "Z" in lay.blocks:
+        found += _acceleration_runs(bound, nlp, w, times, max(slack, ACTIVE_SLACK_RATES))
     return merged_brackets(found)
+
+
+def _acceleration_runs(bound: Bound, nlp: CompiledNLP, w: np.ndarray, times: np.ndarray,
+                       slack: float) -> list[tuple[float, float]]:
+    """:func:`_runs` of the limited accelerations (implicit dynamics' ``Z`` at the collocation
+    points) and of the limited jerks (the Bernstein coefficients of each interval's d qdd / dt,
+    placed at their abscissae), times as fractions of T."""
+    lay, grid = nlp.layout, nlp.grid
+    Z = lay.view(w, "Z")
+    t_f = times[grid.f_grid]
+    found: list[tuple[float, float]] = []
+    for j in np.flatnonzero(np.isfinite(bound.qdd_max[:Z.shape[0]])):
+        found += _runs(t_f, Z[j], -bound.qdd_max[j], bound.qdd_max[j], slack)
+    comps = dict(nlp.key.extras).get("jerk")
+    if comps:
+        D = jerk_bernstein(nlp.scheme)  # (degree + 1, points): accelerations -> coefficients of d qdd / ds
+        starts = times[grid.state_idx[:, 0]]
+        h = np.diff(np.append(starts, 1.0))
+        T = float(lay.view(w, "T")[0, 0])
+        deg = D.shape[0] - 1
+        at = (starts[:, None] + h[:, None] * (np.arange(deg + 1) / max(deg, 1) if deg else np.array([0.5]))[None, :])
+        for j in comps:
+            acc = Z[j][grid.f_idx]  # (N, points)
+            jerk = (acc @ D.T) / (h[:, None] * T)  # (N, degree + 1)
+            found += _runs(at.ravel(), jerk.ravel(), -bound.jerk_max[j], bound.jerk_max[j], slack)
+    return found
 
 
 def merged_brackets(brackets: list[tuple[float, float]]) -> list[tuple[float, float]]:

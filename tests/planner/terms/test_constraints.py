@@ -173,3 +173,23 @@ def test_json_schema_shows_waypoints_and_the_collocation_jerk_limit():
     assert "waypoints" in schema["properties"]
     assert {"t", "q", "qd", "tol"} <= set(schema["$defs"]["Waypoint"]["properties"])
     assert "collocation" in schema["$defs"]["Limits"]["properties"]["jerk_max"]["description"]
+
+
+def test_a_jerk_limited_minimum_time_refines_to_ruckigs_optimum():
+    """The arm's rest-to-rest minimum time under velocity, acceleration and jerk limits only, at
+    default settings, against ruckig's time-optimal answer to the same limits (a second
+    implementation): its jerk switches between the limits inside intervals, which refinement finds
+    as acceleration and jerk junctions and brackets.  Without those brackets the default answer
+    stopped after one round at 1.3e-3 above ruckig's T (estimated error 6e-7); with them it is
+    within 1e-4 (5.3e-5 here), closer than a uniform mesh of 100 intervals (6.9e-5)."""
+    pr = planner.load_problem(PROBLEMS / "arm2_jerk_waypoints.toml")
+    limits = {"qd_max": pr.limits.qd_max, "qdd_max": pr.limits.qdd_max, "jerk_max": pr.limits.jerk_max}
+    ends = {side: {"q": getattr(pr, side).q, "qd": getattr(pr, side).qd} for side in ("initial", "final")}
+    ruckig = planner.solve({"method": "ruckig", "model": {"name": "arm2"}, **ends, "limits": limits})
+    data = pr.model_dump(mode="json", exclude_none=True)
+    data.pop("waypoints")
+    data.update(cost={"time": 1.0}, limits=limits)
+    sol = planner.solve(data)
+    assert sol.ok and sol.verification.passed and len(sol.stats.rounds) >= 3, sol.message
+    assert any(r.junctions for r in sol.stats.rounds)
+    assert ruckig.final_time * (1 - 1e-6) <= sol.final_time <= ruckig.final_time * (1 + 1e-4)
