@@ -15,9 +15,11 @@ without touching the graph's rows:
   where they touch mesh point k + 1 (a row on mesh point k + 1 alone belongs to stage k + 1);
 - the objective is split into its summands, each read the same way on its interval.
 
-The lifted NLP has the same solutions; a row's multiplier is the graph row's.  A graph whose rows
-or objective couple two intervals (jerk rows across a mesh point, via-points at free times, a
-whole-trajectory variable) is not stage-wise: :func:`lift` raises :class:`NotStagewise` naming it.
+The lifted NLP has the same solutions; a row's multiplier is the graph row's.  Every shipped
+constraint block and cost term is stage-wise (jerk rows and via-points sit in one interval or on one
+mesh point, the L1 cost's slacks are per point); a graph whose rows or objective couple two
+intervals (a row tying the first state to the last, a whole-trajectory variable) is not, and
+:func:`analyse` raises :class:`NotStagewise` naming the row.
 :class:`StagewiseSolver` is called like the graph's IPOPT ``nlpsol`` (standard-layout arguments
 and results), so the rest of the pipeline does not know which solver ran.
 """
