@@ -29,7 +29,6 @@ from __future__ import annotations
 import os
 import tempfile
 import threading
-import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -260,6 +259,11 @@ def lift(gr: Graph, fixed_T: bool, an: Analysis | None = None) -> Lifted:
 _FATROP_STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 4: "Infeasible_Problem_Detected"}
 
 
+def fatrop_status(flag: int) -> str:
+    """fatrop's return flag as an IPOPT return status (another flag keeps its number)."""
+    return _FATROP_STATUS.get(int(flag), f"fatrop return flag {int(flag)}")
+
+
 class StagewiseSolver:
     """fatrop on a lifted graph, called like the graph's own ``nlpsol``: ``solver(x0=, lbx=, ubx=,
     lbg=, ubg=, p=, lam_x0=, lam_g0=)`` in the graph's layout, and ``stats()``.
@@ -315,7 +319,6 @@ class StagewiseSolver:
             lx = np.zeros(len(src))
             lx[~copies] = np.asarray(lam_x0, dtype=float).ravel()[src[~copies]]
             args["lam_x0"] = lx
-        started = time.perf_counter()
         res = solver(**args)
         st = dict(solver.stats())
         vx = np.asarray(res["x"]).ravel()
@@ -334,9 +337,8 @@ class StagewiseSolver:
         lam_g[rows[own]] = np.asarray(res["lam_g"]).ravel()[own]
         g[rows[own]] = np.asarray(res["g"]).ravel()[own]
         flag = int(st.get("fatrop", {}).get("return_flag", -1))
-        st["return_status"] = _FATROP_STATUS.get(flag, f"fatrop return flag {flag}")
+        st["return_status"] = fatrop_status(flag)
         st["success"] = flag == 0
-        st["t_wall_solver"] = time.perf_counter() - started
         self._stats = st
         return {"x": ca.DM(x), "f": res["f"], "g": ca.DM(g), "lam_x": ca.DM(lam_x), "lam_g": ca.DM(lam_g),
                 "lam_p": ca.DM(lam_p[:len(p)])}
@@ -346,4 +348,4 @@ class StagewiseSolver:
         return dict(self._stats)
 
 
-__all__ = ["NotStagewise", "Analysis", "Lifted", "analyse", "lift", "StagewiseSolver"]
+__all__ = ["NotStagewise", "Analysis", "Lifted", "analyse", "lift", "fatrop_status", "StagewiseSolver"]

@@ -55,6 +55,7 @@ CASES = {
     "hermite_simpson explicit, non-uniform mesh": (_with(CARTPOLE, transcription={"dynamics": "explicit"}), True),
     "trapezoidal": (_with(PENDULUM, transcription={"method": "trapezoidal"}), False),
     "radau degree 3, non-uniform mesh": (_with(CARTPOLE, transcription={"method": "radau", "degree": 3}), True),
+    "L1 effort (slacks, a nested weight)": (_with(PENDULUM, cost={"effort": 1.0, "effort_l1": 0.5, "time": 1.0}), True),
 }
 
 
@@ -118,17 +119,50 @@ def test_the_lifted_layout_is_the_one_fatrop_reads(fixed_T):
 
 
 def test_jerk_rows_via_points_and_l1_slacks_are_stage_wise():
-    from planner.problem import load_problem, shipped_problems_dir
-    for data in (load_problem(shipped_problems_dir() / "arm2_jerk_waypoints.toml").model_dump(mode="json",
-                                                                                               exclude_none=True),
+    from planner.problem import load_problem
+    from tests.support import REPO
+    for data in (load_problem(REPO / "problems" / "arm2_jerk_waypoints.toml").model_dump(mode="json", exclude_none=True),
                  _with(PENDULUM, cost={"effort_l1": 1.0})):
         an = analyse(_graph(data))
         assert an.row_stage.max() == 30 and len(an.terms) > 30
 
 
+def test_summands_split_sums_differences_negations_and_weights():
+    """The additive terms of a hand-made objective sum to it at random points, each of them within
+    one point's variables, and a constant term is kept (a zero one dropped)."""
+    from planner.nlp.stagewise import _summands
+    w = ca.SX.sym("w", 6)
+    T, p = ca.SX.sym("T"), ca.SX.sym("p")
+    parts = [w[0] ** 2, w[1] * w[2], ca.sin(w[3]), w[4], w[5] ** 3]
+    expr = p * ((T / 3) * (parts[0] - parts[1] + 2 * parts[2])) - (-(parts[3])) - parts[4] / T + 7.0 + 0.0
+    terms = _summands(expr, w)
+    f = ca.Function("f", [w, T, p], [expr, ca.vertcat(*terms)])
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        whole, each = (np.asarray(a).ravel() for a in f(rng.uniform(-1, 1, 6), rng.uniform(1, 2), rng.uniform(1, 2)))
+        assert abs(each.sum() - whole[0]) <= 1e-12 * max(1.0, abs(whole[0]))
+    sp = ca.jacobian_sparsity(ca.vertcat(*terms), w)
+    touched = [set() for _ in terms]
+    for r, c in zip(*sp.get_triplet()):
+        touched[r].add(c)
+    assert sorted(len(s) for s in touched if s) == [1, 1, 1, 1, 2]  # w1 w2 share one product
+    assert sum(1 for s in touched if not s) == 1  # the constant 7
+
+
+def test_fatrops_flags_read_as_ipopts_statuses():
+    from planner.nlp.stagewise import fatrop_status
+    assert [fatrop_status(f) for f in (0, 1, 4)] == ["Solve_Succeeded", "Maximum_Iterations_Exceeded",
+                                                      "Infeasible_Problem_Detected"]
+    assert fatrop_status(7) == "fatrop return flag 7"
+
+
 def test_a_row_or_a_summand_across_mesh_points_is_refused():
     gr = _graph(PENDULUM)
     X = gr.X
+    two = copy.copy(gr)  # the midpoints of intervals 0 and 1: two intervals, one mesh point between
+    two.nlp = dict(gr.nlp, g=ca.vertcat(gr.nlp["g"], X[0, 1] - X[0, 3]))
+    with pytest.raises(NotStagewise, match="from grid point 1 to 3"):
+        analyse(two)
     periodic = copy.copy(gr)
     periodic.nlp = dict(gr.nlp, g=ca.vertcat(gr.nlp["g"], X[1, 0] - X[1, -1]))
     with pytest.raises(NotStagewise, match="constraint row .* across a mesh point"):
@@ -160,6 +194,17 @@ def test_fatrop_finds_ipopts_optimum_and_verdict(data):
     assert sol.verification.passed == ref.verification.passed  # the same answer: the same verdict
     assert sol.verification.max_relative_defect == pytest.approx(ref.verification.max_relative_defect, rel=1e-3)
     assert np.max(np.abs(sol.trajectory.q - ref.trajectory.q)) < 1e-4
+    # fatrop's answer is feasible for the graph itself, not only for the lifted NLP (the copies
+    # equal the mesh points they stand for)
+    from planner.collocation.setup import make_setup
+    setup = make_setup(bind(Problem.model_validate(_with(data, solver={"name": "fatrop"}))))  # the solver used
+    gr = _graph(data)
+    g_fn = ca.Function("g", [gr.nlp["x"], gr.nlp["p"]], [gr.nlp["g"]])
+    g = np.asarray(g_fn(np.asarray(sol.multipliers.x), setup.params_with(setup.weights))).ravel()
+    assert np.all(g >= setup.lbg - 1e-6) and np.all(g <= setup.ubg + 1e-6)
+    # a fixed final time is a parameter, not a state: stage 0's state is one variable shorter
+    fixed = data["horizon"].get("T") is not None
+    assert setup.nlp.solver.stats()["nx"][0] == lift(gr, False).structure["nx"][0] - (1 if fixed else 0)
     # the graph's multipliers (the refinement's error estimate and warm starts read them), a fixed
     # final time's from fatrop's parameter multiplier
     for name in ("lam_g", "lam_x"):
