@@ -138,9 +138,8 @@ def load_or_build(key: StructureKey, model: Model, scheme: Scheme, solver_option
             returns False when it could not.
     """
     m = mode()
-    if key.solver == "fatrop":  # the stage-wise form is lifted from the SX graph: built in memory only
-        return build_nlp(key, model, scheme, solver_options, "sx")
-    directory = writable_dir() if m != "off" and compiler_available() else None
+    # fatrop's stage-wise form is lifted from the SX graph: built in memory only, like "off"
+    directory = writable_dir() if m != "off" and key.solver != "fatrop" and compiler_available() else None
     if directory is None:
         return build_nlp(key, model, scheme, solver_options, "sx")
     started = time.perf_counter()

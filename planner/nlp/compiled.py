@@ -163,8 +163,8 @@ def in_memory(key: StructureKey, gr: Graph, solver_options: dict):
         except NotStagewise as exc:
             raise ProblemError("solver.name", f"fatrop solves stage-wise NLPs only, and this problem's is not "
                                               f"({exc}); use solver.name = \"ipopt\"") from exc
-        return solver, ca.Function("x_full", [w, p], [gr.X]), deadline
-    solver = ca.nlpsol("collocation", key.solver, gr.nlp, dict(solver_options, iteration_callback=deadline))
+    else:
+        solver = ca.nlpsol("collocation", key.solver, gr.nlp, dict(solver_options, iteration_callback=deadline))
     return solver, ca.Function("x_full", [w, p], [gr.X]), deadline
 
 

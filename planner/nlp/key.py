@@ -119,24 +119,26 @@ def uniform_only(bound: Bound) -> str | None:
 
 def mesh_pins(bound: Bound):
     """The mesh points a refined mesh of a problem must hold, as a rule ``(N, N0) -> [(knot,
-    fraction)] | None`` (:attr:`planner.terms.constraints.ConstraintBlock.mesh_pins`, merged over
-    the blocks; ``None`` from the rule: they disagree), or ``None`` when no block pins any."""
+    fraction)] | None`` (:attr:`planner.terms.constraints.ConstraintBlock.mesh_pins` of every
+    block, with the ends ``(0, 0)`` and ``(N, 1)``, sorted; ``None`` from the rule: two pins
+    disagree, or a later knot is not at a later fraction, so the round raises N uniformly), or
+    ``None`` when no block pins any."""
     scheme = scheme_of(bound)
     blocks = pinning_blocks(structure_extras(bound, scheme))
     if not blocks:
         return None
 
     def rule(N: int, N0: int):
-        merged: dict[int, float] = {}
+        merged: dict[int, float] = {0: 0.0, N: 1.0}
         for block in blocks:
-            pins = block.mesh_pins(bound, scheme, N, N0)
-            if pins is None:
-                return None
-            for knot, frac in pins:
+            for knot, frac in block.mesh_pins(bound, scheme, N, N0):
                 if knot in merged and abs(merged[knot] - frac) > 1e-12:
                     return None
                 merged[knot] = frac
-        return sorted(merged.items())
+        out = sorted(merged.items())
+        if any(f1 <= f0 or k1 <= k0 for (k0, f0), (k1, f1) in zip(out[:-1], out[1:])):
+            return None
+        return out
 
     return rule
 

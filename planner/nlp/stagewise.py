@@ -53,6 +53,7 @@ class Lifted:
             time at every stage, holds the same graph variable as its original).
         home: the stage-wise variables that are originals (where a graph variable's value,
             bounds and multiplier live), shape (n_graph_vars,), -1 for a fixed final time.
+        original: per stage-wise variable, whether it is an original (else a copy: unbounded).
         rows: for each stage-wise row, the graph row it is (-1: a gap row).
         structure: fatrop's ``N``, ``nx``, ``nu``, ``ng``.
         T_index: the final time's graph variable.
@@ -62,6 +63,7 @@ class Lifted:
     nlp: dict
     source: np.ndarray
     home: np.ndarray
+    original: np.ndarray
     rows: np.ndarray
     structure: dict
     T_index: int
@@ -108,7 +110,7 @@ def _summands(expr: ca.SX, w_points: ca.SX) -> list[ca.SX]:
         return c if factor is None else factor * c
 
     def scaled(e: ca.SX, sign: float, factor) -> ca.SX:
-        e = e if factor is None else factor * e
+        e = times(factor, e)
         return e if sign > 0 else -e
 
     out: list[ca.SX] = []
@@ -250,7 +252,7 @@ def lift(gr: Graph, fixed_T: bool, an: Analysis | None = None) -> Lifted:
         f_total = f_total + fk
     ng = [int(np.sum(an.row_stage == k)) for k in range(N + 1)]
     nlp = {"x": v, "p": ca.vertcat(p, pT), "f": f_total, "g": ca.vertcat(*g_parts)}
-    return Lifted(nlp=nlp, source=src, home=home, rows=np.concatenate(rows).astype(int),
+    return Lifted(nlp=nlp, source=src, home=home, original=homes, rows=np.concatenate(rows).astype(int),
                   structure={"N": N, "nx": nx, "nu": nu, "ng": ng}, T_index=T_index, fixed_T=fixed_T)
 
 
@@ -304,8 +306,7 @@ class StagewiseSolver:
         T = self._analysis.T_index
         lf, solver = self.lifted(bool(lbx[T] == ubx[T]))
         src, rows = lf.source, lf.rows
-        copies = np.ones(len(src), dtype=bool)
-        copies[lf.home[lf.home >= 0]] = False
+        copies = ~lf.original
         lo, hi = lbx[src].copy(), ubx[src].copy()
         lo[copies], hi[copies] = -np.inf, np.inf
         gap = rows < 0

@@ -91,11 +91,10 @@ class ConstraintBlock:
             the uniform mesh, so a refined problem keeps its mesh uniform (raises N); ``None``: the
             rows take each interval's length and time from :class:`~planner.terms.costs.Totals`
             (``h_row``, ``t_f``) and refine like everything else.
-        mesh_pins: ``mesh_pins(bound, scheme, N, N0) -> [(knot, fraction)] | None``: the mesh points a
+        mesh_pins: ``mesh_pins(bound, scheme, N, N0) -> [(knot, fraction)]``: the mesh points a
             non-uniform mesh of N intervals must place at the given fractions of T for the rows of
-            N's structure to hold (the problem's own mesh has ``N0`` intervals); ``None`` from the
-            call: no such mesh (the round raises N uniformly).  A block with pins refines
-            non-uniformly between them.
+            N's structure to hold (the problem's own mesh has ``N0`` intervals).  A block with pins
+            refines non-uniformly between them (:func:`planner.nlp.key.mesh_pins`).
     """
 
     name: str
@@ -285,28 +284,22 @@ def waypoint_placement(bound, scheme, N: int | None = None) -> tuple:
     return tuple(out)
 
 
-def waypoint_pins(bound, scheme, N: int, N0: int) -> list[tuple[int, float]] | None:
+def waypoint_pins(bound, scheme, N: int, N0: int) -> list[tuple[int, float]]:
     """The mesh points a non-uniform mesh of ``N`` intervals must hold for the waypoint rows of
-    ``N``'s placement: ``[(knot, fraction of T)]``, from ``(0, 0)`` to ``(N, 1)``, or ``None``.
+    ``N``'s placement: ``[(knot, fraction of T)]`` (:func:`planner.nlp.key.mesh_pins` adds the
+    ends, merges and checks them).
 
     A free via-point is its placement's mesh point, held at the fraction of T the problem's own
     uniform mesh of ``N0`` intervals gives it (so refining does not move it: a free via-point's
     time is its mesh point's, and moving the point lengthened the arm's T from 1.45 to 4.60 s).  A
     fixed-time one's rows read its interval's polynomial at the uniform mesh's local time: that
-    interval keeps its uniform ends.  ``None`` when two pins disagree (the round stays uniform).
+    interval keeps its uniform ends.
     """
     placement, own = waypoint_placement(bound, scheme, N), waypoint_placement(bound, scheme, N0)
-    pins = {0: 0.0, N: 1.0}
+    pins = []
     for wp, (k, a, _c), (k0, _a0, _c0) in zip(bound.problem.waypoints, placement, own):
-        wanted = [(k, k0 / N0)] if wp.t == "free" else [(k, k / N)] + ([(k + 1, (k + 1) / N)] if any(a) else [])
-        for knot, frac in wanted:
-            if knot in pins and abs(pins[knot] - frac) > 1e-12:
-                return None
-            pins[knot] = frac
-    out = sorted(pins.items())
-    if any(f1 <= f0 or k1 <= k0 for (k0, f0), (k1, f1) in zip(out[:-1], out[1:])):
-        return None
-    return out
+        pins += [(k, k0 / N0)] if wp.t == "free" else [(k, k / N)] + ([(k + 1, (k + 1) / N)] if any(a) else [])
+    return pins
 
 
 def _waypoint_rows(tot: Totals, placement) -> ca.SX:
