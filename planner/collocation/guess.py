@@ -1,4 +1,4 @@
-"""Where a collocation solve starts: a given guess, a warm start, the coarse mesh, or a straight line."""
+"""Where a collocation solve starts: a given guess, a warm start, the coarse mesh, a straight line or rest."""
 
 from __future__ import annotations
 
@@ -16,17 +16,28 @@ def _fill_nan(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def linear_arrays(bound: Bound, nlp: CompiledNLP, mesh: np.ndarray | None = None
+def linear_arrays(bound: Bound, nlp: CompiledNLP, mesh: np.ndarray | None = None, rest: bool = False
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The straight line between the boundary states on every grid point, with efforts that hold
     its inverse dynamics where the limits allow, and zero accelerations at the collocation points.
 
-    ``mesh``: the interval fractions, shape (N,) (default: uniform)."""
+    Args:
+        mesh: the interval fractions, shape (N,) (default: uniform).
+        rest: the system at rest instead: the initial positions on every grid point, zero
+            velocities (an ODE model: its initial state), the efforts that hold that posture
+            (zero where none is needed), so every dynamics defect is zero where the limits allow
+            and only the final condition is violated.
+    """
     model, grid = bound.model, nlp.grid
     x0, xf = _fill_nan(bound.x0.copy(), bound.xf.copy())
     s = grid.times(mesh)
-    X = x0[:, None] + (xf - x0)[:, None] * s[None, :]
     nq = model.nq
+    if rest:
+        X = np.repeat(x0[:, None], len(s), axis=1)
+        if model.mechanical:
+            X[nq:] = 0.0
+    else:
+        X = x0[:, None] + (xf - x0)[:, None] * s[None, :]
     Mf = len(grid.f_grid)
     U = np.zeros((model.nu, Mf))
     Z = np.zeros((nq, Mf))
@@ -40,10 +51,18 @@ def linear_arrays(bound: Bound, nlp: CompiledNLP, mesh: np.ndarray | None = None
     return X, U, Z
 
 
-def linear_guess(bound: Bound, nlp: CompiledNLP, T: float, mesh: np.ndarray | None = None) -> np.ndarray:
+def linear_guess(bound: Bound, nlp: CompiledNLP, T: float, mesh: np.ndarray | None = None,
+                 rest: bool = False) -> np.ndarray:
     """:func:`linear_arrays` over final time ``T``, packed."""
-    X, U, Z = linear_arrays(bound, nlp, mesh)
+    X, U, Z = linear_arrays(bound, nlp, mesh, rest)
     return nlp.layout.pack(X=X, U=U, Z=Z, T=[[T]])
+
+
+def built_start(bound: Bound, nlp: CompiledNLP, mesh: np.ndarray | None = None) -> np.ndarray:
+    """The start a problem without a guess trajectory begins from (``initial_guess.start``): the
+    straight line, or the system at rest, over the horizon's guess of T."""
+    g = bound.problem.initial_guess
+    return linear_guess(bound, nlp, bound.problem.horizon.guess(), mesh, rest=g is not None and g.start == "rest")
 
 
 def modal_guess(bound: Bound, nlp: CompiledNLP, T: float, amplitudes: np.ndarray,
@@ -124,4 +143,4 @@ def guess_from_warm_start(setup: Setup, fn: TimeFunction) -> np.ndarray:
     return guess_from_function(setup.bound, setup.nlp, fn, T, setup.mesh)
 
 
-__all__ = ["linear_arrays", "linear_guess", "modal_guess", "guess_from_function", "guess_from_problem", "guess_from_warm_start"]
+__all__ = ["linear_arrays", "linear_guess", "built_start", "modal_guess", "guess_from_function", "guess_from_problem", "guess_from_warm_start"]

@@ -13,7 +13,7 @@ from planner.collocation.attempts import Outcome, run_attempts
 from planner.collocation.estimate import objective_error
 from planner.collocation.readout import knots_of, time_function, trajectory_from_knots, unpack
 from planner.collocation.setup import Setup, coarse_bound, make_setup, uses_coarse_start
-from planner.collocation.guess import guess_from_problem, guess_from_warm_start, linear_guess
+from planner.collocation.guess import built_start, guess_from_problem, guess_from_warm_start
 from planner.errors import ProblemError
 from planner.problem import Bound
 from planner.results.solution import Multipliers, Solution, Stats, Status
@@ -34,7 +34,7 @@ def _coarse_start(setup: Setup, outcome: Outcome) -> tuple[np.ndarray | None, fl
     coarse.deadline = setup.deadline
     first = guess_from_problem(coarse.bound, coarse.nlp)
     if first is None:
-        first = linear_guess(coarse.bound, coarse.nlp, coarse.bound.problem.horizon.guess())
+        first = built_start(coarse.bound, coarse.nlp)
     part = run_attempts(coarse, first, retry=False)
     outcome.iterations += part.iterations
     outcome.solve_time += part.solve_time
@@ -82,7 +82,8 @@ def _move_ends(setup: Setup, x: np.ndarray) -> None:
 
 
 def _start_point(setup: Setup, warm_start: Solution | None, outcome: Outcome):
-    """The first start: the problem's guess, a warm start, the coarse start, or the straight line.
+    """The first start: the problem's guess, a warm start, the coarse start, or the built start
+    (:func:`planner.collocation.guess.built_start`: the straight line or rest).
 
     A warm start of the same structure that carries its multipliers starts IPOPT from its
     primal-dual point (the problem's new bounds and parameters apply); otherwise from its
@@ -110,7 +111,7 @@ def _start_point(setup: Setup, warm_start: Solution | None, outcome: Outcome):
     if w0 is None and uses_coarse_start(bound.problem):
         w0, build = _coarse_start(setup, outcome)
     if w0 is None:
-        w0 = linear_guess(bound, setup.nlp, bound.problem.horizon.guess(), setup.mesh)
+        w0 = built_start(bound, setup.nlp, setup.mesh)
     return w0, build, None
 
 

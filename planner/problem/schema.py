@@ -281,13 +281,33 @@ class Solver(_Strict):
 
 
 class InitialGuess(_Strict):
-    """Starting point: linear interpolation of the boundary states (default), or a trajectory."""
+    """Starting point: linear interpolation of the boundary states (default), the system at rest in
+    its initial posture (``start = "rest"``), or a trajectory."""
 
+    start: Literal["line", "rest"] = Field(
+        default="line",
+        description="without a guess trajectory: 'line', the straight line between the boundary states with "
+                    "the efforts that follow it; 'rest', the initial positions held at zero velocity with the "
+                    "efforts that hold them (every dynamics defect zero but the final condition's). A swing-up "
+                    "whose straight line the actuators cannot follow finds lower optima from rest "
+                    "(docs/accuracy.md)")
     t: list[Number] | None = Field(default=None, description="sample times of a guess trajectory, s")
     q: list[list[Number]] | None = Field(default=None, description="joint positions, one row of nq per time in t")
     qd: list[list[Number]] | None = Field(default=None, description="joint velocities, one row of nq per time in t")
     tau: list[list[Number]] | None = Field(default=None, description="actuator efforts, one row of nu per time in t")
     T: Number | None = Field(default=None, gt=0, description="final time of the guess, s")
+
+    @model_validator(mode="after")
+    def _one_start(self) -> "InitialGuess":
+        if self.start == "rest" and any(getattr(self, k) is not None for k in ("t", "q", "qd", "tau")):
+            raise ValueError("initial_guess.start = 'rest' builds its own start; give it without a guess "
+                             "trajectory (t, q, qd, tau)")
+        return self
+
+    @property
+    def trajectory(self) -> bool:
+        """A guess trajectory (``t``) or final time (``T``) is given: it, not a built start, begins the solve."""
+        return self.t is not None or self.T is not None
 
 
 class PathSpec(_Strict):
