@@ -6,7 +6,9 @@ problem's structure and its bounds), :mod:`~planner.collocation.guess` (where th
 :mod:`~planner.collocation.readout` (knots and the scheme's polynomials) and
 :mod:`~planner.collocation.one_mesh` (the three put together: one solve on one mesh),
 :mod:`~planner.collocation.starts` (``solver.starts``: the best of K diverse starts),
-:mod:`~planner.collocation.refine` (``transcription.tol``: mesh refinement) and
+:mod:`~planner.collocation.refine` (``transcription.tol``: mesh refinement's rounds, with
+:mod:`~planner.collocation.mesh`, :mod:`~planner.collocation.events` and
+:mod:`~planner.collocation.degree` making each next mesh) and
 :mod:`~planner.collocation.method` (the method's entry).
 """
 

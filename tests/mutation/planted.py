@@ -234,11 +234,11 @@ FAULTS: list[Fault] = [
           "if T_bounds != self.T_bounds:",
           ("tests/planner/collocation/test_relax.py::test_the_relaxations_bounds_free_the_final_time_only",),
           "the relaxation solved within the fixed-T bounds"),
-    Fault("switching_times_97", "collocation", "planner/collocation/refine.py",
+    Fault("switching_times_97", "collocation", "planner/collocation/events.py",
           "out.append((float(at[0]), float(at[0]), float(at[0])))\n                continue",
           "out.append((float(at[0]), float(at[0]), float(at[0])))\n                break",
           ("tests/planner/collocation/test_switches.py",), "the switches after an actuator's first jump at a mesh point lost"),
-    Fault("on_knot_1", "collocation", "planner/collocation/refine.py", "return bool(np.min(np.abs(br - s)) < 1e-12)",
+    Fault("on_knot_1", "collocation", "planner/collocation/mesh.py", "return bool(np.min(np.abs(br - s)) < 1e-12)",
           "return bool(None)", ("tests/planner/collocation/test_switches.py",),
           "a switch on a mesh point never recognised (bracketed again, reported unresolved)"),
 ]

@@ -1,4 +1,4 @@
-"""The next mesh of a refinement round (planner/collocation/refine.py) on error data chosen by hand,
+"""The next mesh of a refinement round (planner/collocation/mesh.py) on error data chosen by hand,
 so that every expected length follows from the error model in closed form: ``d = c h^r`` per
 interval asks for ``h_req = (SAFETY tol / c)^(1/r)`` (at most MAX_SPLIT parts, at most MAX_MERGE
 times longer, at most MAX_COARSE / N0), and the new points equidistribute ``h / h_req``.  Split,
@@ -12,11 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from planner.collocation import refine
+from planner.collocation import mesh as meshing
 from planner.collocation.estimate import _runs, merged_brackets
-from planner.collocation.refine import (JUNCTION_SPLIT, MAX_COARSE, MAX_MERGE, MAX_SPLIT, N_STEP, SAFETY,
-                                        SWITCH_SHRINK, _change, _required_lengths, defect_rate, next_mesh,
-                                        objective_lengths, objective_rate, unresolved)
+from planner.collocation.mesh import (JUNCTION_SPLIT, MAX_COARSE, MAX_MERGE, MAX_SPLIT, N_STEP, SAFETY,
+                                      SWITCH_SHRINK, defect_rate, next_mesh, objective_lengths, objective_rate,
+                                      required_lengths, unresolved)
+from planner.collocation.refine import _change
 from planner.results.solution import Round
 from planner.transcription import get_scheme
 
@@ -47,11 +48,11 @@ def test_the_required_length_is_the_error_models_and_is_clipped_to_split_merge_a
     h = np.full(5, 0.1)
     d = np.array([_defect_for(0.1, 3), _defect_for(0.1, 20), _defect_for(0.1, 0.5), 0.0, _defect_for(0.1, 1)])
     skip = np.zeros(5, dtype=bool)
-    req = _required_lengths(h, d, TOL, 2, MAX_COARSE / 10, skip)
+    req = required_lengths(h, d, TOL, 2, MAX_COARSE / 10, skip)
     assert req == pytest.approx([0.1 / 3, 0.1 / MAX_SPLIT, MAX_MERGE * 0.1, MAX_MERGE * 0.1, 0.1], rel=1e-12)
-    req = _required_lengths(h, d, TOL, 2, 0.12, skip)
+    req = required_lengths(h, d, TOL, 2, 0.12, skip)
     assert req[2:4] == pytest.approx([0.12, 0.12], rel=1e-12)
-    bare = _required_lengths(h, d, TOL, 2, 1.0, skip, clip=False)
+    bare = required_lengths(h, d, TOL, 2, 1.0, skip, clip=False)
     assert bare[:3] == pytest.approx([0.1 / 3, 0.1 / 20, 0.2], rel=1e-12) and bare[3] == 1.0
 
 
@@ -61,7 +62,7 @@ def test_a_switchs_interval_takes_the_larger_constant_of_its_two_nearest_neighbo
     h = np.full(5, 0.2)
     d = np.array([_defect_for(0.2, 2), _defect_for(0.2, 4), 1e6, _defect_for(0.2, 1), _defect_for(0.2, 1.5)])
     skip = np.array([False, False, True, False, False])
-    req = _required_lengths(h, d, TOL, 2, 1.0, skip)
+    req = required_lengths(h, d, TOL, 2, 1.0, skip)
     assert req[2] == pytest.approx(0.2 / 4, rel=1e-12)  # neighbours 1 (r = 4) and 3 (r = 1): the larger c
     assert req[[0, 1, 3, 4]] == pytest.approx([0.1, 0.05, 0.2, 0.2 / 1.5], rel=1e-12)
 
@@ -236,7 +237,7 @@ def test_the_objectives_lengths_share_the_budget_in_proportion_to_length():
         dynamics = np.array([0.0, 0.0, -4e-6, 0.0])
 
     out = objective_lengths(br, Est, 1e-6, N0=4, rate=2)
-    expected = [(budget / (1e-6 / h ** 3)) ** 0.5, (budget / (2e-6 / h ** (1 + refine.LIMIT_RATE))) ** 0.5,
+    expected = [(budget / (1e-6 / h ** 3)) ** 0.5, (budget / (2e-6 / h ** (1 + meshing.LIMIT_RATE))) ** 0.5,
                 (budget / (4e-6 / h ** 3)) ** 0.5, MAX_COARSE / 4]
     assert out == pytest.approx(expected, rel=1e-12)
 
@@ -279,7 +280,7 @@ def test_a_pinned_mesh_holds_its_pins_and_equidistributes_the_need_between_them(
     sit at knots 20 and 40 exactly, and each stretch's need is uniform, so are its knots."""
     h = np.full(20, 1 / 20)
     d = np.where(np.arange(20) < 5, 16.0, 1.0) * _defect_for(h, 1.0)
-    mesh = refine.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25, 0.5), 5000)
+    mesh = meshing.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25, 0.5), 5000)
     k = _knots(mesh)
     assert len(mesh) == 80
     assert k[20] == 0.25 and k[40] == 0.5
@@ -293,9 +294,9 @@ def test_a_pinned_stretch_that_needs_more_intervals_grows_n_until_it_has_them():
     h = np.full(20, 1 / 20)
     d = np.where(np.arange(20) < 5, 64.0, 1.0) * _defect_for(h, 1.0)
     d[5:] = np.linspace(1.0, 2.0, 15) ** 2 * _defect_for(h, 1.0)[5:]  # asks for h / 1 ... h / 2
-    mesh = refine.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25), 5000)
+    mesh = meshing.pinned_mesh(_knots(h), d, TOL, 2, 20, _pins(0.25), 5000)
     k = _knots(mesh)
-    assert len(mesh) == refine.MAX_GROWTH * 20 == 80
+    assert len(mesh) == meshing.MAX_GROWTH * 20 == 80
     assert k[20] == 0.25 and np.allclose(mesh[:20], 1 / 80)
     rest = mesh[20:]
     assert np.all(np.diff(rest) <= 1e-15) and rest[-1] < 0.75 * rest[0]
@@ -304,4 +305,4 @@ def test_a_pinned_stretch_that_needs_more_intervals_grows_n_until_it_has_them():
 
 def test_pins_that_disagree_leave_the_round_to_the_uniform_rule():
     h = np.full(20, 1 / 20)
-    assert refine.pinned_mesh(_knots(h), _defect_for(h, 4.0), TOL, 2, 20, lambda N, N0: None, 5000) is None
+    assert meshing.pinned_mesh(_knots(h), _defect_for(h, 4.0), TOL, 2, 20, lambda N, N0: None, 5000) is None

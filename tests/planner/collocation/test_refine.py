@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 from numpy.polynomial import polynomial as P
 from planner import load_problem, solve
-from planner.collocation.refine import choose_degree, degree_decay, next_mesh
+from planner.collocation.degree import choose_degree, degree_decay
+from planner.collocation.mesh import next_mesh
 from planner.errors import CollocateError
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
@@ -57,7 +58,7 @@ def test_the_error_models_defect_rate_is_the_measured_order_of_the_defect(method
     on a smooth, unconstrained problem at N = 20 and 40 must fall like h^r.  Measured orders:
     trapezoidal 2.00, Hermite–Simpson 2.66, Radau 3: 2.75, Radau 4: 3.56 (they approach r from
     below), so a wrong r (e.g. 2 for Hermite–Simpson or Radau) is more than 0.5 off."""
-    from planner.collocation.refine import defect_rate
+    from planner.collocation.mesh import defect_rate
     from planner.nlp.key import scheme_of
     from planner.problem import bind, parse_problem
 

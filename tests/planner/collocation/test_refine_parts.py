@@ -4,11 +4,11 @@
   coefficients placed on a limit whose polynomial's true extreme is known;
 - the dynamics part of a first-order (ODE) model (``estimate.dynamics_error``): a harmonic
   oscillator's exact flow against a constant state polynomial;
-- switches of two efforts at one instant merged into one bracket (``refine.switch_brackets``);
-- exactly ``MAX_JUNCTIONS`` junctions kept, one more left to the estimates (``refine._junctions``);
+- switches of two efforts at one instant merged into one bracket (``events.switch_brackets``);
+- exactly ``MAX_JUNCTIONS`` junctions kept, one more left to the estimates (``events.junction_brackets``);
 - a round's multipliers moved onto another mesh (``transfer.transferred_duals``): linear densities
   and costates, which the linear interpolation carries exactly;
-- a continuous effort's ramp on the next mesh (``refine.next_mesh``): its four points, the
+- a continuous effort's ramp on the next mesh (``mesh.next_mesh``): its four points, the
   equidistributed points that make way for them, and the interval count they fit in.
 """
 
@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from planner.collocation.estimate import dynamics_error, limit_error
-from planner.collocation.refine import MAX_JUNCTIONS, SAFETY, SWITCH_SHRINK, _junctions, next_mesh, switch_brackets
+from planner.collocation.events import MAX_JUNCTIONS, junction_brackets, switch_brackets
+from planner.collocation.mesh import SAFETY, SWITCH_SHRINK, next_mesh
 from planner.collocation.transfer import transferred_duals
 from planner.nlp import obtain
 from planner.problem import bind, parse_problem
@@ -164,7 +165,7 @@ def test_max_junctions_junctions_are_kept_and_one_more_is_left_to_the_estimates(
     u[0, points] = 1.0
     sol = _multipliers(x=nlp.layout.pack(U=u))
     br = np.linspace(0.0, 1.0, N + 1)
-    found, note = _junctions(bound, sol, br, [], 0.0, False)
+    found, note = junction_brackets(bound, sol, br, [], 0.0, False)
     if touches <= MAX_JUNCTIONS:
         assert note is None
         assert np.array(found) == pytest.approx(np.array([((i - 1) / N, (i + 1) / N) for i in points]), abs=1e-12)

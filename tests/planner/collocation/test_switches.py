@@ -1,4 +1,4 @@
-"""Bang-bang switches as mesh refinement finds them (planner/collocation/refine.py), on hand-built
+"""Bang-bang switches as mesh refinement finds them (planner/collocation/events.py, mesh.py), on hand-built
 efforts whose switching times are known exactly.
 
 Radau's efforts are polynomials per interval that may jump at a mesh point: a switch there is
@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.collocation.refine import next_mesh, switching_times, unresolved
+from planner.collocation.events import switching_times
+from planner.collocation.mesh import next_mesh, unresolved
 from planner.problem import bind
 from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial
 

@@ -13,7 +13,8 @@ import pytest
 
 import planner
 from planner.collocation.estimate import quadrature_error
-from planner.collocation.refine import interval_cap, unresolved
+from planner.collocation.mesh import unresolved
+from planner.collocation.refine import interval_cap
 from planner.nlp import obtain
 from planner.problem import bind, load_problem, parse_problem
 from planner.results.piecewise import PiecewisePolynomial
