@@ -28,7 +28,7 @@ from bench.report import write_result
 from planner import solve
 
 SWING_UPS = ("pendulum_swingup", "pendulum_mintime", "cartpole_swingup", "acrobot_swingup", "pendubot_swingup",
-             "acrobot_drake", "drake_pendulum", "drake_cartpole")
+             "acrobot_drake", "drake_pendulum", "drake_cartpole", "drake_acrobot")
 POINT_TO_POINT = ("arm2_p2p_effort", "arm2_p2p_mintime", "arm2_jerk_waypoints", "arm_bang_bang", "three_link_prismatic",
                   "bryson_denham", "vanderpol")
 
@@ -37,7 +37,10 @@ def cases() -> dict[str, tuple[str, dict]]:
     """``name -> (class, problem data at default settings)``."""
     pool = {**shipped_cases(False), **extra_cases(False)}
     drake = drake_problems(None)
-    pool["drake_pendulum"], pool["drake_cartpole"] = drake["pendulum"], drake["cartpole"]
+    # bench_drake's three problems as it poses them (refined from the default N = 50); acrobot_drake
+    # is bench_verified's (the same acrobot refined from N = 100)
+    pool["drake_pendulum"], pool["drake_cartpole"], pool["drake_acrobot"] = (drake["pendulum"], drake["cartpole"],
+                                                                             drake["acrobot"])
     out = {}
     for cls, names in (("swing-up", SWING_UPS), ("point-to-point", POINT_TO_POINT)):
         for name in names:
