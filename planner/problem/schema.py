@@ -289,8 +289,8 @@ class InitialGuess(_Strict):
         description="without a guess trajectory: 'line', the straight line between the boundary states with "
                     "the efforts that follow it; 'rest', the initial positions held at zero velocity with the "
                     "efforts that hold them (every dynamics defect zero but the final condition's). A swing-up "
-                    "whose straight line the actuators cannot follow finds lower optima from rest "
-                    "(docs/accuracy.md)")
+                    "whose straight line the actuators cannot follow often finds a lower optimum from rest, "
+                    "not always (docs/accuracy.md)")
     t: list[Number] | None = Field(default=None, description="sample times of a guess trajectory, s")
     q: list[list[Number]] | None = Field(default=None, description="joint positions, one row of nq per time in t")
     qd: list[list[Number]] | None = Field(default=None, description="joint velocities, one row of nq per time in t")
@@ -299,14 +299,15 @@ class InitialGuess(_Strict):
 
     @model_validator(mode="after")
     def _one_start(self) -> "InitialGuess":
-        if self.start == "rest" and any(getattr(self, k) is not None for k in ("t", "q", "qd", "tau")):
+        if self.start == "rest" and any(getattr(self, k) is not None for k in ("t", "q", "qd", "tau", "T")):
             raise ValueError("initial_guess.start = 'rest' builds its own start; give it without a guess "
-                             "trajectory (t, q, qd, tau)")
+                             "trajectory (t, q, qd, tau, T)")
         return self
 
     @property
     def trajectory(self) -> bool:
-        """A guess trajectory (``t``) or final time (``T``) is given: it, not a built start, begins the solve."""
+        """A guess trajectory's ``t`` or ``T`` is given (never with ``start = "rest"``): the coarse
+        start is then off, as it was for any ``initial_guess`` before ``start`` existed."""
         return self.t is not None or self.T is not None
 
 

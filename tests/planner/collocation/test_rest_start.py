@@ -86,6 +86,7 @@ def test_a_guess_trajectory_still_turns_the_coarse_start_off():
 
 @pytest.mark.parametrize("guess, field, words", [
     ({"start": "rest", "t": [0.0, 1.0], "q": [[0.0], [1.0]]}, "initial_guess", "without a guess trajectory"),
+    ({"start": "rest", "T": 5.0}, "initial_guess", "without a guess trajectory"),
     ({"start": "upright"}, "initial_guess.start", "'line' or 'rest'"),
 ])
 def test_bad_starts_name_the_field(guess, field, words):
