@@ -16,8 +16,9 @@ objective's own units, look at the objective directly:
    Where such a row is active, its multiplier times the room it wastes (the limit minus the
    polynomial's true extreme on that interval) is, to first order, the objective a tighter mesh
    there would recover.
-3. **Dynamics** (:func:`dynamics_error`): each interval's local integration error, priced by the
-   multiplier of its continuity constraint (a dual-weighted residual).
+3. **Dynamics** (:func:`dynamics_error`): each interval's local integration error (verification's
+   own local simulation), priced by the multiplier of its continuity constraint (a dual-weighted
+   residual).
 
 A third estimate needs two rounds: a bang-bang switch bracketed by mesh points changes the
 objective from one round to the next by about the previous round's error
@@ -42,7 +43,7 @@ from planner.results.trajectory import CollocationTrajectory
 from planner.terms.constraints import jerk_bernstein
 from planner.terms.costs import running_integrand, weights
 from planner.transcription.base import bernstein_from_monomial
-from planner.verify.integrators import _interval_integrator, _mapped
+from planner.verify.integrators import _mapped
 
 GAUSS_POINTS = 12  # per interval: exact for polynomials of degree 23 (Radau 9's effort squared is 16)
 EXTREME_POINTS = 41  # local points per interval where a polynomial's extreme is sought (plus its end points)
@@ -307,38 +308,33 @@ def merged_brackets(brackets: list[tuple[float, float]]) -> list[tuple[float, fl
     return [(a, b) for a, b in out]
 
 
-DYNAMICS_SUBSTEPS = 16  # RK4 steps across an interval for its local error
-
-
 def dynamics_error(bound: Bound, nlp: CompiledNLP, sol: Solution, fn: CollocationTrajectory) -> np.ndarray:
     """Per interval, the objective the dynamics' discretization error costs, to first order, shape (N,).
 
-    The dual-weighted residual (Becker and Rannacher): each interval is integrated from its
-    returned start state with its returned effort polynomial (RK4, ``DYNAMICS_SUBSTEPS`` steps),
-    and the gap ``e_k`` between that and the returned end state is what the continuity constraint
-    at the interval's end would have to give for the true dynamics; the constraint's multiplier
-    ``nu_k`` prices it: ``|nu_k . e_k|``.  It sees what the quadrature cannot, e.g. a minimum time
-    whose dynamics are 4e-4 off (the bang-bang arm: 4e-6 of T at a passing defect).
+    The dual-weighted residual (Becker and Rannacher): each interval integrated from its returned
+    start state with its returned effort polynomial ends at a state (verification's local
+    simulation, :mod:`planner.verify.simulate`, ``Verification._interval_ends``); the gap ``e_k``
+    between that and the returned end state is what the continuity constraint at the interval's
+    end would have to give for the true dynamics, and the constraint's multiplier ``nu_k`` prices
+    it: ``|nu_k . e_k|``.  It sees what the quadrature cannot, e.g. a minimum time whose dynamics
+    are 4e-4 off (the bang-bang arm: 4e-6 of T at a passing defect).  Zero where the answer was not
+    simulated or has no multipliers.
     """
     model = bound.model
     N = len(fn.breakpoints) - 1
     sl = nlp.g_blocks.get("defects")
-    if sl is None or sol.multipliers is None:
+    ver = getattr(sol, "verification", None)
+    integrated = getattr(ver, "_interval_ends", None)
+    if sl is None or sol.multipliers is None or integrated is None or np.shape(integrated) != (N, model.nx):
         return np.zeros(N)
     lam = np.asarray(sol.multipliers.lam_g, dtype=float)[sl]
     nx = model.nx
     if lam.size % (nx * N):
         return np.zeros(N)
     nu_end = lam.reshape(-1, N, nx)[-1]  # the rows of each interval's end state, (N, nx)
-    breaks, coeffs = fn.tau_pieces()
-    P = np.vstack([coeffs.reshape(N, -1).T, np.diff(breaks)[None, :],
-                   np.repeat(np.asarray(model.param_values, dtype=float)[:, None], N, axis=1)])
-    mech = model.mechanical
-    ends = [fn.q_poly.local(np.array([0.0, 1.0]))] + ([fn.qd_poly.local(np.array([0.0, 1.0]))] if mech else [])
-    x = np.concatenate(ends, axis=2)  # (N, 2, nx)
-    F = _interval_integrator(model.f_ode, nx, model.nu, coeffs.shape[1] - 1, 1, DYNAMICS_SUBSTEPS)
-    (xf,) = call(_mapped(F, N), np.ascontiguousarray(x[:, 0, :].T), P)  # (nx, N)
-    e = np.asarray(xf, dtype=float).T - x[:, 1, :]
+    one = np.array([1.0])
+    ends = [fn.q_poly.local(one)] + ([fn.qd_poly.local(one)] if model.mechanical else [])
+    e = np.asarray(integrated, dtype=float) - np.concatenate(ends, axis=2)[:, 0, :]
     out = -np.sum(nu_end * e, axis=1)  # signed: J(true dynamics) - J, to first order
     return np.where(np.isfinite(out), out, 0.0)
 

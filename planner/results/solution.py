@@ -282,6 +282,9 @@ class Verification(BaseModel):
     dense_points: int = 0
     closed_loop: ClosedLoop | None = None
     notes: list[str] = Field(default_factory=list)
+    # the state at each interval's end integrated from its returned start (the local simulation),
+    # shape (N, nx), or None; not part of the answer's data (the objective's dynamics estimate reads it)
+    _interval_ends: Any = PrivateAttr(default=None)
 
     def worst_intervals(self, k: int = 3) -> list[tuple[int, float, float, float]]:
         """The ``k`` intervals of largest relative defect: ``(index, t_start s, t_end s, defect)``."""

@@ -20,6 +20,7 @@ class _Sims:
     final_error: float | None = None
     max_deviation: float | None = None
     local: np.ndarray | None = None
+    ends: np.ndarray | None = None  # (n, nx): each interval's integrated end state
     note: str | None = None
     method: str | None = None  # how the local integration was made
 
@@ -127,6 +128,8 @@ def _simulate(bound: Bound, fn: TimeFunction, dense: _Dense) -> _Sims:
             if not np.all(np.isfinite(out.local)):
                 out.local = None
                 out.note = "local integration failed (non-finite states)"
+            else:
+                out.ends = np.ascontiguousarray(local.x[:, :, -1].T)
             sim = _open_loop(local.F, x_ref[0], P)
     except Exception as exc:  # noqa: BLE001 - report, do not crash the solve
         out.note = f"forward simulation failed: {exc}"

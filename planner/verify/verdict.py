@@ -88,7 +88,7 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
     per_interval = dense.relative_defect_per_interval()
     rel_defect = float(np.max(per_interval)) if per_interval.size else 0.0
     tol = defect_tolerance(bound)
-    final_err = dev = local = None
+    final_err = dev = local = ends = None
     local_per: list[float] = []
     if not simulate:
         notes.append("not simulated: the solve did not converge, so this is the last iterate (not a solution)")
@@ -98,7 +98,7 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
         check_deadline(deadline_at, "the forward simulations")
         if sims.note:
             notes.append(sims.note)
-        final_err, dev = sims.final_error, sims.max_deviation
+        final_err, dev, ends = sims.final_error, sims.max_deviation, sims.ends
         if sims.local is not None:
             local_per = [float(v) for v in sims.local]
             local = float(np.max(sims.local)) if len(local_per) else 0.0
@@ -117,7 +117,7 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
             fix = "mesh refinement is off: set transcription.tol (e.g. 1e-3) to refine to it, or raise transcription.N"
         notes.append(f"dynamics defect {rel_defect:.3g} of the effort scale exceeds defect_tol = {tol:.3g} "
                      f"(worst on interval {worst} of {len(per_interval)}): {fix}")
-    return Verification(
+    out = Verification(
         passed=bool(simulate and max_viol <= 0 and rel_defect <= tol),
         final_state_error=final_err, max_state_deviation=dev,
         max_defect=float(np.max(np.abs(dense.residual))) if dense.residual.size else 0.0,
@@ -125,6 +125,8 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
         interval_defects=[float(v) for v in per_interval], max_local_state_error=local,
         interval_state_errors=local_per, breakpoints=[float(v) for v in np.asarray(fn.breakpoints, dtype=float)],
         max_limit_violation=max_viol, limit_violations=viol, dense_points=len(dense.t), notes=notes)
+    out._interval_ends = ends
+    return out
 
 
 __all__ = ["DRIFT_NOTE", "VerificationDeadline", "check_deadline", "verify"]

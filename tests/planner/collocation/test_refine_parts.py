@@ -28,7 +28,7 @@ from planner.nlp import obtain
 from planner.problem import bind, parse_problem
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
-from planner.verify import dense_grid
+from planner.verify import dense_grid, verify
 
 
 def _point_mass(N: int, method: str = "hermite_simpson", T: float = 3.0, **limits):
@@ -105,7 +105,8 @@ def test_a_first_order_models_dynamics_estimate_prices_its_exact_flows_gap():
     """Van der Pol with mu = 0 is the harmonic oscillator x1' = x2, x2' = -x1 + u.  With u = 0 and
     the state held at (1, 0) on each of two intervals of h = 0.5 s, the exact flow ends at
     (cos h, -sin h): the gap e = (cos h - 1, -sin h), priced by the end rows' multipliers (a, b):
-    -(a e1 + b e2) per interval (RK4 with 16 steps: about 1e-8 of it)."""
+    -(a e1 + b e2) per interval.  The integration is verification's local simulation (the
+    answer's own ``verify``); without one (an unconverged answer) the estimate is zero."""
     data = dict(name="ode", model={"name": "vanderpol", "params": {"mu": 0.0}}, initial={"q": [1.0, 0.0]},
                 final={"q": ["free", "free"]}, horizon={"T": 1.0}, cost={"effort": 1.0},
                 transcription={"method": "trapezoidal", "N": 2, "tol": "off"})
@@ -119,8 +120,11 @@ def test_a_first_order_models_dynamics_estimate_prices_its_exact_flows_gap():
     lam = np.zeros(nlp.n_g)
     lam[sl] = np.tile([a, b], (sl.stop - sl.start) // 2)  # (rows, N, nx), the state components fastest
     e1, e2 = math.cos(h) - 1.0, -math.sin(h)
-    got = dynamics_error(bound, nlp, _multipliers(lam_g=lam), fn)
+    answer = SimpleNamespace(multipliers=SimpleNamespace(lam_g=lam), verification=verify(bound, fn))
+    got = dynamics_error(bound, nlp, answer, fn)
     assert got == pytest.approx([-(a * e1 + b * e2)] * 2, rel=1e-7)
+    unsimulated = SimpleNamespace(multipliers=answer.multipliers, verification=verify(bound, fn, simulate=False))
+    assert not dynamics_error(bound, nlp, unsimulated, fn).any()
 
 
 # --- switches at one instant --------------------------------------------------------------------------
