@@ -321,14 +321,12 @@ def dynamics_error(bound: Bound, nlp: CompiledNLP, sol: Solution, fn: Collocatio
     simulated or has no multipliers.
     """
     model = bound.model
-    N = len(fn.breakpoints) - 1
+    N, nx = len(fn.breakpoints) - 1, model.nx
     sl = nlp.g_blocks.get("defects")
-    ver = getattr(sol, "verification", None)
-    integrated = getattr(ver, "_interval_ends", None)
-    if sl is None or sol.multipliers is None or integrated is None or np.shape(integrated) != (N, model.nx):
+    integrated = getattr(getattr(sol, "verification", None), "_interval_ends", None)
+    if sl is None or sol.multipliers is None or integrated is None or np.shape(integrated) != (N, nx):
         return np.zeros(N)
     lam = np.asarray(sol.multipliers.lam_g, dtype=float)[sl]
-    nx = model.nx
     if lam.size % (nx * N):
         return np.zeros(N)
     nu_end = lam.reshape(-1, N, nx)[-1]  # the rows of each interval's end state, (N, nx)

@@ -100,7 +100,8 @@ def next_mesh(breaks: np.ndarray, defects: np.ndarray, tol: float, rate: int, N0
             into ``JUNCTION_SPLIT`` intervals (the knots inside make way), so that the next round
             finds the junction in one of them.
         switch_tol: the bracket width (fraction of T) a switch is resolved at (default ``tol``).
-        ramps: switches of continuous efforts ``(time, start, end)`` (fractions; :func:`switch_brackets`):
+        ramps: switches of continuous efforts ``(time, start, end)`` (fractions;
+            :func:`planner.collocation.events.switch_brackets`):
             mesh points at the passage's start and end and ``SWITCH_SHRINK`` times closer around
             the estimated time, so the next passage is inside one of the three, whichever the
             estimate's error.
