@@ -303,6 +303,30 @@ def test_a_pinned_stretch_that_needs_more_intervals_grows_n_until_it_has_them():
     assert abs(k[-1] - 1.0) < 1e-15
 
 
+def test_pins_only_at_the_ends_give_the_unpinned_mesh_grown_to_a_multiple_of_n_step():
+    """25 equal intervals each asking for 1.5 parts (ratio 1.5, c h^2): the need is 37.5
+    intervals, so N grows to 40, the N_STEP multiple at or above it (as next_mesh rounds, so that
+    rounds share structures), not to 45 by steps of N_STEP from 25. With pins at the ends only,
+    the pinned mesh is next_mesh's."""
+    h = np.full(25, 1 / 25)
+    d = _defect_for(h, 1.5)
+    mesh = meshing.pinned_mesh(_knots(h), d, TOL, 2, 25, lambda N, N0: [(0, 0.0), (N, 1.0)], 5000)
+    assert len(mesh) == math.ceil(37.5 / N_STEP) * N_STEP == 40
+    assert np.allclose(mesh, 1 / 40)
+    assert np.allclose(mesh, next_mesh(_knots(h), d, TOL, 2, 25, [], 5000))
+
+
+def test_a_count_whose_pins_do_not_fit_is_skipped_for_the_next_that_fits():
+    """The need is 30 intervals (20 asking for 1.5 parts each), but the pin at T / 2 has a knot
+    only on an N divisible by 20: N = 30 is skipped, and the mesh has 40 intervals with the pin at
+    knot 20."""
+    h = np.full(20, 1 / 20)
+    rule = lambda N, N0: [(0, 0.0), (N // 2, 0.5), (N, 1.0)] if N % 20 == 0 else None
+    mesh = meshing.pinned_mesh(_knots(h), _defect_for(h, 1.5), TOL, 2, 20, rule, 5000)
+    assert mesh is not None and len(mesh) == 40
+    assert _knots(mesh)[20] == 0.5
+
+
 def test_pins_that_disagree_leave_the_round_to_the_uniform_rule():
     h = np.full(20, 1 / 20)
     assert meshing.pinned_mesh(_knots(h), _defect_for(h, 4.0), TOL, 2, 20, lambda N, N0: None, 5000) is None

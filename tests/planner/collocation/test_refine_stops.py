@@ -14,6 +14,7 @@ import math
 import time
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 import planner
@@ -25,6 +26,12 @@ def _di(**transcription) -> dict:
                 final={"q": [1.0], "qd": [0.0]}, horizon={"T_min": 0.5, "T_max": 10.0, "T_guess": 2.0},
                 limits={"tau_max": [1.0]}, cost={"time": 1.0},
                 transcription=dict({"method": "trapezoidal", "N": 10, "tol": 1e-6}, **transcription))
+
+
+def _quarter_turn(**transcription) -> dict:
+    """A pendulum's least-effort quarter turn in 2 s on a trapezoidal mesh: smooth, no switch."""
+    return dict(_di(**transcription), name="quarter_turn", model={"name": "pendulum"}, horizon={"T": 2.0},
+                final={"q": [math.pi / 2], "qd": [0.0]}, limits={}, cost={"effort": 1.0})
 
 
 def test_a_first_solve_that_does_not_converge_is_answered_unrefined_and_says_so():
@@ -89,3 +96,65 @@ def test_switches_are_bracketed_at_the_width_they_are_judged_resolved_at(monkeyp
     assert seen["next_mesh"] == pytest.approx([width] * len(seen["next_mesh"]), rel=1e-15)
     assert seen["unresolved"] == pytest.approx([width] * len(seen["unresolved"]), rel=1e-15)
     assert abs(sol.final_time - 2.0) < 1e-3
+
+
+def test_a_far_deadline_changes_no_round():
+    """A deadline a million seconds off (the service passes one with every query) leaves the
+    refinement as it is without one: the same meshes, iterations and answer, every round solved
+    from the previous round's trajectory."""
+    free = planner.solve(_di())
+    timed = planner.solve(_di(), deadline_at=time.monotonic() + 1e6)
+    assert free.ok and timed.ok, (free.message, timed.message)
+    assert len(free.stats.rounds) >= 2
+    assert [(r.intervals, r.iterations) for r in timed.stats.rounds] == \
+        [(r.intervals, r.iterations) for r in free.stats.rounds]
+    assert timed.objective == pytest.approx(free.objective, rel=1e-12)
+
+
+def test_a_refinement_stopped_above_tol_says_so_in_its_message_and_verification():
+    """A pendulum's least-effort quarter turn on 10 trapezoidal intervals: two rounds cannot bring
+    its defect within tol = 1e-6, so the answer stops at transcription.max_rounds, its summary
+    compares the defect with '>', and its verification notes that the refinement stopped before
+    tol."""
+    sol = planner.solve(_quarter_turn(max_rounds=2))
+    assert sol.ok, sol.message
+    assert sol.stats.stopped_by == "transcription.max_rounds" and len(sol.stats.rounds) == 2
+    assert sol.verification.max_relative_defect > 1e-6
+    assert f"max defect {sol.verification.max_relative_defect:.2e} > tol 1e-06" in sol.message, sol.message
+    assert "<= tol" not in sol.message
+    assert any(n.startswith("mesh refinement stopped before tol: transcription.max_rounds = 2 reached")
+               for n in sol.verification.notes), sol.verification.notes
+    assert not sol.verification.passed
+
+
+def test_a_problem_that_must_stay_uniform_refines_by_raising_n_uniformly(monkeypatch):
+    """A block that assumes a uniform mesh (none ships; the rule is stood in for) makes every
+    round's mesh uniform: N grows by at least 1.25x and at most MAX_GROWTH x a round, to multiples
+    of N_STEP, until the defect is within tol, and the verification says why it stayed uniform."""
+    monkeypatch.setattr(refine_module, "uniform_only", lambda bound: "the test's block assumes a uniform mesh")
+    sol = planner.solve(_quarter_turn(tol=1e-4))
+    assert sol.ok and sol.verification.passed, sol.message
+    Ns = [r.intervals for r in sol.stats.rounds]
+    assert len(Ns) >= 3, Ns
+    for a, b in zip(Ns[:-1], Ns[1:]):
+        assert 1.25 * a <= b <= refine_module.MAX_GROWTH * a + refine_module.N_STEP and b % refine_module.N_STEP == 0, Ns
+    lengths = np.diff(np.union1d(np.asarray(sol.knots.t)[sol.knots.interval_starts], [sol.knots.t[-1]]))
+    assert len(lengths) == Ns[-1]
+    assert np.ptp(lengths) < 1e-9 * sol.final_time, (min(lengths), max(lengths))
+    assert "refined uniformly: the test's block assumes a uniform mesh" in sol.verification.notes
+
+
+def test_without_an_objective_tol_an_open_switch_ends_the_rounds_once_the_objective_settles():
+    """objective_tol = "off", tol = 1e-3: the trapezoid cannot pin the double integrator's switch
+    closer than tol, so the rounds that bracket it go on until the objective changes by at most
+    SAFETY * SETTLED * tol of max(1, |J|); every earlier bracketing round changed it by more.
+    The last minimum time is then within 1e-5 of 2."""
+    sol = planner.solve(_di(tol=1e-3, objective_tol="off"))
+    assert sol.ok and sol.verification.passed, sol.message
+    J = [r.objective for r in sol.stats.rounds]
+    limit = refine_module.SAFETY * refine_module.SETTLED * 1e-3
+    changes = [abs(b - a) / max(1.0, abs(b)) for a, b in zip(J[:-1], J[1:])]
+    assert len(J) >= 3, J
+    assert changes[-1] <= limit and all(c > limit for c in changes[:-1]), changes
+    assert all(r.switches for r in sol.stats.rounds[1:])
+    assert abs(sol.final_time - 2.0) < 1e-5
