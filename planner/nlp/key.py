@@ -73,7 +73,11 @@ def solver_options(problem) -> tuple[str, dict, tuple]:
         return s.name, opts, tuple(sorted(opts.items()))
     opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
             "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
-            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
+            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15,
+            # QAMD: approximate minimum degree that detects quasi-dense rows, such as a free final
+            # time's column in every defect row; MUMPS's automatic choice (METIS on large systems)
+            # made the acrobot's refined rounds 1.5-3x slower an iteration (docs/engineering/performance.md)
+            "ipopt.mumps_pivot_order": 6}
     # solver.max_wall_time is enforced by the NLP's iteration callback, not compiled in
     return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
 
