@@ -25,7 +25,7 @@ EVENT_WIDTH = 1e-4  # a switch's or a junction's bracket is no narrower than thi
 MAX_JUNCTIONS = 12  # more junctions than this: a chattering (singular) arc, left to the error estimates
 
 
-def switch_brackets(bound: Bound, fn: TimeFunction) -> list[tuple[float, float, float]]:
+def switch_brackets(bound: Bound, fn: TimeFunction, dense=None) -> list[tuple[float, float, float]]:
     """Bang-bang switches: ``(time, start, end)`` in s, where an effort jumps from one finite limit to
     the other, ``start`` and ``end`` the last dense point at the first limit and the first at the other.
 
@@ -34,9 +34,12 @@ def switch_brackets(bound: Bound, fn: TimeFunction) -> list[tuple[float, float, 
     interval it crosses or neighbours (a bracket cut into short intervals is still one switch), and its
     time is where the effort crosses mid-range (linear interpolation between dense points), or the
     mesh point where the effort jumps (Radau's efforts are discontinuous there; start = end = it).
+    ``dense``: ``(t, tau)`` already evaluated on ``fn``'s dense grid (``Verification._dense_efforts``).
     """
-    t = dense_grid(fn)
-    tau = fn.evaluate(t)[3]
+    if dense is None:
+        t = dense_grid(fn)
+        dense = (t, fn.evaluate(t)[3])
+    t, tau = dense
     br = np.asarray(fn.breakpoints, dtype=float)
     out: list[tuple[float, float, float]] = []
     for a in range(tau.shape[1]):

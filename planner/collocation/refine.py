@@ -192,7 +192,8 @@ def refine(bound: Bound, sol: Solution, fn: TimeFunction | None, deadline_at: fl
             break
         T = fn.final_time
         br = np.asarray(fn.breakpoints, dtype=float) / T
-        brackets = [(x / T, a / T, b / T) for x, a, b in switch_brackets(bound, fn)] if free_mesh else []
+        brackets = ([(x / T, a / T, b / T) for x, a, b in switch_brackets(bound, fn, v._dense_efforts)]
+                    if free_mesh else [])
         switches = [x for x, _, _ in brackets]
         width = max(tol if otol is None else min(tol, otol), EVENT_WIDTH)  # a bracket the objective cannot see
         junc, note = junction_brackets(bound, sol, br, brackets, width, on_mesh) if free_mesh else ([], None)

@@ -285,6 +285,9 @@ class Verification(BaseModel):
     # the state at each interval's end integrated from its returned start (the local simulation),
     # shape (N, nx), or None; not part of the answer's data (the objective's dynamics estimate reads it)
     _interval_ends: Any = PrivateAttr(default=None)
+    # the dense grid and the efforts on it, ``(t (m,), tau (m, nu))``; not part of the answer's data
+    # (a refinement round's switch brackets read it instead of evaluating the trajectory again)
+    _dense_efforts: Any = PrivateAttr(default=None)
 
     def worst_intervals(self, k: int = 3) -> list[tuple[int, float, float, float]]:
         """The ``k`` intervals of largest relative defect: ``(index, t_start s, t_end s, defect)``."""

@@ -126,6 +126,7 @@ def verify(bound: Bound, fn: TimeFunction, simulate: bool = True, deadline_at: f
         interval_state_errors=local_per, breakpoints=[float(v) for v in np.asarray(fn.breakpoints, dtype=float)],
         max_limit_violation=max_viol, limit_violations=viol, dense_points=len(dense.t), notes=notes)
     out._interval_ends = ends
+    out._dense_efforts = (dense.t, tau)
     return out
 
 

@@ -77,3 +77,20 @@ def test_the_next_mesh_keeps_a_switch_on_a_mesh_point_as_a_mesh_point():
     knots = np.concatenate([[0.0], np.cumsum(frac)])
     assert np.min(np.abs(knots - 0.5)) > 1e-6
     assert np.any((knots > 0.5 - 0.1) & (knots < 0.5)) and np.any((knots > 0.5) & (knots < 0.5 + 0.1))
+
+
+def test_verification_keeps_the_dense_efforts_a_rounds_switch_brackets_read(bound):
+    """Verification evaluates the efforts on the dense grid once; the switch brackets read those
+    (``Verification._dense_efforts``) and find what evaluating the trajectory again finds: jumps
+    at the mesh points 2/6 and 3/6, and the ramp -4 s of the fourth interval crossing mid-range at
+    3.5/6."""
+    from planner.collocation.events import switch_brackets
+    from planner.verify import dense_grid, verify
+
+    fn = _effort([2.0, 2.0, -2.0, 2.0, -2.0, -2.0], [0.0, 0.0, 0.0, -4.0, 0.0, 0.0])
+    v = verify(bound, fn, simulate=False)
+    t, tau = v._dense_efforts
+    assert np.array_equal(t, dense_grid(fn)) and np.array_equal(tau, fn.evaluate(t)[3])
+    again = switch_brackets(bound, fn)
+    assert switch_brackets(bound, fn, v._dense_efforts) == again
+    assert [x for x, _, _ in again] == pytest.approx([2 / 6, 3 / 6, 3.5 / 6], abs=1e-12)
