@@ -1,10 +1,10 @@
 """How build and iteration costs grow with N: the first-ever build and the time per iteration.
 
-Run: ``python -m bench.bench_scaling [--N 50 100 200 400 800 1600] [--problems cartpole pendulum]``.
+Run: ``python -m bench.bench_scaling [--N 50 100 200 400 800 1600] [--problems cartpole pendulum acrobot]``.
 Writes bench/results/scaling.md.
 
 The claim checked (issue 10): time per iteration grows at most like N^1.1 and the first-ever build
-at most like N^0.5.  For each problem (bench/bench_drake.py's pendulum, free T, and cart-pole;
+at most like N^0.5.  For each problem (bench/bench_drake.py's pendulum and acrobot, free T, and cart-pole;
 Hermite–Simpson, coarse start off so one NLP is built and solved) and each N:
 
 - *first-ever build*: an empty ``COLLOCATE_CACHE_DIR``, ``planner.collocation.prebuild`` (it waits
@@ -112,7 +112,7 @@ def slope(Ns, ts) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, nargs="+", default=list(DEFAULT_NS))
-    ap.add_argument("--problems", nargs="+", default=["cartpole", "pendulum"])
+    ap.add_argument("--problems", nargs="+", default=["cartpole", "pendulum", "acrobot"])
     ap.add_argument("--repeats", type=int, default=2, help="solves per N (the fastest counts)")
     ap.add_argument("--no-memory", action="store_true", help="skip the in-memory (SX) build column")
     args = ap.parse_args()
