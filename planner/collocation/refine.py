@@ -34,7 +34,7 @@ from planner.collocation.events import EVENT_WIDTH, junction_brackets, switch_br
 from planner.collocation.mesh import (MAX_GROWTH, N_STEP, SAFETY, defect_rate, next_mesh, objective_lengths, objective_rate,
                                       pinned_mesh, unresolved)
 from planner.nlp.builder import obtain
-from planner.nlp.key import mesh_pins, scheme_of, uniform_only
+from planner.nlp.key import mesh_pins, scheme_of, uniform_only, variables_per_interval
 from planner.collocation.one_mesh import solve_once
 from planner.collocation.guess import guess_from_warm_start
 from planner.collocation.transfer import transferred_duals
@@ -77,9 +77,7 @@ def interval_cap(bound: Bound) -> int:
     tr = bound.problem.transcription
     if tr.max_intervals is not None:
         return int(tr.max_intervals)
-    scheme, model = scheme_of(bound), bound.model
-    nz = model.nq if model.mechanical and tr.dynamics == "implicit" else 0
-    per = (len(scheme.state_points) - 1) * model.nx + scheme.n_points * (model.nu + nz)
+    per = variables_per_interval(bound, scheme_of(bound))
     return int(np.clip(MAX_VARIABLES // max(per, 1), MIN_CAP, MAX_CAP))
 
 

@@ -65,19 +65,37 @@ class StructureKey:
         return hashlib.sha256((repr(self) + SOURCE_DIGEST).encode()).hexdigest()[:16]
 
 
-def solver_options(problem) -> tuple[str, dict, tuple]:
-    """``(solver name, nlpsol options, the options as a hashable key)``."""
+QAMD_FROM = 5000  # an NLP of more variables (estimated, variables_per_interval) is ordered by QAMD
+
+
+def variables_per_interval(bound: Bound, scheme: Scheme) -> int:
+    """About how many NLP variables one mesh interval adds: states at the scheme's state points,
+    efforts and implicit accelerations at its collocation points."""
+    model, tr = bound.model, bound.problem.transcription
+    nz = model.nq if model.mechanical and tr.dynamics == "implicit" else 0
+    return (len(scheme.state_points) - 1) * model.nx + scheme.n_points * (model.nu + nz)
+
+
+def solver_options(problem, variables: int = 0) -> tuple[str, dict, tuple]:
+    """``(solver name, nlpsol options, the options as a hashable key)`` of an NLP of about
+    ``variables`` variables.
+
+    From ``QAMD_FROM`` variables on, MUMPS orders the KKT system by QAMD (the approximate minimum
+    degree that detects quasi-dense rows, such as a free final time's column) instead of its
+    automatic choice. Measured (docs/engineering/performance.md): the acrobot at N = 800 took 976
+    iterations at 147 ms under the automatic choice against 149 at 52 ms, and its 610-interval round
+    2.8x less time; the UR5 paid 6-14 % an iteration there; below, the automatic choice was the
+    faster on the UR5 and the Panda (by 19-23 %), so it stays.
+    """
     s = problem.solver
     if s.name == "fatrop":  # planner.nlp.stagewise: fatrop's own options
         opts = {"tol": s.tol, "max_iter": s.max_iter, "print_level": s.print_level}
         return s.name, opts, tuple(sorted(opts.items()))
     opts = {"ipopt.tol": s.tol, "ipopt.max_iter": s.max_iter, "ipopt.print_level": s.print_level,
             "ipopt.sb": "yes", "print_time": False, "ipopt.linear_solver": "mumps",
-            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15,
-            # QAMD: approximate minimum degree that detects quasi-dense rows, such as a free final
-            # time's column in every defect row; MUMPS's automatic choice (METIS on large systems)
-            # made the acrobot's refined rounds 1.5-3x slower an iteration (docs/engineering/performance.md)
-            "ipopt.mumps_pivot_order": 6}
+            "ipopt.acceptable_tol": max(1e-6, 100 * s.tol), "ipopt.acceptable_iter": 15}
+    if variables >= QAMD_FROM:
+        opts["ipopt.mumps_pivot_order"] = 6
     # solver.max_wall_time is enforced by the NLP's iteration callback, not compiled in
     return s.name, opts, tuple(sorted((k, v) for k, v in opts.items()))
 
@@ -92,7 +110,7 @@ def structure_key(bound: Bound, scheme: Scheme, mesh: bool = False) -> tuple[Str
     """
     pr = bound.problem
     model = bound.model
-    solver, opts, opts_key = solver_options(pr)
+    solver, opts, opts_key = solver_options(pr, pr.transcription.N * variables_per_interval(bound, scheme))
     dynamics = pr.transcription.dynamics if model.mechanical else "explicit"
     nqd = model.nq if model.mechanical else 0
     key = StructureKey(
@@ -154,4 +172,4 @@ def scheme_of(bound: Bound) -> Scheme:
 
 
 __all__ = ["GRAPH_STAGES", "SOURCE_DIGEST", "StructureKey", "solver_options", "structure_key", "uniform_only", "mesh_pins",
-           "scheme_of"]
+           "scheme_of", "variables_per_interval", "QAMD_FROM"]

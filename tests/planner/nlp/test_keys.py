@@ -218,3 +218,22 @@ def test_the_entry_name_is_a_stable_function_of_its_parts(tmp_path):
     assert nlp_store.digest("a", "b") != nlp_store.digest("b", "a")
     assert nlp_store.digest("a", "b") == nlp_store.digest("a", "b")
     assert nlp_store.entry_path("abc", tmp_path, prefix="fns") == tmp_path / "fns-abc.so"
+
+
+def test_a_large_nlp_is_ordered_by_qamd_and_a_small_one_by_mumpss_own_choice():
+    """arm2 on Hermite–Simpson with implicit dynamics adds 2 * 4 states and 3 * (2 + 2) efforts and
+    accelerations an interval: 20 in all. The ordering option joins the key's options from
+    QAMD_FROM variables on (N = 250 here), so a small NLP keeps its key and its cached library."""
+    from planner.nlp.key import QAMD_FROM, variables_per_interval
+
+    def opts(N):
+        bound = bind(_with({"transcription.N": N, "transcription.dynamics": "implicit"}))
+        per = variables_per_interval(bound, scheme_of(bound))
+        return per, dict(structure_key(bound, scheme_of(bound))[0].options)
+
+    per, small = opts(QAMD_FROM // 20 - 1)
+    assert per == 20
+    assert "ipopt.mumps_pivot_order" not in small
+    _, large = opts(QAMD_FROM // 20)
+    assert large["ipopt.mumps_pivot_order"] == 6
+    assert {k: v for k, v in large.items() if k != "ipopt.mumps_pivot_order"} == small
