@@ -65,7 +65,7 @@ class StructureKey:
         return hashlib.sha256((repr(self) + SOURCE_DIGEST).encode()).hexdigest()[:16]
 
 
-QAMD_FROM = 5000  # an NLP of more variables (estimated, variables_per_interval) is ordered by QAMD
+QAMD_FROM = 5000  # an NLP of this many variables or more (estimated: variables_per_interval) is ordered by QAMD
 
 
 def variables_per_interval(bound: Bound, scheme: Scheme) -> int:
