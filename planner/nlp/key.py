@@ -84,8 +84,8 @@ def solver_options(problem, variables: int = 0) -> tuple[str, dict, tuple]:
     degree that detects quasi-dense rows, such as a free final time's column) instead of its
     automatic choice. Measured (docs/engineering/performance.md): the acrobot at N = 800 took 976
     iterations at 147 ms under the automatic choice against 149 at 52 ms, and its 610-interval round
-    2.8x less time; the UR5 paid 6-14 % an iteration there; below, the automatic choice was the
-    faster on the UR5 and the Panda (by 19-23 %), so it stays.
+    2.8x less time; the UR5 paid 6-17 % more an iteration there; below, QAMD took 1.23x the
+    automatic choice's time on the UR5 and 1.30x on the Panda, so the automatic choice stays.
     """
     s = problem.solver
     if s.name == "fatrop":  # planner.nlp.stagewise: fatrop's own options
