@@ -73,7 +73,7 @@ def variables_per_interval(bound: Bound, scheme: Scheme) -> int:
     efforts and implicit accelerations at its collocation points."""
     model, tr = bound.model, bound.problem.transcription
     nz = model.nq if model.mechanical and tr.dynamics == "implicit" else 0
-    return (len(scheme.state_points) - 1) * model.nx + scheme.n_points * (model.nu + nz)
+    return scheme.new_points_per_interval * model.nx + scheme.n_points * (model.nu + nz)
 
 
 def solver_options(problem, variables: int = 0) -> tuple[str, dict, tuple]:

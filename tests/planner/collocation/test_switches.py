@@ -10,10 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.collocation.events import switching_times
+from planner.collocation.events import switch_brackets, switching_times
 from planner.collocation.mesh import next_mesh, unresolved
 from planner.problem import bind
 from planner.results.trajectory import CollocationTrajectory, PiecewisePolynomial
+from planner.verify import dense_grid, verify
 
 BREAKS = np.linspace(0.0, 1.0, 7)  # six intervals of 1/6 s
 
@@ -84,9 +85,6 @@ def test_verification_keeps_the_dense_efforts_a_rounds_switch_brackets_read(boun
     (``Verification._dense_efforts``) and find what evaluating the trajectory again finds: jumps
     at the mesh points 2/6 and 3/6, and the ramp -4 s of the fourth interval crossing mid-range at
     3.5/6."""
-    from planner.collocation.events import switch_brackets
-    from planner.verify import dense_grid, verify
-
     fn = _effort([2.0, 2.0, -2.0, 2.0, -2.0, -2.0], [0.0, 0.0, 0.0, -4.0, 0.0, 0.0])
     v = verify(bound, fn, simulate=False)
     t, tau = v._dense_efforts

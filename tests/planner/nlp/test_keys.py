@@ -16,7 +16,7 @@ import casadi as ca
 import pytest
 
 from planner.nlp import builder as nlp_builder, store as nlp_store
-from planner.nlp.key import StructureKey, scheme_of, structure_key, uniform_only
+from planner.nlp.key import QAMD_FROM, StructureKey, scheme_of, structure_key, uniform_only, variables_per_interval
 from planner.problem import bind
 
 BASE = {"name": "key_base", "model": {"name": "arm2"},
@@ -224,8 +224,6 @@ def test_a_large_nlp_is_ordered_by_qamd_and_a_small_one_by_mumpss_own_choice():
     """arm2 on Hermite–Simpson with implicit dynamics adds 2 * 4 states and 3 * (2 + 2) efforts and
     accelerations an interval: 20 in all. The ordering option joins the key's options from
     QAMD_FROM variables on (N = 250 here), so a small NLP keeps its key and its cached library."""
-    from planner.nlp.key import QAMD_FROM, variables_per_interval
-
     def opts(N):
         bound = bind(_with({"transcription.N": N, "transcription.dynamics": "implicit"}))
         per = variables_per_interval(bound, scheme_of(bound))
