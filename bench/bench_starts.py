@@ -23,7 +23,7 @@ import time
 os.environ.setdefault("COLLOCATE_COMPILE", "off")  # before planner is imported: in-memory builds only
 
 from bench.bench_drake import problems as drake_problems
-from bench.bench_verified import _variant, extra_cases, shipped_cases
+from bench.bench_verified import variant, extra_cases, shipped_cases
 from bench.report import write_result
 from planner import solve
 
@@ -44,7 +44,7 @@ def cases() -> dict[str, tuple[str, dict]]:
     out = {}
     for cls, names in (("swing-up", SWING_UPS), ("point-to-point", POINT_TO_POINT)):
         for name in names:
-            out[name] = (cls, _variant(pool[name], fixed=False))
+            out[name] = (cls, variant(pool[name], fixed=False))
     return out
 
 

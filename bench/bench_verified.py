@@ -112,7 +112,7 @@ def shipped_cases(robots: bool) -> dict[str, dict]:
     return out
 
 
-def _variant(data: dict, fixed: bool) -> dict:
+def variant(data: dict, fixed: bool) -> dict:
     """The problem with a fixed mesh (its own settings, ``tol = "off"``) or at the default settings
     (its own ``tol``, ``objective_tol`` and ``max_intervals`` removed)."""
     out = copy.deepcopy(data)
@@ -131,8 +131,8 @@ def _run(data: dict) -> tuple:
 
 
 def row(name: str, data: dict) -> str:
-    fixed, t_fixed = _run(_variant(data, fixed=True))
-    default, t_default = _run(_variant(data, fixed=False))
+    fixed, t_fixed = _run(variant(data, fixed=True))
+    default, t_default = _run(variant(data, fixed=False))
     ref = OPTIMA.get(name)
 
     def err(sol) -> str:

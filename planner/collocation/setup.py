@@ -27,7 +27,7 @@ COARSE_MIN_N = 80  # transcription.coarse_start = "auto" solves on N / 4 (>= 10 
 def uses_coarse_start(problem) -> bool:
     """True when the solve starts from a solve on N / 4 intervals (``transcription.coarse_start``)."""
     mode = problem.transcription.coarse_start
-    given = problem.initial_guess is not None and problem.initial_guess.trajectory
+    given = problem.initial_guess is not None and problem.initial_guess.has_trajectory
     return not given and (mode == "on" or (mode == "auto" and problem.transcription.N >= COARSE_MIN_N))
 
 

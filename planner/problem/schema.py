@@ -305,7 +305,7 @@ class InitialGuess(_Strict):
         return self
 
     @property
-    def trajectory(self) -> bool:
+    def has_trajectory(self) -> bool:
         """A guess trajectory's ``t`` or ``T`` is given (never with ``start = "rest"``): the coarse
         start is then off, as it was for any ``initial_guess`` before ``start`` existed."""
         return self.t is not None or self.T is not None

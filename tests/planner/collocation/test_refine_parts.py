@@ -20,12 +20,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from planner.collocation.estimate import dynamics_error, limit_error
+from planner.collocation.estimate import dynamics_error, junctions, limit_error
 from planner.collocation.events import MAX_JUNCTIONS, junction_brackets, switch_brackets
 from planner.collocation.mesh import SAFETY, SWITCH_SHRINK, next_mesh
 from planner.collocation.transfer import transferred_duals
 from planner.nlp import obtain
 from planner.problem import bind, parse_problem
+from planner.solve import solve
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
 from planner.verify import dense_grid, verify
@@ -255,3 +256,30 @@ def test_a_ramp_pins_its_ends_and_brackets_its_estimate_and_its_four_points_fit_
     assert eps == pytest.approx(0.01)
     assert len(frac) == 20
     assert knots == pytest.approx(np.sort(np.concatenate([kept, [a, s - eps, s + eps, b]])), abs=1e-12)
+
+
+# --- a jerk limit's brackets ---------------------------------------------------------------------
+
+def test_a_jerk_limits_junctions_are_bracketed_inside_their_intervals():
+    """A jerk-limited rest-to-rest minimum time on Hermite–Simpson (a quadratic acceleration per
+    interval, so the jerk's Bernstein coefficients sit at both ends of each interval): the jerk's
+    arcs give brackets, and every bracket lies in the horizon with its ends on the collocation
+    grid (mesh points and midpoints: the accelerations' points and the coefficients' abscissae).
+    (Jerk limits take only the trapezoid and Hermite–Simpson, whose jerk polynomials have degree 0
+    and 1, so the coefficients' abscissae ``k / max(deg, 1)`` equal ``k * max(deg, 1)`` there.)"""
+    data = {"name": "jerk_brackets", "model": {"name": "point_mass"},
+            "initial": {"q": [0.0], "qd": [0.0], "qdd": [0.0]}, "final": {"q": [1.0], "qd": [0.0], "qdd": [0.0]},
+            "limits": {"qd_max": [1.0], "qdd_max": [1.0], "jerk_max": [10.0]},
+            "horizon": {"T_min": 1.0, "T_max": 6.0, "T_guess": 3.0}, "cost": {"time": 1.0},
+            "transcription": {"method": "hermite_simpson", "N": 20, "tol": "off"}}
+    bound = bind(parse_problem(data))
+    sol = solve(bound.problem)
+    assert sol.ok, sol.message
+    nlp, _ = obtain(bound)
+    assert dict(nlp.key.extras).get("jerk")
+    found = junctions(bound, nlp, sol, None)
+    assert found, "the jerk limit is active: its arcs begin and end somewhere"
+    half = 0.5 / 20
+    for a, b in found:
+        assert 0.0 <= a < b <= 1.0, (a, b)
+        assert abs(a / half - round(a / half)) < 1e-9 and abs(b / half - round(b / half)) < 1e-9, (a, b)

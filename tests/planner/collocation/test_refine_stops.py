@@ -158,3 +158,29 @@ def test_without_an_objective_tol_an_open_switch_ends_the_rounds_once_the_object
     assert changes[-1] <= limit and all(c > limit for c in changes[:-1]), changes
     assert all(r.switches for r in sol.stats.rounds[1:])
     assert abs(sol.final_time - 2.0) < 1e-5
+
+
+def test_a_round_that_kept_n_and_hardly_cut_the_defect_grows_the_mesh_assuming_first_order(monkeypatch):
+    """A round on the same N whose defect fell less than 1 / STALLED: its error model is off, so
+    the next mesh assumes the defect falls only as h (rate 1, not the trapezoid's 2) and has at
+    least STALL_GROWTH times the intervals.  Made by construction: the first mesh the rounds ask
+    for is the first round's own, so the second round repeats it and its defect does not fall."""
+    real = refine_module.next_mesh
+    calls = []
+
+    def same_mesh_first(breaks, defects, tol, rate, N0, *args, **kwargs):
+        calls.append({"N": len(breaks) - 1, "rate": rate, "min_intervals": kwargs.get("min_intervals", 0)})
+        if len(calls) == 1:
+            return np.diff(np.asarray(breaks, dtype=float))
+        return real(breaks, defects, tol, rate, N0, *args, **kwargs)
+
+    monkeypatch.setattr(refine_module, "next_mesh", same_mesh_first)
+    sol = planner.solve(_quarter_turn(max_rounds=3))
+    rounds = sol.stats.rounds
+    assert len(rounds) == 3 and rounds[0].intervals == rounds[1].intervals == 10, [r.intervals for r in rounds]
+    assert rounds[1].max_defect > refine_module.STALLED * rounds[0].max_defect
+    normal, stalled = calls[0], calls[1]
+    assert normal["rate"] == 2 and normal["min_intervals"] == 0, normal
+    assert stalled["rate"] == 1, stalled
+    assert stalled["min_intervals"] == math.ceil(refine_module.STALL_GROWTH * 10), stalled
+    assert rounds[2].intervals >= math.ceil(refine_module.STALL_GROWTH * 10)
