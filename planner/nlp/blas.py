@@ -2,9 +2,11 @@
 
 CasADi's IPOPT factorizes with MUMPS on CasADi's own OpenBLAS (a library of its own, not
 numpy's), which starts one thread per core. Measured on 2 cores, in fresh processes, cache warm
-(docs/engineering/performance.md, "Kept"): the second thread bought no wall time on any shipped
-problem from N = 50 to N = 1600, and it cost 15-45 % more CPU time, mostly as system time. A second solve on the same cores pays for
-that CPU: the service's other worker, a batch, the controller the answer is for.
+(docs/engineering/performance.md, "Kept"), on the Drake pendulum, cart-pole and acrobot, the UR5,
+the pendubot and the cart-pole at N = 1600: the second thread bought no wall time, and on the
+large factorizations it cost 12-44 % more CPU time, mostly as system time (the thread spinning).
+A second solve on the same cores pays for that CPU: the service's other worker, a batch's other
+job, the controller the answer is for.
 
 - ``$COLLOCATE_BLAS_THREADS``: the number of threads (a positive integer; default 1).
 - Unset while ``$OPENBLAS_NUM_THREADS`` or ``$OMP_NUM_THREADS`` is set: OpenBLAS' own reading of

@@ -26,9 +26,9 @@ from planner.collocation.mesh import SAFETY, SWITCH_SHRINK, next_mesh
 from planner.collocation.transfer import transferred_duals
 from planner.nlp import obtain
 from planner.problem import bind, parse_problem
-from planner.solve import solve
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
+from planner.solve import solve
 from planner.verify import dense_grid, verify
 
 
