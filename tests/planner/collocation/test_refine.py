@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -22,7 +23,7 @@ import pytest
 from numpy.polynomial import polynomial as P
 from planner import load_problem, solve
 from planner.collocation.degree import choose_degree, degree_decay
-from planner.collocation.mesh import next_mesh
+from planner.collocation.mesh import SAFETY, next_mesh
 from planner.errors import CollocateError
 from planner.results.piecewise import PiecewisePolynomial
 from planner.results.trajectory import CollocationTrajectory
@@ -417,6 +418,29 @@ def test_a_re_plan_of_an_answer_stopped_at_max_rounds_keeps_that_stop_and_answer
     assert again.stats.iterations <= 3 and len(again.stats.rounds) == 1, again.stats.rounds
     assert again.stats.stopped_by == "transcription.max_rounds"
     assert again.objective == pytest.approx(first.objective, rel=1e-7)
+
+
+def test_a_re_plan_whose_objective_moved_more_than_objective_tol_does_not_keep_the_carried_stop():
+    """The carried stop holds only for a re-plan that lands where the answer it repeats ended:
+    within SAFETY * objective_tol of its objective when an objective_tol is set, not within SAFETY
+    * tol.  The Hermite–Simpson pendulum with objective_tol = 1e-8, stopped at max_rounds = 2 and
+    solved to IPOPT's tol 1e-3, asked again at the default solver tol (the same problem on the
+    same final mesh: neither the solver nor the transcription is the problem): its first round's
+    objective moves by about 1.3e-8, above SAFETY * objective_tol = 5e-9 and below SAFETY * tol =
+    5e-4, so the refinement goes on past that round instead of repeating the stop."""
+    data = _pendulum_swing(N=50, method="hermite_simpson")
+    data["transcription"]["objective_tol"] = 1e-8
+    loose = copy.deepcopy(data)
+    loose["transcription"]["max_rounds"] = 2
+    loose["solver"]["tol"] = 1e-3
+    first = solve(loose)
+    assert first.ok and first.stats.stopped_by == "transcription.max_rounds", first.message
+    again = solve(data, warm_start=first)
+    assert again.ok, again.message
+    rounds = again.stats.rounds
+    moved = abs(rounds[0].objective - first.objective) / max(1.0, abs(rounds[0].objective))
+    assert SAFETY * 1e-8 < moved <= SAFETY * 1e-3, moved
+    assert len(rounds) >= 2 and again.stats.stopped_by != "transcription.max_rounds", (again.stats.stopped_by, rounds)
 
 
 def test_a_diverse_start_on_a_refined_warm_starts_mesh_solves_on_that_mesh():
